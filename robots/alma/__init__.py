@@ -1,0 +1,5 @@
+"""ALMA: ANYmal D + DynaArm."""
+
+from .config import ALMA
+
+__all__ = ["ALMA"]

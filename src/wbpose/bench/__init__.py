@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m wbpose.bench sim``."""

@@ -1,0 +1,58 @@
+"""The robot description every part of wbpose reads: files, joint order, default pose, gains.
+
+A robot lives in ``robots/<name>/`` as an MJCF plus a module that builds one ``RobotCfg``.
+The MJCF is the physics; this config is what the rest of the stack needs to know about it
+(and what an exported policy's metadata repeats), so the two are checked against each other
+when the model is built.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotCfg:
+    name: str
+    mjcf: Path
+    joint_names: tuple[str, ...]
+    """Actuated joints in policy order; actuators in the MJCF carry the same names, same order."""
+    default_joint_pos: tuple[float, ...]
+    """q_def: PD targets and joint angles of the standing pose, in ``joint_names`` order."""
+    stiffness: tuple[float, ...]
+    damping: tuple[float, ...]
+    effort_limit: tuple[float, ...]
+    velocity_limit: tuple[float, ...]
+    base_body: str
+    ee_body: str
+    ee_site: str
+    imu_site: str
+    foot_sites: tuple[str, ...]
+    foot_geoms: tuple[str, ...]
+    knee_geoms: tuple[str, ...]
+    base_geoms: tuple[str, ...]
+    arm_geoms: tuple[str, ...]
+    leg_joint_names: tuple[str, ...]
+    arm_joint_names: tuple[str, ...]
+    spawn_height: float
+    """Base height at which the feet touch flat ground in the default pose."""
+    total_mass: float
+    """Documented mass (kg) the model is checked against."""
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        for field in ("default_joint_pos", "stiffness", "damping", "effort_limit", "velocity_limit"):
+            if len(getattr(self, field)) != n:
+                raise ValueError(f"RobotCfg {self.name!r}: {field} has {len(getattr(self, field))} values, "
+                                 f"expected one per joint ({n})")
+        if tuple(self.leg_joint_names) + tuple(self.arm_joint_names) != tuple(self.joint_names):
+            raise ValueError(f"RobotCfg {self.name!r}: leg + arm joints must equal joint_names in order")
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def default_pose(self) -> dict[str, float]:
+        return dict(zip(self.joint_names, self.default_joint_pos))

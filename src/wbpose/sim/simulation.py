@@ -1,0 +1,309 @@
+"""N worlds of one MuJoCo model on a Warp device, seen from torch without copies.
+
+``Simulation`` owns the mujoco_warp model and data. Its state is exposed as torch tensors that
+alias Warp memory (a write through a view is what the physics reads next). One policy step
+advances ``decimation`` substeps and then refreshes kinematics so body and site poses match the
+new ``qpos``; on CUDA the whole of it is one captured graph, launched with no host sync.
+
+Torch and Warp share one CUDA stream (torch is pointed at Warp's stream of the device), so
+torch work before and after a graph launch is ordered without synchronisation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable
+
+import mujoco
+import mujoco_warp as mjw
+import numpy as np
+import torch
+import warp as wp
+
+from wbpose.robot import RobotCfg
+from wbpose.sim.model import CONTACT_GROUPS, contact_layout, home_state
+
+# Overflow bits that mean the world's physics is no longer trustworthy. Solver iteration limits
+# (ITERATIONS, LS_ITERATIONS) only say the solver stopped early: not a failure.
+_FAILURE_OVERFLOW = int(
+    mjw.OverflowType.NEFC
+    | mjw.OverflowType.NJMAX_NNZ
+    | mjw.OverflowType.BROADPHASE
+    | mjw.OverflowType.NARROWPHASE
+    | mjw.OverflowType.CCD
+    | mjw.OverflowType.HFIELD
+)
+
+# Model fields derived from mass and inertia by set_const: batched together with them.
+_DERIVED_FIELDS = {
+    "body_mass": ("body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0"),
+    "body_inertia": ("body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0"),
+}
+
+_DATA_VIEWS = (
+    "qpos", "qvel", "qacc", "ctrl", "act", "qfrc_actuator", "actuator_force", "xpos", "xquat",
+    "xipos", "site_xpos", "site_xmat", "sensordata", "xfrc_applied", "qfrc_applied", "time",
+)
+
+
+@dataclasses.dataclass
+class SimCfg:
+    num_worlds: int = 1
+    device: str | None = None
+    """"cuda", "cuda:<i>" or "cpu"; None picks CUDA when available."""
+    timestep: float = 0.005
+    decimation: int = 4
+    """Physics substeps per policy step."""
+    nconmax: int = 32
+    """Contacts per world (mujoco_warp allocates nconmax * num_worlds for all worlds)."""
+    njmax: int = 160
+    """Constraint rows per world."""
+    per_world_fields: tuple[str, ...] = ()
+    """Model fields given one value per world from the start (e.g. body_mass, body_inertia)."""
+    cuda_graph: bool | None = None
+    """Capture the step in a CUDA graph; None: on CUDA devices, not on CPU."""
+    iterations: int = 10
+    ls_iterations: int = 20
+
+
+def resolve_device(device: str | None) -> str:
+    """A Warp device name; an unknown one lists the valid choices."""
+    names = [d.alias for d in wp.get_devices()]
+    if device is None:
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    name = "cuda:0" if device == "cuda" else device
+    if name not in names:
+        choices = ", ".join(["cuda"] * wp.is_cuda_available() + names)
+        raise ValueError(f"unknown device {device!r}; valid choices: {choices}")
+    return name
+
+
+class Simulation:
+    def __init__(self, mjm: mujoco.MjModel, robot: RobotCfg, cfg: SimCfg | None = None):
+        self.cfg = cfg = cfg or SimCfg()
+        if cfg.num_worlds < 1 or cfg.decimation < 1:
+            raise ValueError("num_worlds and decimation must be >= 1")
+        self.robot = robot
+        self.mjm = mjm
+        mjm.opt.timestep = cfg.timestep
+        mjm.opt.iterations = cfg.iterations
+        mjm.opt.ls_iterations = cfg.ls_iterations
+        self.device = resolve_device(cfg.device)
+        self.torch_device = torch.device(self.device)
+        self.num_worlds = n = cfg.num_worlds
+        self.use_graph = self.device.startswith("cuda") if cfg.cuda_graph is None else cfg.cuda_graph
+
+        self.home_qpos, self.home_qvel, self.home_ctrl = home_state(mjm, robot)
+        batch = {}
+        for name in cfg.per_world_fields:
+            for field in (name, *_DERIVED_FIELDS.get(name, ())):
+                batch[field] = n
+        with wp.ScopedDevice(self.device):
+            try:
+                self.model = mjw.put_model(mjm, batch_sizes=batch)
+            except ValueError as exc:
+                raise ValueError(f"per_world_fields: {exc}") from None
+            self.model.opt.warn_overflow = 0  # reported per world by overflowed(), not printed
+            # every world starts at home through reset() below; capacity is checked per step
+            self.data = mjw.make_data(mjm, nworld=n, nconmax=cfg.nconmax, njmax=cfg.njmax)
+            self._reset_mask = wp.zeros(n, dtype=bool)
+        if self.device.startswith("cuda"):
+            # One stream for both: torch kernels and Warp graphs are then ordered with no sync.
+            torch.cuda.set_device(self.torch_device)
+            torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(self.device)))
+
+        self._views: dict[str, torch.Tensor] = {}
+        for name in _DATA_VIEWS:
+            self._views[name] = wp.to_torch(getattr(self.data, name))
+        self._overflow = wp.to_torch(self.data.overflow)
+        self._reset_mask_t = wp.to_torch(self._reset_mask)
+        self._home_qpos_t = torch.as_tensor(self.home_qpos, dtype=torch.float32, device=self.torch_device)
+        self._home_qvel_t = torch.as_tensor(self.home_qvel, dtype=torch.float32, device=self.torch_device)
+        self._home_ctrl_t = torch.as_tensor(self.home_ctrl, dtype=torch.float32, device=self.torch_device)
+        self._layout = contact_layout(mjm, robot)
+        self._graphs: dict[str, object] = {}
+
+        self.ee_body_id = mjm.body(robot.ee_body).id
+        self.base_body_id = mjm.body(robot.base_body).id
+        self.ee_site_id = mjm.site(robot.ee_site).id
+        self.foot_site_ids = [mjm.site(s).id for s in robot.foot_sites]
+        self.reset(torch.ones(n, dtype=torch.bool, device=self.torch_device))
+
+    # ---------------------------------------------------------------- views
+    @property
+    def qpos(self) -> torch.Tensor:
+        return self._views["qpos"]
+
+    @property
+    def qvel(self) -> torch.Tensor:
+        return self._views["qvel"]
+
+    @property
+    def ctrl(self) -> torch.Tensor:
+        return self._views["ctrl"]
+
+    @property
+    def sensordata(self) -> torch.Tensor:
+        return self._views["sensordata"]
+
+    def view(self, name: str) -> torch.Tensor:
+        """A zero-copy torch view of a mujoco_warp Data field (qacc, xpos, site_xpos, ...)."""
+        if name not in self._views:
+            arr = getattr(self.data, name, None)
+            if not isinstance(arr, wp.array):
+                raise KeyError(f"Data has no array field {name!r}")
+            self._views[name] = wp.to_torch(arr)
+        return self._views[name]
+
+    def sensor(self, name: str) -> torch.Tensor:
+        """The (num_worlds, dim) slice of sensordata of a named sensor (a view)."""
+        sid = mujoco.mj_name2id(self.mjm, mujoco.mjtObj.mjOBJ_SENSOR, name)
+        if sid < 0:
+            raise KeyError(f"no sensor named {name!r}")
+        adr, dim = int(self.mjm.sensor_adr[sid]), int(self.mjm.sensor_dim[sid])
+        return self.sensordata[:, adr:adr + dim]
+
+    def contact_forces(self, group: str) -> torch.Tensor:
+        """Net contact force with the ground, world frame, (num_worlds, n_geoms, 3), a view.
+
+        ``group`` is one of feet, knees, base, in the order of the RobotCfg's geom lists.
+        """
+        if group not in CONTACT_GROUPS:
+            raise KeyError(f"unknown contact group {group!r}; choose from {', '.join(CONTACT_GROUPS)}")
+        a, k = self._layout.start[group], self._layout.count[group]
+        return self.sensordata[:, a:a + 4 * k].view(self.num_worlds, k, 4)[..., 1:]
+
+    # ---------------------------------------------------------------- model fields
+    def model_field(self, name: str) -> torch.Tensor:
+        """A torch view of a mujoco_warp Model field; leading dim 1 unless batched per world."""
+        arr = getattr(self.model, name, None)
+        if not isinstance(arr, wp.array):
+            raise KeyError(f"Model has no array field {name!r}")
+        return wp.to_torch(arr)
+
+    def set_model_field(self, name: str, values: torch.Tensor) -> None:
+        """Give ``name`` one value per world (batching it if it was shared), then propagate.
+
+        Replacing a shared array by a batched one invalidates captured graphs: they are
+        captured again at the next launch. Mass and inertia changes run set_const so derived
+        quantities (subtree mass, inverse weights) follow.
+        """
+        fields = (name, *_DERIVED_FIELDS.get(name, ()))
+        for field in fields:
+            arr = getattr(self.model, field, None)
+            if not isinstance(arr, wp.array):
+                if field == name:
+                    raise KeyError(f"Model has no array field {name!r}")
+                continue
+            if arr.shape[0] != self.num_worlds:
+                if arr.shape[0] != 1:
+                    raise ValueError(f"model field {field!r} has leading dim {arr.shape[0]}, cannot batch it")
+                tiled = wp.clone(arr).numpy().repeat(self.num_worlds, axis=0)
+                setattr(self.model, field, wp.array(tiled, dtype=arr.dtype, device=self.device))
+                self._graphs.clear()
+        view = self.model_field(name)
+        view.copy_(values.to(view.device, view.dtype).reshape(view.shape))
+        if name in _DERIVED_FIELDS:
+            with wp.ScopedDevice(self.device):
+                mjw.set_const(self.model, self.data)
+
+    # ---------------------------------------------------------------- stepping
+    def _launch(self, key: str, fn) -> None:
+        """Run ``fn`` (Warp launches only) on the device: plainly, or as a cached CUDA graph."""
+        with wp.ScopedDevice(self.device):
+            if not self.use_graph:
+                fn()
+                return
+            graph = self._graphs.get(key)
+            if graph is None:
+                fn()  # loads the kernels' modules: nothing may be loaded during capture
+                with wp.ScopedCapture() as capture:
+                    fn()
+                graph = self._graphs[key] = capture.graph
+            wp.capture_launch(graph)
+
+    def _step_fn(self) -> None:
+        self.data.overflow.zero_()
+        for _ in range(self.cfg.decimation):
+            mjw.step(self.model, self.data)
+        # step() leaves xpos & co at the pre-integration state: bring poses up to the new qpos.
+        mjw.kinematics(self.model, self.data)
+
+    def step(self) -> None:
+        """Advance ``decimation`` physics substeps (one graph launch on CUDA)."""
+        self._launch("step", self._step_fn)
+
+    def forward(self) -> None:
+        """Recompute everything derived from the current state (positions, contacts, sensors)."""
+        self._launch("forward", lambda: mjw.forward(self.model, self.data))
+
+    def reset(
+        self,
+        mask: torch.Tensor,
+        qpos: torch.Tensor | None = None,
+        qvel: torch.Tensor | None = None,
+        ctrl: torch.Tensor | None = None,
+    ) -> None:
+        """Reset the worlds where ``mask`` is true to (qpos, qvel, ctrl); home when not given.
+
+        ``qpos`` etc. are full-size (num_worlds, ...) tensors: rows of worlds not in the mask
+        are ignored, so no index lists (and no host sync) are needed.
+        """
+        mask = mask.to(self.torch_device, torch.bool)
+        self._reset_mask_t.copy_(mask)
+        self._launch("reset", lambda: mjw.reset_data(self.model, self.data, reset=self._reset_mask))
+        m = mask[:, None]
+        for name, new, home in (("qpos", qpos, self._home_qpos_t), ("qvel", qvel, self._home_qvel_t),
+                                ("ctrl", ctrl, self._home_ctrl_t)):
+            view = self._views[name]
+            src = home.expand_as(view) if new is None else new.to(view.device, view.dtype)
+            view.copy_(torch.where(m, src, view))
+        self._overflow.masked_fill_(mask, 0)
+        self._launch("kinematics", lambda: mjw.kinematics(self.model, self.data))
+
+    # ---------------------------------------------------------------- health
+    def nonfinite(self) -> torch.Tensor:
+        """(num_worlds,) bool: worlds whose qpos, qvel or qacc hold NaN or inf."""
+        return ~(torch.isfinite(self.qpos).all(1) & torch.isfinite(self.qvel).all(1)
+                 & torch.isfinite(self._views["qacc"]).all(1))
+
+    def overflowed(self) -> torch.Tensor:
+        """(num_worlds,) bool: worlds whose last step ran out of contact or constraint capacity."""
+        return (self._overflow & _FAILURE_OVERFLOW) != 0
+
+    def unstable(self) -> torch.Tensor:
+        """Worlds to reset and count: non-finite state or capacity overflow."""
+        return self.nonfinite() | self.overflowed()
+
+    # ---------------------------------------------------------------- helpers
+    @property
+    def step_dt(self) -> float:
+        return self.cfg.timestep * self.cfg.decimation
+
+    def joint_qpos_slice(self) -> slice:
+        """Columns of qpos holding the actuated joints (after the 7 of the free base)."""
+        return slice(7, 7 + self.robot.num_joints)
+
+    def joint_qvel_slice(self) -> slice:
+        return slice(6, 6 + self.robot.num_joints)
+
+
+def make_simulation(
+    robot: RobotCfg,
+    cfg: SimCfg | None = None,
+    terrain=None,
+) -> Simulation:
+    """Build the model (robot + ground or terrain) and put it on the device."""
+    from wbpose.sim.model import build_model
+
+    return Simulation(build_model(robot, terrain), robot, cfg)
+
+
+def worlds_with(values: Iterable[int], num_worlds: int, device) -> torch.Tensor:
+    """A boolean world mask with the given indices set (a convenience for tests and scripts)."""
+    mask = torch.zeros(num_worlds, dtype=torch.bool, device=device)
+    mask[list(values)] = True
+    return mask
+
+
+__all__ = ["SimCfg", "Simulation", "make_simulation", "resolve_device", "worlds_with"]

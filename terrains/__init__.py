@@ -1,0 +1,1 @@
+"""Terrain types and the terrain generator (attached to the simulation through MjSpec)."""

@@ -1,0 +1,78 @@
+"""The project's promises about itself: packaging, CI, command-line behaviour."""
+
+import re
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ci_runs_the_readme_test_command_exactly():
+    readme = (ROOT / "README.md").read_text()
+    quick = readme.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    commands = [line.strip() for line in quick.splitlines() if line.startswith("    ")]
+    assert len(commands) == 2, commands
+    assert "python play.py" in commands[0]
+    test_cmd = commands[1]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert f"TEST_CMD='{test_cmd}'" in ci
+
+
+def test_every_package_folder_is_listed_in_pyproject():
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(cfg["packages"])
+    roots = {"wbpose": ROOT / "src" / "wbpose"}
+    roots.update({name: ROOT / path for name, path in cfg["package-dir"].items() if name})
+    found = set()
+    for name, root in roots.items():
+        for init in root.rglob("__init__.py"):
+            rel = init.parent.relative_to(root).parts
+            found.add(".".join((name, *rel)))
+    assert found <= listed, found - listed
+
+
+def test_installed_package_finds_its_robot_files_from_any_directory(tmp_path):
+    code = "from wbpose.robots import get; r = get('alma'); print(r.mjcf.is_file())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"
+
+
+def _cli(script, *args, cwd=ROOT):
+    return subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_play_rejects_a_mistyped_key_with_a_suggestion_and_exit_2():
+    out = _cli("play.py", "num_env=3")
+    assert out.returncode == 2
+    assert "did you mean 'num_envs'" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_play_rejects_a_value_of_the_wrong_type_and_an_unknown_device():
+    out = _cli("play.py", "num_envs=many")
+    assert out.returncode == 2 and "expected int" in out.stderr
+    out = _cli("play.py", "device=tpu")
+    assert out.returncode == 2 and "valid choices" in out.stderr
+
+
+def test_train_with_an_unknown_task_exits_2_listing_the_tasks():
+    out = _cli("train.py", "task=no_such_task")
+    assert out.returncode == 2
+    assert "unknown task 'no_such_task'" in out.stderr and "registered tasks" in out.stderr
+
+
+def test_play_runs_headless_and_writes_its_report(tmp_path):
+    report = tmp_path / "r.json"
+    out = _cli("play.py", "num_envs=2", "duration_s=0.5", "device=cpu", f"report={report}",
+               cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    import json
+
+    data = json.loads(report.read_text())
+    assert data["unstable_worlds"] == 0
+    assert data["all_feet_down_fraction"] == 1.0
+    assert re.search(r"settled_base_height_m\s+0\.\d+", out.stdout)

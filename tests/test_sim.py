@@ -1,0 +1,153 @@
+"""The simulation core on Warp's CPU device: views, stepping, resets, per-world fields, health."""
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from wbpose.sim import SimCfg, make_simulation, resolve_device, worlds_with
+
+
+def test_torch_views_alias_warp_memory(make_sim):
+    sim = make_sim(num_worlds=3)
+    sim.qpos[1, 2] += 0.5  # lift world 1 through the torch view
+    np.testing.assert_allclose(sim.data.qpos.numpy()[1, 2], sim.qpos[1, 2].item())
+    sim.forward()
+    base = sim.base_body_id
+    xpos = sim.view("xpos")
+    assert xpos[1, base, 2] - xpos[0, base, 2] == pytest.approx(0.5, abs=1e-5)
+
+
+def test_a_torch_write_to_ctrl_drives_the_physics(make_sim, alma):
+    sim = make_sim(num_worlds=2)
+    j = alma.joint_names.index("SH_ROT")
+    sim.ctrl[1, j] = 0.8
+    for _ in range(60):
+        sim.step()
+    q = sim.qpos[:, sim.joint_qpos_slice()][:, j]
+    assert abs(q[0].item()) < 0.02
+    assert q[1].item() == pytest.approx(0.8, abs=0.05)
+
+
+def test_step_advances_decimation_substeps_and_refreshes_poses(make_sim):
+    sim = make_sim(num_worlds=2)
+    t0 = sim.view("time").clone()
+    sim.step()
+    np.testing.assert_allclose(sim.view("time") - t0, sim.cfg.timestep * sim.cfg.decimation, rtol=1e-5)
+    # poses are those of the current qpos (not of the last substep's start)
+    xpos = sim.view("xpos")[:, sim.base_body_id].clone()
+    np.testing.assert_allclose(xpos.numpy(), sim.qpos[:, :3].numpy(), atol=1e-6)
+
+
+def test_masked_reset_changes_only_masked_worlds(make_sim, alma):
+    sim = make_sim(num_worlds=4)
+    sim.ctrl[:, 13] += 0.5  # move every arm away from home
+    for _ in range(10):
+        sim.step()
+    before_q, before_v = sim.qpos.clone(), sim.qvel.clone()
+    mask = worlds_with([0, 2], 4, sim.torch_device)
+    sim.reset(mask)
+    home = torch.as_tensor(sim.home_qpos, dtype=torch.float32)
+    for w in (0, 2):
+        np.testing.assert_allclose(sim.qpos[w].numpy(), home.numpy(), atol=1e-6)
+        assert not sim.qvel[w].abs().any()
+        np.testing.assert_allclose(sim.ctrl[w].numpy(), alma.default_joint_pos, atol=1e-6)
+    for w in (1, 3):
+        assert torch.equal(sim.qpos[w], before_q[w]) and torch.equal(sim.qvel[w], before_v[w])
+        assert sim.ctrl[w, 13] == pytest.approx(alma.default_joint_pos[13] + 0.5)
+
+
+def test_reset_to_given_states(make_sim):
+    sim = make_sim(num_worlds=3)
+    qpos = sim.qpos.clone()
+    qpos[:, 0] = torch.tensor([1.0, 2.0, 3.0])
+    sim.reset(worlds_with([1], 3, sim.torch_device), qpos=qpos)
+    assert sim.qpos[:, 0].tolist() == [0.0, 2.0, 0.0]
+    assert sim.view("xpos")[1, sim.base_body_id, 0].item() == pytest.approx(2.0)
+
+
+def test_a_non_finite_world_is_reported_and_the_others_are_untouched(make_sim):
+    sim = make_sim(num_worlds=3)
+    start = torch.ones(3, dtype=torch.bool)
+    steps = 5
+    for _ in range(steps):
+        sim.step()
+    reference = sim.qpos.clone()
+    sim.reset(start)
+    sim.qvel[1, 8] = float("nan")
+    for _ in range(steps):
+        sim.step()
+    bad = sim.unstable()
+    assert bad.tolist() == [False, True, False]
+    for w in (0, 2):
+        np.testing.assert_allclose(sim.qpos[w].numpy(), reference[w].numpy(), atol=1e-5)
+    sim.reset(bad)
+    sim.step()
+    assert not sim.unstable().any()
+
+
+def test_contact_overflow_is_reported_per_world(make_sim):
+    sim = make_sim(num_worlds=2, nconmax=1)  # 4 feet on the ground need 4 contacts each
+    sim.step()
+    assert sim.overflowed().all()
+    assert not sim.nonfinite().any()
+
+
+def test_heavier_ee_mass_in_one_world_makes_that_arm_sag_more(make_sim, alma):
+    sim = make_sim(num_worlds=2)
+    ee = sim.ee_body_id
+    mass = sim.model_field("body_mass")[0].clone().repeat(2, 1)
+    inertia = sim.model_field("body_inertia")[0].clone().repeat(2, 1, 1)
+    added = 3.0
+    ratio = (mass[1, ee] + added) / mass[1, ee]
+    mass[1, ee] += added
+    inertia[1, ee] *= ratio
+    sim.set_model_field("body_mass", mass)
+    sim.set_model_field("body_inertia", inertia)
+    assert sim.model_field("body_mass").shape[0] == 2
+    assert sim.model_field("body_subtreemass")[1, 0] - sim.model_field("body_subtreemass")[0, 0] == pytest.approx(added, rel=1e-4)
+
+    # reach forward so that gravity loads the shoulder; same targets in both worlds
+    arm = slice(12, 18)
+    targets = torch.tensor(alma.default_joint_pos)
+    targets[arm] = torch.tensor([0.0, 1.0, 0.6, 0.0, 0.0, 0.0])
+    sim.reset(torch.ones(2, dtype=torch.bool), ctrl=targets.expand(2, -1))
+    for _ in range(50):
+        sim.step()
+    err = (sim.qpos[:, sim.joint_qpos_slice()] - sim.ctrl)[:, 13:15].abs().sum(1)
+    ee_z = sim.view("site_xpos")[:, sim.ee_site_id, 2] - sim.qpos[:, 2]
+    assert err[1] > err[0] + 0.01
+    assert ee_z[1] < ee_z[0] - 0.005
+
+
+def test_per_world_fields_can_be_batched_at_construction(make_sim):
+    sim = make_sim(num_worlds=3, per_world_fields=("body_mass", "body_inertia"))
+    assert sim.model_field("body_mass").shape[0] == 3
+    assert sim.model_field("body_invweight0").shape[0] == 3
+    sim.step()
+    assert not sim.unstable().any()
+
+
+def test_unknown_device_lists_the_valid_choices():
+    with pytest.raises(ValueError, match="valid choices: .*cpu"):
+        resolve_device("tpu")
+    assert resolve_device("cpu") == "cpu"
+
+
+def test_unknown_per_world_field_is_a_clear_error(alma):
+    with pytest.raises(ValueError, match="per_world_fields"):
+        make_simulation(alma, SimCfg(num_worlds=2, device="cpu", per_world_fields=("nq",)))
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graphs need a GPU (run on the device machine)")
+def test_cuda_graph_step_matches_plain_calls(alma):
+    graphed = make_simulation(alma, SimCfg(num_worlds=8, device="cuda", cuda_graph=True))
+    plain = make_simulation(alma, SimCfg(num_worlds=8, device="cuda", cuda_graph=False))
+    graphed.ctrl[:, 13] += 0.3
+    plain.ctrl[:, 13] += 0.3
+    for _ in range(20):
+        graphed.step()
+        plain.step()
+    torch.testing.assert_close(graphed.qpos, plain.qpos, atol=1e-4, rtol=0)
+    graphed.reset(worlds_with([1, 5], 8, graphed.torch_device))
+    assert torch.allclose(graphed.qpos[1], torch.as_tensor(graphed.home_qpos, dtype=torch.float32, device="cuda"))
