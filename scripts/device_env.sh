@@ -1,0 +1,9 @@
+# Source on the GPU machine after the devkit prefix (../shared/device/README.md):
+#   . scripts/device_env.sh
+# Makes this checkout importable as the installed package would be (wbpose + wbpose.robots,
+# wbpose.tasks, wbpose.terrains), without pip: that machine has no registry to build from.
+rm -rf /tmp/wbpkg && mkdir -p /tmp/wbpkg
+cp -r src/wbpose /tmp/wbpkg/
+for d in robots tasks terrains; do cp -r "$d" "/tmp/wbpkg/wbpose/$d"; done
+export PYTHONPATH="/tmp/wbpkg:$PYTHONPATH" PYTHONUNBUFFERED=1
+python3 -c "import wbpose.robots, warp, mujoco_warp, torch; print('wbpose env ok, torch', torch.__version__, 'cuda', torch.cuda.is_available())"
