@@ -117,7 +117,7 @@ class Simulation:
             self._views[name] = wp.to_torch(getattr(self.data, name))
         self._overflow = wp.to_torch(self.data.overflow)
         self._reset_mask_t = wp.to_torch(self._reset_mask)
-        self._home_qpos_t = torch.as_tensor(self.home_qpos, dtype=torch.float32, device=self.torch_device)
+        self.home_qpos_t = torch.as_tensor(self.home_qpos, dtype=torch.float32, device=self.torch_device)
         self._home_qvel_t = torch.as_tensor(self.home_qvel, dtype=torch.float32, device=self.torch_device)
         self._home_ctrl_t = torch.as_tensor(self.home_ctrl, dtype=torch.float32, device=self.torch_device)
         self._layout = contact_layout(mjm, robot)
@@ -253,7 +253,7 @@ class Simulation:
         self._reset_mask_t.copy_(mask)
         self._launch("reset", lambda: mjw.reset_data(self.model, self.data, reset=self._reset_mask))
         m = mask[:, None]
-        for name, new, home in (("qpos", qpos, self._home_qpos_t), ("qvel", qvel, self._home_qvel_t),
+        for name, new, home in (("qpos", qpos, self.home_qpos_t), ("qvel", qvel, self._home_qvel_t),
                                 ("ctrl", ctrl, self._home_ctrl_t)):
             view = self._views[name]
             src = home.expand_as(view) if new is None else new.to(view.device, view.dtype)

@@ -1,0 +1,65 @@
+"""Agent configs: rsl_rl's OnPolicyRunner settings as a dataclass, turned into its dict.
+
+Defaults are legged_gym's PPO hyper-parameters with the paper's networks (actor and critic
+MLPs [512, 256, 128], ELU) and observation normalisation; 24 steps per env per iteration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from wbpose.config import to_dict
+
+
+@dataclasses.dataclass
+class PPOCfg:
+    class_name: str = "PPO"
+    value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
+    clip_param: float = 0.2
+    entropy_coef: float = 0.01
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    learning_rate: float = 1e-3
+    schedule: str = "adaptive"
+    gamma: float = 0.99
+    lam: float = 0.95
+    desired_kl: float = 0.01
+    max_grad_norm: float = 1.0
+
+
+@dataclasses.dataclass
+class ModelCfg:
+    class_name: str = "MLPModel"
+    hidden_dims: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    obs_normalization: bool = True
+    init_std: float | None = None
+    """Initial action std (actor only; None: a deterministic critic head)."""
+
+
+@dataclasses.dataclass
+class AgentCfg:
+    experiment_name: str = "default"
+    num_steps_per_env: int = 24
+    max_iterations: int = 1500
+    save_interval: int = 50
+    seed: int = 42
+    init_at_random_ep_len: bool = True
+    obs_groups: dict[str, list[str]] = dataclasses.field(
+        default_factory=lambda: {"actor": ["policy"], "critic": ["critic"]})
+    algorithm: PPOCfg = dataclasses.field(default_factory=PPOCfg)
+    actor: ModelCfg = dataclasses.field(default_factory=lambda: ModelCfg(init_std=1.0))
+    critic: ModelCfg = dataclasses.field(default_factory=ModelCfg)
+    logger: str = "tensorboard"
+    check_for_nan: bool = True
+
+    def to_rsl_rl(self) -> dict:
+        cfg = to_dict(self)
+        for key in ("actor", "critic"):
+            model = cfg[key]
+            std = model.pop("init_std")
+            model["hidden_dims"] = list(model["hidden_dims"])
+            if std is not None:
+                model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
+        return cfg

@@ -1,0 +1,87 @@
+"""What train and play share: resolving a task's configs from the command line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from wbpose.cli import CliError, check_value, closest
+from wbpose.config import apply_overrides, flatten, load_yaml
+
+# top-level keys and where they land in the configs
+SHORTCUTS = {
+    "num_envs": ("env.scene.num_envs",),
+    "seed": ("env.seed", "agent.seed"),
+    "device": ("env.device",),
+    "max_iterations": ("agent.max_iterations",),
+}
+
+
+def load_task(name: Any):
+    from wbpose import tasks
+
+    if name is None or name == "":
+        raise CliError(f"task= is required (registered tasks: {', '.join(tasks.names()) or 'none yet'})")
+    try:
+        return tasks.get(str(name))
+    except KeyError as exc:
+        raise CliError(exc.args[0]) from None
+
+
+def config_file_overrides(path: str) -> dict[str, Any]:
+    """Dotted overrides from ``config=``: a run's params/ folder, env.yaml, agent.yaml, or a
+    file with top-level ``env:`` and/or ``agent:`` sections."""
+    p = Path(path)
+    files = [p / "env.yaml", p / "agent.yaml"] if p.is_dir() else [p]
+    out: dict[str, Any] = {}
+    for f in files:
+        if p.is_dir() and not f.is_file():
+            continue
+        data = load_yaml(f)
+        if not isinstance(data, dict):
+            raise CliError(f"{f}: expected a mapping at the top level")
+        if set(data) <= {"env", "agent"}:
+            out.update(flatten(data))
+        elif f.stem in ("env", "agent"):
+            out.update(flatten({f.stem: data}))
+        else:
+            raise CliError(f"{f}: top-level keys must be 'env' and/or 'agent' (or name the file env.yaml / agent.yaml)")
+    return out
+
+
+def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
+    """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied.
+
+    ``extra`` are the script's own top-level keys with their defaults; anything else must
+    be a shortcut or start with ``env.`` / ``agent.``.
+    """
+    env_cfg, agent_cfg = task.env_cfg(), task.agent_cfg()
+    roots = {"env": env_cfg, "agent": agent_cfg}
+    own = dict(extra)
+    dotted: dict[str, Any] = {}
+    if overrides.get("config"):
+        dotted.update(config_file_overrides(str(overrides["config"])))
+    for key, value in overrides.items():
+        if key in ("task", "config"):
+            continue
+        if key in own:
+            own[key] = check_value(key, value, extra[key])
+        elif key in SHORTCUTS:
+            for target in SHORTCUTS[key]:
+                dotted[target] = value
+        elif key.split(".", 1)[0] in roots and "." in key:
+            dotted[key] = value
+        else:
+            valid = sorted([*extra, *SHORTCUTS, "task", "config", "env.<...>", "agent.<...>"])
+            raise CliError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
+    apply_overrides(roots, dotted)
+    if env_cfg.scene.num_envs < 1:
+        raise CliError("num_envs must be >= 1")
+    if env_cfg.device:
+        from wbpose.sim import resolve_device
+
+        try:
+            resolve_device(env_cfg.device)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+    return env_cfg, agent_cfg, own

@@ -1,0 +1,156 @@
+"""Configs are plain dataclasses; this module reads and writes them.
+
+- ``apply_overrides(roots, {"env.episode_length_s": 8, ...})`` walks dotted paths through
+  dataclass fields and dict items, rejects unknown keys (naming the closest valid one) and
+  values of the wrong type (``CliError``, exit 2 on the command line);
+- ``to_dict`` turns a config into YAML-ready data (functions and classes as "module:name");
+- ``flatten`` turns such data back into dotted overrides, so ``config=<params/env.yaml>``
+  applies a saved file onto the task's defaults: the round trip of a run's resolved config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from wbpose.cli import CliError, check_value, closest
+
+
+def callable_name(obj: Any) -> str:
+    return f"{obj.__module__}:{obj.__qualname__}"
+
+
+def resolve_callable(name: str) -> Any:
+    module, sep, attr = name.partition(":")
+    if not sep:
+        raise CliError(f"expected 'module:name' for a function or class, got {name!r}")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise CliError(f"cannot import {name!r}: {exc}") from None
+    return obj
+
+
+def to_dict(cfg: Any) -> Any:
+    if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
+        return {f.name: to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+    if isinstance(cfg, dict):
+        return {str(k): to_dict(v) for k, v in cfg.items()}
+    if isinstance(cfg, (list, tuple)):
+        return [to_dict(v) for v in cfg]
+    if isinstance(cfg, Path):
+        return str(cfg)
+    if callable(cfg):
+        return callable_name(cfg)
+    return cfg
+
+
+def flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts to dotted keys; lists and scalars are leaves."""
+    if not isinstance(data, dict) or not data:
+        return {prefix: data}
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        out.update(flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _children(node: Any) -> list[str]:
+    if dataclasses.is_dataclass(node):
+        return [f.name for f in dataclasses.fields(node)]
+    if isinstance(node, dict):
+        return [str(k) for k in node]
+    return []
+
+
+def _coerce(path: str, value: Any, current: Any) -> Any:
+    if callable(current) and not isinstance(current, type) or isinstance(current, type):
+        if callable(value):
+            return value
+        if isinstance(value, str):
+            return resolve_callable(value)
+        raise CliError(f"{path}: expected 'module:name', got {value!r}")
+    if isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise CliError(f"{path}: expected a list, got {type(value).__name__} {value!r}")
+        if current and len(value) == len(current):
+            return tuple(check_value(f"{path}[{i}]", v, c) for i, (v, c) in enumerate(zip(value, current)))
+        return tuple(value)
+    if isinstance(current, list):
+        if not isinstance(value, (list, tuple)):
+            raise CliError(f"{path}: expected a list, got {type(value).__name__} {value!r}")
+        return list(value)
+    if isinstance(current, dict):
+        if not isinstance(value, dict):
+            raise CliError(f"{path}: expected a mapping, got {type(value).__name__} {value!r}")
+        return value
+    if isinstance(current, Path):
+        return Path(str(value))
+    return check_value(path, value, current)
+
+
+def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    node: Any = roots
+    for depth, part in enumerate(parts):
+        path = ".".join(parts[: depth + 1])
+        names = list(roots) if depth == 0 else _children(node)
+        if part not in names:
+            where = "" if depth == 0 else f" in {'.'.join(parts[:depth])}"
+            raise CliError(f"unknown config key {path!r}{closest(part, names)}"
+                           f"{where} (valid here: {', '.join(names) or 'none'})")
+        last = depth == len(parts) - 1
+        if isinstance(node, dict):
+            if last:
+                node[part] = _coerce(path, value, node[part]) if node[part] is not None else value
+            else:
+                node = node[part]
+        else:
+            current = getattr(node, part)
+            if last:
+                setattr(node, part, _coerce(path, value, current) if current is not None else value)
+            else:
+                node = current
+            if not last and node is None:
+                raise CliError(f"{path} is not set; it has no fields to override")
+
+
+def apply_overrides(roots: dict[str, Any], overrides: dict[str, Any]) -> None:
+    for key, value in overrides.items():
+        apply_override(roots, key, value)
+
+
+def load_yaml(path: str | Path) -> Any:
+    path = Path(path)
+    if not path.is_file():
+        raise CliError(f"config file not found: {path}")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise CliError(f"malformed YAML in {path}: {exc}") from None
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write through a temporary file in the same folder and rename: never a half file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def dump_yaml(cfg: Any, path: str | Path) -> None:
+    atomic_write_text(path, yaml.safe_dump(to_dict(cfg), sort_keys=False))

@@ -1,0 +1,157 @@
+"""The manager-based RL environment on MuJoCo-Warp.
+
+One step, in order:
+    actions -> PD targets -> physics (decimation substeps, one graph on CUDA)
+    -> derived robot state, computed once -> commands update (keypoints, errors)
+    -> terminations -> rewards -> reset of finished worlds (curriculum, events, managers)
+    -> new commands where due -> interval events -> observations.
+Resets are masked, never indexed: no host-device synchronisation anywhere in the step.
+Worlds whose physics went non-finite (or overflowed) are reset like failures, their reward
+zeroed, and counted in the log; training goes on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from wbpose.envs.env_cfg import EnvCfg
+from wbpose.envs.state import RobotState
+from wbpose.managers import (
+    ActionManager,
+    CommandManager,
+    CurriculumManager,
+    EventManager,
+    ObservationManager,
+    RewardManager,
+    TerminationManager,
+)
+from wbpose.sim import SimCfg, Simulation, build_model
+
+
+class ManagerBasedRLEnv:
+    def __init__(self, cfg: EnvCfg, terrain=None):
+        from wbpose.robots import get as get_robot
+
+        self.cfg = cfg
+        self.robot = get_robot(cfg.scene.robot)
+        torch.manual_seed(cfg.seed)
+        s = cfg.sim
+        self.sim = Simulation(
+            build_model(self.robot, terrain),
+            self.robot,
+            SimCfg(num_worlds=cfg.scene.num_envs, device=cfg.device or None, timestep=s.timestep,
+                   decimation=s.decimation, nconmax=s.nconmax, njmax=s.njmax, iterations=s.iterations,
+                   ls_iterations=s.ls_iterations, cuda_graph=None if s.cuda_graph else False),
+        )
+        self.num_envs = cfg.scene.num_envs
+        self.device = self.sim.torch_device
+        self.step_dt = self.sim.step_dt
+        self.max_episode_length = int(math.ceil(cfg.episode_length_s / self.step_dt))
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self.common_step_counter = 0
+        self.state = RobotState(self.sim)
+        self.state.update()
+        n = self.num_envs
+        self.reset_buf = torch.ones(n, dtype=torch.bool, device=self.device)
+        self.unstable_count = torch.zeros((), dtype=torch.long, device=self.device)
+        self._unstable_last = torch.zeros(n, dtype=torch.bool, device=self.device)
+        # pose and joints at each world's reset (commands and the leg-joint reward read them)
+        self.reset_base_pos_w = self.state.base_pos_w.clone()
+        self.reset_base_quat_w = self.state.base_quat_w.clone()
+        self.reset_joint_pos = self.state.joint_pos.clone()
+        self.event_mask = self.reset_buf
+        self.curriculum_mask = self.reset_buf
+        self.extras: dict = {"log": {}}
+
+        self.action_manager = ActionManager(cfg.actions, self)
+        self.event_manager = EventManager(cfg.events, self)
+        self.command_manager = CommandManager(cfg.commands, self)
+        self.reward_manager = RewardManager(cfg.rewards, self)
+        self.termination_manager = TerminationManager(cfg.terminations, self)
+        self.curriculum_manager = CurriculumManager(cfg.curriculum, self)
+        self.observation_manager = ObservationManager(cfg.observations, self)
+        self.num_actions = self.action_manager.num_actions
+
+        all_worlds = torch.ones(n, dtype=torch.bool, device=self.device)
+        self.event_manager.apply("startup", all_worlds)
+        self._reset(all_worlds)
+        self.command_manager.resample(all_worlds)
+        self.obs_buf = self.observation_manager.compute()
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, action: torch.Tensor):
+        self.action_manager.process(action.to(self.device))
+        self.sim.step()
+        self.episode_length_buf += 1
+        self.common_step_counter += 1
+        self.state.update()
+        unstable = self.sim.unstable()
+        self.command_manager.update(self.step_dt)
+
+        dones = self.termination_manager.compute()
+        time_outs = self.termination_manager.time_outs & ~unstable
+        terminated = (self.termination_manager.terminated | unstable) & ~time_outs
+        rewards = self.reward_manager.compute(self.step_dt)
+        rewards = torch.where(unstable, torch.zeros_like(rewards), torch.nan_to_num(rewards))
+        self.reset_buf = dones | unstable
+        self.unstable_count += unstable.sum()
+        self._unstable_last = unstable
+
+        log = self._reset(self.reset_buf)
+        self.command_manager.resample(self.reset_buf)
+        self.event_manager.apply("interval", torch.ones_like(self.reset_buf), self.step_dt)
+        self.obs_buf = self.observation_manager.compute()
+
+        if self.common_step_counter % self.cfg.log_interval == 0:
+            # running means over worlds: sampling them every few steps loses nothing
+            log.update(self.reward_manager.log())
+            log.update(self.termination_manager.log())
+            log.update(self.command_manager.log())
+            log["Episode/unstable_worlds_total"] = self.unstable_count.float()
+        self.extras = {"log": log, "time_outs": time_outs, "terminated": terminated}
+        return self.obs_buf, rewards, self.reset_buf, self.extras
+
+    def _reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Reset the worlds in ``mask``: curriculum first (it reads the finished episode)."""
+        log = self.curriculum_manager.compute(mask)
+        qpos = self.sim.home_qpos_t.expand(self.num_envs, -1).clone()
+        qvel = torch.zeros_like(self.sim.qvel)
+        self.reset_qpos, self.reset_qvel = qpos, qvel
+        self.event_manager.apply("reset", mask)  # reset events may write reset_qpos / reset_qvel
+        ctrl = self.reset_qpos[:, self.sim.joint_qpos_slice()]
+        self.sim.reset(mask, qpos=self.reset_qpos, qvel=self.reset_qvel, ctrl=ctrl)
+        self.state.update()
+        m = mask[:, None]
+        self.reset_base_pos_w = torch.where(m, self.state.base_pos_w, self.reset_base_pos_w)
+        self.reset_base_quat_w = torch.where(m, self.state.base_quat_w, self.reset_base_quat_w)
+        self.reset_joint_pos = torch.where(m, self.state.joint_pos, self.reset_joint_pos)
+        self.reward_manager.reset(mask)
+        self.termination_manager.reset(mask)
+        self.action_manager.reset(mask)
+        self.command_manager.reset(mask)
+        self.observation_manager.reset(mask)
+        self.event_manager.reset(mask)
+        self.episode_length_buf.masked_fill_(mask, 0)
+        return log
+
+    # ------------------------------------------------------------------ helpers
+    def get_observations(self) -> dict[str, torch.Tensor]:
+        return self.obs_buf
+
+    def set_training(self, training: bool) -> None:
+        """Observation noise on in training, off in play."""
+        self.observation_manager.enable_noise = training
+
+    def command(self, name: str):
+        return self.command_manager.term(name)
+
+    def state_dict(self) -> dict:
+        """What a checkpoint keeps of the env so that training resumes where it was."""
+        return {"common_step_counter": self.common_step_counter,
+                "curriculum": self.curriculum_manager.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.common_step_counter = int(state.get("common_step_counter", 0))
+        self.curriculum_manager.load_state_dict(state.get("curriculum", {}))

@@ -1,0 +1,53 @@
+"""The configuration of a manager-based RL environment: scene, simulation, and the terms."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from wbpose.managers.terms import (
+    CommandTermCfg,
+    CurriculumTermCfg,
+    EventTermCfg,
+    JointPositionActionCfg,
+    ObservationGroupCfg,
+    RewardTermCfg,
+    TerminationTermCfg,
+)
+
+
+@dataclasses.dataclass
+class SceneCfg:
+    robot: str = "alma"
+    num_envs: int = 4096
+
+
+@dataclasses.dataclass
+class SimSettingsCfg:
+    timestep: float = 0.005
+    decimation: int = 4
+    """Policy at 1 / (timestep * decimation) Hz: 50 Hz by default."""
+    nconmax: int = 32
+    njmax: int = 160
+    iterations: int = 10
+    ls_iterations: int = 20
+    cuda_graph: bool = True
+    """Capture the physics step in a CUDA graph (CUDA devices only)."""
+
+
+@dataclasses.dataclass
+class EnvCfg:
+    scene: SceneCfg = dataclasses.field(default_factory=SceneCfg)
+    sim: SimSettingsCfg = dataclasses.field(default_factory=SimSettingsCfg)
+    episode_length_s: float = 12.0
+    seed: int = 42
+    device: str = ""
+    """cuda, cuda:<i> or cpu; empty: CUDA when available."""
+    log_interval: int = 4
+    """Policy steps between two log samples (episode sums, terminations, command metrics)."""
+    actions: dict[str, JointPositionActionCfg] = dataclasses.field(default_factory=dict)
+    observations: dict[str, ObservationGroupCfg] = dataclasses.field(default_factory=dict)
+    commands: dict[str, CommandTermCfg] = dataclasses.field(default_factory=dict)
+    rewards: dict[str, RewardTermCfg] = dataclasses.field(default_factory=dict)
+    terminations: dict[str, TerminationTermCfg] = dataclasses.field(default_factory=dict)
+    events: dict[str, EventTermCfg] = dataclasses.field(default_factory=dict)
+    curriculum: dict[str, CurriculumTermCfg] = dataclasses.field(default_factory=dict)

@@ -1,0 +1,55 @@
+"""What every manager shares: building terms from their configs, resetting stateful ones."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+
+from wbpose.managers.terms import TermCfg
+
+
+class Term:
+    """A built term: ``term(env) -> Tensor`` whatever its config was (function or class)."""
+
+    def __init__(self, name: str, cfg: TermCfg, env: Any):
+        self.name = name
+        self.cfg = cfg
+        if isinstance(cfg.func, type):
+            self._instance = cfg.func(env, **cfg.params)
+            self._call: Callable[[Any], torch.Tensor] = self._instance
+        else:
+            self._instance = None
+            params = dict(cfg.params)
+            func = cfg.func
+            self._call = lambda env: func(env, **params)
+
+    def __call__(self, env: Any) -> torch.Tensor:
+        return self._call(env)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        reset = getattr(self._instance, "reset", None)
+        if reset is not None:
+            reset(mask)
+
+
+class Manager:
+    def __init__(self, cfg: dict[str, TermCfg], env: Any):
+        self.env = env
+        self.terms = {name: Term(name, term_cfg, env) for name, term_cfg in cfg.items() if term_cfg is not None}
+
+    @property
+    def active_terms(self) -> list[str]:
+        return list(self.terms)
+
+    def reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        for term in self.terms.values():
+            term.reset(mask)
+        return {}
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values`` over the worlds in ``mask`` (0 when empty), with no host sync."""
+    m = mask.to(values.dtype)
+    return (values * m).sum() / m.sum().clamp(min=1.0)

@@ -1,0 +1,47 @@
+"""Termination manager: failures and time-outs, kept apart (a time-out is bootstrapped)."""
+
+from __future__ import annotations
+
+import torch
+
+from wbpose.managers.base import Manager, masked_mean
+from wbpose.managers.terms import TerminationTermCfg
+
+
+class TerminationManager(Manager):
+    def __init__(self, cfg: dict[str, TerminationTermCfg], env):
+        super().__init__(cfg, env)
+        n, dev = env.num_envs, env.device
+        self.term_dones = {name: torch.zeros(n, dtype=torch.bool, device=dev) for name in self.terms}
+        self.terminated = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.time_outs = torch.zeros(n, dtype=torch.bool, device=dev)
+        # which term ended each world's last finished episode, for the log
+        self.last_cause = {name: torch.zeros(n, dtype=torch.bool, device=dev) for name in self.terms}
+        self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
+
+    def compute(self) -> torch.Tensor:
+        self.terminated.zero_()
+        self.time_outs.zero_()
+        for name, term in self.terms.items():
+            done = term(self.env).bool()
+            self.term_dones[name] = done
+            if term.cfg.time_out:
+                self.time_outs |= done
+            else:
+                self.terminated |= done
+        return self.terminated | self.time_outs
+
+    @property
+    def dones(self) -> torch.Tensor:
+        return self.terminated | self.time_outs
+
+    def reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        super().reset(mask)
+        self.finished_once |= mask
+        for name in self.terms:
+            self.last_cause[name] = torch.where(mask, self.term_dones[name], self.last_cause[name])
+        return {}
+
+    def log(self) -> dict[str, torch.Tensor]:
+        return {f"Episode_Termination/{name}": masked_mean(v.float(), self.finished_once)
+                for name, v in self.last_cause.items()}

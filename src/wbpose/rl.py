@@ -1,0 +1,156 @@
+"""rsl_rl glue: building a task's env and runner, runs on disk, checkpoints, export.
+
+Runs live in ``<log_root>/<task>/<timestamp>/`` with ``model_<it>.pt`` checkpoints (written
+atomically, with the env's curriculum state inside), ``params/env.yaml`` and ``agent.yaml``,
+and TensorBoard events. ``exported/`` holds policy.pt (TorchScript), policy.onnx and
+policy.json, everything needed to run the policy without wbpose.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from rsl_rl.runners import OnPolicyRunner
+
+from wbpose.cli import CliError
+from wbpose.config import atomic_write_text, to_dict
+
+_MODEL_RE = re.compile(r"model_(\d+)\.pt$")
+
+
+class Runner(OnPolicyRunner):
+    """OnPolicyRunner whose checkpoints are atomic and carry the env's own state."""
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        infos = dict(infos or {})
+        env = getattr(self.env, "env", None)
+        if env is not None and hasattr(env, "state_dict"):
+            infos["env_state"] = env.state_dict()
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = infos
+        target = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.")
+        os.close(fd)
+        try:
+            torch.save(saved, tmp)
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        self.logger.save_model(path, self.current_learning_iteration)
+
+    def load_checkpoint(self, path: Path) -> int:
+        """Load weights, optimiser and env state; returns the next iteration to run."""
+        try:
+            infos = self.load(str(path), map_location=str(self.device))
+        except Exception as exc:  # a truncated or foreign file
+            raise CliError(f"cannot load checkpoint {path}: {exc}") from None
+        env = getattr(self.env, "env", None)
+        if infos and "env_state" in infos and env is not None and hasattr(env, "load_state_dict"):
+            env.load_state_dict(infos["env_state"])
+        self.current_learning_iteration += 1
+        return self.current_learning_iteration
+
+
+def checkpoints(run: Path) -> list[Path]:
+    found = [(int(m.group(1)), p) for p in run.glob("model_*.pt") if (m := _MODEL_RE.search(p.name))]
+    return [p for _, p in sorted(found)]
+
+
+def latest_run(log_root: Path, task: str) -> Path | None:
+    """The newest run of ``task`` that holds a checkpoint."""
+    root = log_root / task
+    if not root.is_dir():
+        return None
+    runs = sorted((p for p in root.iterdir() if p.is_dir() and checkpoints(p)), key=lambda p: p.name)
+    return runs[-1] if runs else None
+
+
+def resolve_checkpoint(checkpoint: str, log_root: Path, task: str) -> tuple[Path, Path]:
+    """(run folder, checkpoint file) from ``checkpoint=`` or the latest run of the task."""
+    if checkpoint:
+        path = Path(checkpoint)
+        if path.is_dir():
+            found = checkpoints(path)
+            if not found:
+                raise CliError(f"no model_<it>.pt checkpoint in {path}")
+            return path, found[-1]
+        if not path.is_file():
+            raise CliError(f"checkpoint not found: {path}")
+        return path.parent, path
+    run = latest_run(log_root, task)
+    if run is None:
+        raise CliError(f"no checkpoint of task {task!r} under {log_root}; train one first: "
+                       f"python train.py task={task}")
+    return run, checkpoints(run)[-1]
+
+
+def export_policy(runner: Runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[str, Path]:
+    """policy.pt (TorchScript, normalizer inside), policy.onnx and policy.json, atomically.
+
+    Files are written into a temporary folder beside ``out_dir`` and moved in one by one, so
+    an interrupted export leaves the previous files whole.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=".export."))
+    try:
+        runner.export_policy_to_jit(str(tmp), "policy.pt")
+        runner.export_policy_to_onnx(str(tmp), "policy.onnx")
+        (tmp / "policy.json").write_text(json.dumps(metadata, indent=2) + "\n")
+        written = {}
+        for name in ("policy.pt", "policy.onnx", "policy.json"):
+            os.replace(tmp / name, out_dir / name)
+            written[name] = out_dir / name
+        return written
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
+    """What a robot-side integration needs: joint order, q_def, scales, gains, rates, layout."""
+    robot = env.robot
+    am = env.action_manager
+    cmd = next((t._instance for t in env.command_manager.terms.values()), None)
+    meta = {
+        "task": task,
+        "checkpoint": str(checkpoint) if checkpoint else None,
+        "robot": robot.name,
+        "joint_names": list(am.joint_names),
+        "default_joint_pos": [float(robot.default_pose[j]) for j in am.joint_names],
+        "action_scale": [float(x) for x in am.scale.tolist()],
+        "action_offset": "default_joint_pos" ,
+        "action_to_target": "q_target = action_scale * action + default_joint_pos",
+        "pd_gains": {"stiffness": list(robot.stiffness), "damping": list(robot.damping)},
+        "effort_limit": list(robot.effort_limit),
+        "control_dt": env.step_dt,
+        "sim_dt": env.sim.cfg.timestep,
+        "decimation": env.sim.cfg.decimation,
+        "observation": {
+            "dim": int(env.obs_buf["policy"].shape[-1]),
+            "layout": env.observation_manager.layout("policy"),
+            "quaternion_convention": "wxyz",
+        },
+        "num_actions": env.num_actions,
+    }
+    if cmd is not None and hasattr(cmd, "keypoints_ee"):
+        meta["keypoints"] = {
+            "offsets_ee": cmd.keypoints_ee.cpu().tolist(),
+            "frame": "end-effector site " + robot.ee_site,
+            "command": "for each keypoint k: R_base^T (p_target_k - p_current_k), p_k = p_ee + R_ee offset_k",
+        }
+    return meta
+
+
+def dump_params(run: Path, env_cfg: Any, agent_cfg: Any) -> None:
+    import yaml
+
+    atomic_write_text(run / "params" / "env.yaml", yaml.safe_dump(to_dict(env_cfg), sort_keys=False))
+    atomic_write_text(run / "params" / "agent.yaml", yaml.safe_dump(to_dict(agent_cfg), sort_keys=False))

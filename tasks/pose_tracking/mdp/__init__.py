@@ -1,0 +1,1 @@
+"""The pose-tracking MDP terms: commands, observations, rewards, terminations, events."""

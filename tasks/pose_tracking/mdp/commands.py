@@ -1,0 +1,223 @@
+"""The keypoint pose command: where the end-effector must go, and how far it is.
+
+A target is an EE pose drawn from the pre-sampled arm workspace (cylinder bins), moved by a
+random body transform (poses that need the body, not only the arm), and fixed in the world
+relative to the heading frame of the base at the episode's start. The pose is represented by
+three vertices of a cube centred on the EE (Portela et al. 2025): their target-minus-current
+differences in the base frame are the observed command, their distances drive the rewards.
+
+Everything rewards, observations, curricula and play read is computed once per step here.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import torch
+
+from wbpose.managers.base import masked_mean
+from wbpose.utils.math import (
+    normalize,
+    quat_apply,
+    quat_apply_inverse,
+    quat_error_angle,
+    quat_from_euler_xyz,
+    quat_mul,
+    transform_points,
+    yaw_quat,
+)
+
+_HERE = Path(__file__).resolve().parents[1]
+
+
+def cube_keypoints(size: float) -> torch.Tensor:
+    """Three non-collinear vertices of a cube of side ``size`` centred on the EE, EE frame."""
+    h = size / 2.0
+    return torch.tensor([[h, h, h], [-h, h, h], [h, -h, h]])
+
+
+class KeypointPoseCommand:
+    def __init__(
+        self,
+        env,
+        resampling_time_s: float = 4.0,
+        reward_window_s: float = 2.0,
+        cube_size: float = 0.3,
+        workspace_file: str = "workspace_alma.npz",
+        workspace_size: int = 10000,
+        num_bins: int = 5,
+        body_offset_xy: float = 0.2,
+        body_offset_z: tuple[float, float] = (-0.3, 0.1),
+        body_offset_rpy: float = math.pi / 6,
+        min_height: float = 0.08,
+        max_tries: int = 8,
+    ):
+        from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate
+
+        self.env = env
+        n, dev = env.num_envs, env.device
+        self.resampling_time_s = resampling_time_s
+        self.reward_window_s = reward_window_s
+        self.body_offset_xy = body_offset_xy
+        self.body_offset_z = tuple(body_offset_z)
+        self.body_offset_rpy = body_offset_rpy
+        self.min_height = min_height
+        self.max_tries = max(1, int(max_tries))
+        path = Path(workspace_file)
+        if not path.is_absolute():
+            path = _HERE / path
+        ws = load_or_generate(path, env.sim.mjm, env.robot, num_poses=workspace_size)
+        self.sampler = WorkspaceSampler(torch.as_tensor(ws["pos"]), torch.as_tensor(ws["quat"]),
+                                        num_bins=num_bins, device=dev)
+        self.keypoints_ee = cube_keypoints(cube_size).to(dev)
+        xy, (z0, z1), a = body_offset_xy, self.body_offset_z, body_offset_rpy
+        self._offset_lo = torch.tensor([-xy, -xy, z0, -a, -a, -a], device=dev)
+        self._offset_span = torch.tensor([xy, xy, z1, a, a, a], device=dev) - self._offset_lo
+        self.fallback_pos_b, self.fallback_quat_b = self._default_ee_pose(env)
+
+        z3 = lambda: torch.zeros(n, 3, device=dev)  # noqa: E731
+        self.target_pos_w, self.target_quat_w = z3(), torch.zeros(n, 4, device=dev)
+        self.target_quat_w[:, 0] = 1.0
+        self.target_keypoints_w = torch.zeros(n, 3, 3, device=dev)
+        self.keypoints_w = torch.zeros(n, 3, 3, device=dev)
+        self.keypoint_dist = torch.zeros(n, 3, device=dev)
+        self.best_dist = torch.zeros(n, 3, device=dev)
+        self.progress = torch.zeros(n, device=dev)
+        self.time_in_command = torch.zeros(n, device=dev)
+        self.in_window = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.ended = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.pos_error = torch.zeros(n, device=dev)
+        self.rot_error = torch.zeros(n, device=dev)
+        self._win_pos, self._win_rot, self._win_n = (torch.zeros(n, device=dev) for _ in range(3))
+        # metrics of each world's last completed command (window means and final values)
+        self.last = {k: torch.zeros(n, device=dev) for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
+        self.has_completed = torch.zeros(n, dtype=torch.bool, device=dev)
+        # the episode's commands, for the curriculum: sums of window means and their count
+        self.episode_pos, self.episode_rot, self.episode_commands = (torch.zeros(n, device=dev) for _ in range(3))
+        self.fallbacks = torch.zeros((), dtype=torch.long, device=dev)
+        self.update_keypoints()
+
+    # --------------------------------------------------------------- geometry
+    @staticmethod
+    def _default_ee_pose(env) -> tuple[torch.Tensor, torch.Tensor]:
+        """EE pose in the base frame at q_def: the safe fallback target."""
+        mjm, sim = env.sim.mjm, env.sim
+        d = mujoco.MjData(mjm)
+        d.qpos[:] = sim.home_qpos
+        mujoco.mj_kinematics(mjm, d)
+        base = sim.base_body_id
+        bq = torch.as_tensor(d.xquat[base], dtype=torch.float32)
+        rel = torch.as_tensor(d.site_xpos[sim.ee_site_id] - d.xpos[base], dtype=torch.float32)
+        pos_b = quat_apply_inverse(bq, rel)
+        ee_q = torch.zeros(4, dtype=torch.float64)
+        mujoco.mju_mat2Quat(ee_q.numpy(), d.site_xmat[sim.ee_site_id])
+        quat_b = quat_mul(torch.cat((bq[:1], -bq[1:])), ee_q.float())
+        return pos_b.to(env.device), quat_b.to(env.device)
+
+    def update_keypoints(self) -> None:
+        s = self.env.state
+        self.keypoints_w = transform_points(s.ee_pos_w, s.ee_quat_w, self.keypoints_ee)
+        self.keypoint_dist = (self.target_keypoints_w - self.keypoints_w).norm(dim=-1)
+
+    @property
+    def keypoint_error_b(self) -> torch.Tensor:
+        """(N, 9): target minus current keypoint positions, in the current base frame."""
+        diff = self.target_keypoints_w - self.keypoints_w
+        return quat_apply_inverse(self.env.state.base_quat_w[:, None, :], diff).reshape(-1, 9)
+
+    # --------------------------------------------------------------- per step
+    def update(self, dt: float) -> None:
+        self.time_in_command += dt
+        self.update_keypoints()
+        d = self.keypoint_dist
+        self.progress = (self.best_dist - d).clamp(min=0.0).sum(-1) / 3.0
+        self.best_dist = torch.minimum(self.best_dist, d)
+        s = self.env.state
+        self.pos_error = (s.ee_pos_w - self.target_pos_w).norm(dim=-1)
+        self.rot_error = quat_error_angle(s.ee_quat_w, self.target_quat_w)
+        eps = 1e-4
+        self.in_window = self.time_in_command > self.resampling_time_s - self.reward_window_s + eps
+        w = self.in_window.float()
+        self._win_pos += w * self.pos_error
+        self._win_rot += w * self.rot_error
+        self._win_n += w
+        self.ended = self.time_in_command >= self.resampling_time_s - eps
+        win_n = self._win_n.clamp(min=1.0)
+        done = self.ended
+        for key, value in (("pos_window", self._win_pos / win_n), ("rot_window", self._win_rot / win_n),
+                           ("pos_final", self.pos_error), ("rot_final", self.rot_error)):
+            self.last[key] = torch.where(done, value, self.last[key])
+        self.has_completed |= done
+        self.episode_pos += done.float() * self.last["pos_window"]
+        self.episode_rot += done.float() * self.last["rot_window"]
+        self.episode_commands += done.float()
+
+    # --------------------------------------------------------------- sampling
+    def _draw(self, tries: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(tries, N) candidate target poses in the world, drawn in one batch for all worlds."""
+        env, dev = self.env, self.env.device
+        n = env.num_envs
+        pos_b, quat_b = self.sampler.sample(tries * n)
+        u = self._offset_lo + self._offset_span * torch.rand(tries * n, 6, device=dev)
+        q_delta = quat_from_euler_xyz(u[:, 3], u[:, 4], u[:, 5])
+        rel_pos = (u[:, :3] + quat_apply(q_delta, pos_b)).view(tries, n, 3)
+        rel_quat = quat_mul(q_delta, quat_b).view(tries, n, 4)
+        heading = yaw_quat(env.reset_base_quat_w)
+        pos_w = env.reset_base_pos_w + quat_apply(heading, rel_pos)
+        quat_w = normalize(quat_mul(heading.expand(tries, n, 4), rel_quat))
+        return pos_w, quat_w
+
+    def _ground_height(self, xy: torch.Tensor) -> torch.Tensor:
+        height = getattr(self.env, "terrain_height", None)
+        return height(xy) if height is not None else torch.zeros(xy.shape[:-1], device=xy.device)
+
+    def resample(self, mask: torch.Tensor) -> None:
+        env, n = self.env, self.env.num_envs
+        pos, quat = self._draw(self.max_tries)
+        valid = pos[..., 2] >= self._ground_height(pos[..., :2]) + self.min_height
+        first = valid.int().argmax(dim=0)
+        found = valid.any(dim=0)
+        idx = torch.arange(n, device=env.device)
+        new_pos, new_quat = pos[first, idx], quat[first, idx]
+        heading = yaw_quat(env.reset_base_quat_w)
+        fb_pos = env.reset_base_pos_w + quat_apply(heading, self.fallback_pos_b.expand(n, 3))
+        fb_quat = quat_mul(heading, self.fallback_quat_b.expand(n, 4))
+        new_pos = torch.where(found[:, None], new_pos, fb_pos)
+        new_quat = torch.where(found[:, None], new_quat, fb_quat)
+        self.fallbacks += (mask & ~found).sum()
+
+        m = mask[:, None]
+        self.target_pos_w = torch.where(m, new_pos, self.target_pos_w)
+        self.target_quat_w = torch.where(m, new_quat, self.target_quat_w)
+        target_kp = transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee)
+        self.target_keypoints_w = torch.where(mask[:, None, None], target_kp, self.target_keypoints_w)
+        self.update_keypoints()
+        self.best_dist = torch.where(m, self.keypoint_dist, self.best_dist)
+        self.progress = torch.where(mask, torch.zeros_like(self.progress), self.progress)
+        for buf in (self.time_in_command, self._win_pos, self._win_rot, self._win_n):
+            buf.masked_fill_(mask, 0.0)
+        self.ended = self.ended & ~mask
+        self.in_window = self.in_window & ~mask
+
+    def reset(self, mask: torch.Tensor) -> None:
+        for buf in (self.episode_pos, self.episode_rot, self.episode_commands):
+            buf.masked_fill_(mask, 0.0)
+
+    # --------------------------------------------------------------- metrics
+    def episode_errors(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Mean window position (m) and orientation (rad) errors of the episode's completed
+        commands, and how many there were (the curriculum reads these before a reset)."""
+        count = self.episode_commands.clamp(min=1.0)
+        return self.episode_pos / count, self.episode_rot / count, self.episode_commands
+
+    def log(self) -> dict[str, torch.Tensor]:
+        done = self.has_completed
+        return {
+            "Metrics/position_error_window_m": masked_mean(self.last["pos_window"], done),
+            "Metrics/orientation_error_window_deg": masked_mean(self.last["rot_window"], done) * (180.0 / math.pi),
+            "Metrics/position_error_final_m": masked_mean(self.last["pos_final"], done),
+            "Metrics/orientation_error_final_deg": masked_mean(self.last["rot_final"], done) * (180.0 / math.pi),
+            "Metrics/fallback_targets_total": self.fallbacks.float(),
+        }

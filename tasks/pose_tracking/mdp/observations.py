@@ -1,0 +1,39 @@
+"""Observation terms: each reads the robot state or a manager, computed once per step."""
+
+from __future__ import annotations
+
+import torch
+
+
+def projected_gravity(env) -> torch.Tensor:
+    return env.state.projected_gravity_b
+
+
+def base_lin_vel(env) -> torch.Tensor:
+    return env.state.base_lin_vel_b
+
+
+def base_ang_vel(env) -> torch.Tensor:
+    return env.state.base_ang_vel_b
+
+
+def joint_pos_rel(env) -> torch.Tensor:
+    """Joint angles relative to q_def, robot joint order."""
+    return env.state.joint_pos - env.state.default_joint_pos
+
+
+def joint_vel(env) -> torch.Tensor:
+    return env.state.joint_vel
+
+
+def last_action(env) -> torch.Tensor:
+    return env.action_manager.action
+
+
+def keypoint_error(env, command: str = "ee_pose") -> torch.Tensor:
+    return env.command(command).keypoint_error_b
+
+
+def foot_contact_forces(env) -> torch.Tensor:
+    """Privileged (critic): net ground force on each foot, world frame, (N, 12)."""
+    return env.state.foot_forces_w.reshape(env.num_envs, -1)

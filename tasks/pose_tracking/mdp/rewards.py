@@ -1,0 +1,54 @@
+"""Reward and penalty terms of the pose-tracking task (Portela et al. 2025, Sec. IV-C).
+
+Each returns the un-weighted value per world; the reward manager multiplies by the term's
+weight and the policy step dt.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def keypoint_tracking(env, command: str = "ee_pose", std: float = 0.05) -> torch.Tensor:
+    """(1/T_r) sum_k exp(-|p_k - p*_k| / std), only in the last T_r seconds of a command."""
+    cmd = env.command(command)
+    value = torch.exp(-cmd.keypoint_dist / std).sum(-1) / cmd.reward_window_s
+    return value * cmd.in_window.float()
+
+
+def keypoint_progress(env, command: str = "ee_pose") -> torch.Tensor:
+    """(1/3) sum over keypoints of how much closer than ever before in this command."""
+    return env.command(command).progress
+
+
+def feet_contact_force(env, threshold: float = 1.0) -> torch.Tensor:
+    """sum_i max(F_i - threshold, 0) over the feet, only while all feet touch the ground."""
+    force = env.state.foot_forces_w.norm(dim=-1)
+    all_down = (force > threshold).all(dim=-1)
+    return (force - threshold).clamp(min=0.0).sum(-1) * all_down.float()
+
+
+def initial_leg_joints(env, std: float = 0.05, num_leg_joints: int = 12) -> torch.Tensor:
+    """sum over the leg joints of exp(-|q_init - q| / std), q_init the angles at reset."""
+    diff = (env.reset_joint_pos - env.state.joint_pos)[:, :num_leg_joints].abs()
+    return torch.exp(-diff / std).sum(-1)
+
+
+def joint_torque_l2(env) -> torch.Tensor:
+    return env.state.joint_torque.square().sum(-1)
+
+
+def joint_acc_l2(env) -> torch.Tensor:
+    return env.state.joint_acc.square().sum(-1)
+
+
+def action_rate_l2(env) -> torch.Tensor:
+    am = env.action_manager
+    return (am.action - am.prev_action).square().sum(-1)
+
+
+def target_beyond_limits_l1(env) -> torch.Tensor:
+    """||q* - q_lim||_1: how far the PD targets lie outside the joint ranges."""
+    q = env.action_manager.targets
+    s = env.state
+    return ((q - s.joint_upper).clamp(min=0.0) + (s.joint_lower - q).clamp(min=0.0)).sum(-1)
