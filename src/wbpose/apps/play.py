@@ -1,98 +1,183 @@
-"""Headless rollouts.
+"""Headless rollouts of a trained policy, with the task's metrics: ``python play.py [key=value]``.
 
-Until a policy exists (trained with train.py), play holds the robot at its default pose q_def
-(PD targets = q_def, zero action) on flat ground and reports how it stands: the smallest
-end-to-end check that the robot, the simulation and the reporting work on this machine.
+    (no arguments)        the policy shipped in policies/, else the latest local run
+    task=pose_tracking    checkpoint=<model_N.pt | run folder>   log_root=logs/rsl_rl
+    policy=<policy.pt>    an exported TorchScript policy (its policy.json beside it)
+    num_envs=16 episodes=1 device=cpu   report=<file.json> (default: inside the run)
+    export=true           write <run>/exported/policy.pt, policy.onnx and policy.json
+    env.<path>=value      overrides of the run's env config
 
-    python play.py [num_envs=16] [duration_s=4.0] [device=cpu|cuda] [report=<file.json>]
+Every completed command contributes its position error |dp| and orientation error (angle of
+q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
+median and 90th percentile next to the paper's figures.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import time
+import math
 from pathlib import Path
+from typing import Any
 
-import torch
+from wbpose.apps.common import build_configs, config_file_overrides, load_task
+from wbpose.cli import CliError, parse_overrides
+from wbpose.config import atomic_write_text
 
-from wbpose.cli import CliError, parse_overrides, resolve
-
-DEFAULTS = {
-    "num_envs": 16,
-    "duration_s": 4.0,
-    "settle_s": 1.0,
-    "device": "",
-    "robot": "alma",
-    "report": "logs/play/standing.json",
-}
+SHIPPED = Path(__file__).resolve().parents[3] / "policies"
+DEFAULT_TASK = "pose_tracking"
+EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
+         "report": "", "max_steps": 0}
+PLAY_NUM_ENVS = 16
+PAPER = {"position_error_window_cm": {"mean": 0.83}, "orientation_error_window_deg": {"mean": 3.45}}
 
 
-def stand(num_envs: int, duration_s: float, settle_s: float, device: str | None, robot: str) -> dict:
-    from wbpose.robots import get
-    from wbpose.sim import SimCfg, make_simulation
+def shipped_policy() -> Path | None:
+    found = sorted(SHIPPED.glob("*.pt")) if SHIPPED.is_dir() else []
+    return found[0] if found else None
 
-    sim = make_simulation(get(robot), SimCfg(num_worlds=num_envs, device=device))
-    settle = int(round(settle_s / sim.step_dt))
-    steps = int(round(duration_s / sim.step_dt))
-    for _ in range(settle):
-        sim.step()
-    z0 = sim.qpos[:, 2].clone()
-    ee = sim.view("site_xpos")[:, sim.ee_site_id]
-    ee0 = (ee - sim.qpos[:, :3]).clone()
-    dev_max = torch.zeros(num_envs, device=sim.torch_device)
-    feet_down = torch.zeros(num_envs, device=sim.torch_device)
-    unstable = torch.zeros(num_envs, dtype=torch.bool, device=sim.torch_device)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        sim.step()
-        dev_max = torch.maximum(dev_max, (sim.qpos[:, 2] - z0).abs())
-        feet_down += (sim.contact_forces("feet")[..., 2].abs() > 1.0).all(1).float()
-        unstable |= sim.unstable()
-    if sim.torch_device.type == "cuda":
-        torch.cuda.synchronize()
-    elapsed = time.perf_counter() - t0
-    ee_drift = ((ee - sim.qpos[:, :3]) - ee0).norm(dim=1)
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    import numpy as np
+
+    if not values:
+        return {"mean": math.nan, "median": math.nan, "p90": math.nan}
+    a = np.asarray(values, dtype=float)
+    return {"mean": float(a.mean()), "median": float(np.median(a)), "p90": float(np.percentile(a, 90))}
+
+
+def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
+    """Run until every world finished ``episodes`` episodes; gather per-command figures."""
+    import torch
+
+    env.set_training(False)
+    cmd = next(t._instance for t in env.command_manager.terms.values())
+    finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+    records = {k: [] for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
+    failures = 0
+    steps = 0
+    limit = max_steps or episodes * env.max_episode_length + 1
+    obs = env.get_observations()
+    with torch.inference_mode():
+        while bool((finished < episodes).any()) and steps < limit:
+            obs, _, dones, extras = env.step(act(obs))
+            steps += 1
+            active = finished < episodes
+            done_cmd = cmd.just_completed & active
+            for key in records:
+                records[key] += cmd.last[key][done_cmd].tolist()
+            failures += int((extras["terminated"] & active).sum())
+            finished += (dones & active).long()
+    deg = 180.0 / math.pi
     return {
-        "what": "standing at q_def (no policy yet), flat ground",
-        "robot": robot,
-        "device": sim.device,
-        "num_envs": num_envs,
-        "duration_s": steps * sim.step_dt,
-        "settled_base_height_m": float(z0.mean()),
-        "max_base_height_change_m": float(dev_max.max()),
-        "all_feet_down_fraction": float(feet_down.mean() / max(steps, 1)),
-        "ee_drift_in_base_m": float(ee_drift.max()),
-        "unstable_worlds": int(unstable.sum()),
-        "policy_steps_per_s": num_envs * steps / elapsed,
+        "commands": len(records["pos_window"]),
+        "episodes": int(finished.clamp(max=episodes).sum()),
+        "failures": failures,
+        "position_error_window_cm": _percentiles([100.0 * x for x in records["pos_window"]]),
+        "orientation_error_window_deg": _percentiles([deg * x for x in records["rot_window"]]),
+        "position_error_final_cm": _percentiles([100.0 * x for x in records["pos_final"]]),
+        "orientation_error_final_deg": _percentiles([deg * x for x in records["rot_final"]]),
+        "paper_flat_mean": {"position_cm": 0.83, "orientation_deg": 3.45},
     }
 
 
+def format_report(result: dict[str, Any]) -> str:
+    lines = [f"commands {result['commands']}   episodes {result['episodes']}   failures {result['failures']}",
+             f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}{'paper mean':>12}"]
+    paper = {"position_error_window_cm": 0.83, "orientation_error_window_deg": 3.45}
+    for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
+                "orientation_error_final_deg"):
+        s = result[key]
+        ref = f"{paper[key]:.2f}" if key in paper else ""
+        lines.append(f"{key:<30}{s['mean']:>9.2f}{s['median']:>9.2f}{s['p90']:>9.2f}{ref:>12}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
-    args = resolve(parse_overrides(argv), DEFAULTS)
-    if args["num_envs"] < 1:
-        raise CliError("num_envs must be >= 1")
-    from wbpose.sim import resolve_device
+    overrides = parse_overrides(argv)
+    policy_file = overrides.get("policy") or ""
+    checkpoint = overrides.get("checkpoint") or ""
+    task_name = overrides.get("task")
+    log_root = Path(str(overrides.get("log_root") or EXTRA["log_root"]))
 
-    try:
-        device = resolve_device(args["device"] or None)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
-    try:
-        from wbpose.robots import get
+    run_dir = ckpt = None
+    policy_meta: dict = {}
+    if not policy_file and not checkpoint and task_name is None and shipped_policy() is not None:
+        policy_file = str(shipped_policy())
+    if policy_file:
+        path = Path(str(policy_file))
+        if not path.is_file():
+            raise CliError(f"policy file not found: {path}")
+        meta_path = path.with_suffix(".json")
+        if meta_path.is_file():
+            try:
+                policy_meta = json.loads(meta_path.read_text())
+            except json.JSONDecodeError as exc:
+                raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
+        task_name = task_name or policy_meta.get("task", DEFAULT_TASK)
+    else:
+        from wbpose.rl import latest_run, resolve_checkpoint
 
-        get(args["robot"])
-    except KeyError as exc:
-        raise CliError(exc.args[0]) from None
-    result = stand(args["num_envs"], args["duration_s"], args["settle_s"], device, args["robot"])
-    width = max(len(k) for k in result)
-    for key, value in result.items():
-        shown = f"{value:.4f}" if isinstance(value, float) else value
-        print(f"{key:<{width}}  {shown}")
-    report = Path(args["report"])
-    report.parent.mkdir(parents=True, exist_ok=True)
-    tmp = report.with_name(report.name + ".tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, report)
+        task_name = task_name or DEFAULT_TASK
+        if not checkpoint and latest_run(log_root, str(task_name)) is None:
+            raise CliError(f"no trained policy: policies/ is empty and there is no run of {task_name!r} under "
+                           f"{log_root}. Train one first, e.g.\n  python train.py task={task_name}\n"
+                           f"(a quick CPU check: python train.py task={task_name} device=cpu num_envs=16 "
+                           f"max_iterations=2)")
+        run_dir, ckpt = resolve_checkpoint(str(checkpoint), log_root, str(task_name))
+
+    task = load_task(task_name)
+    cfg_overrides = {k: v for k, v in overrides.items() if k not in ("policy", "task")}
+    if run_dir is not None and (run_dir / "params").is_dir():
+        cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
+    cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
+    env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA)
+    if args["episodes"] < 1:
+        raise CliError("episodes must be >= 1")
+    if args["export"] and policy_file:
+        raise CliError("export=true exports a checkpoint; policy= is already an exported policy")
+
+    import torch
+
+    from wbpose.envs import ManagerBasedRLEnv
+
+    env = ManagerBasedRLEnv(env_cfg)
+    env.set_training(False)
+    if policy_file:
+        try:
+            jit = torch.jit.load(str(policy_file), map_location=str(env.device))
+        except Exception as exc:
+            raise CliError(f"cannot load TorchScript policy {policy_file}: {exc}") from None
+        jit.eval()
+        act = lambda obs: jit(obs["policy"])  # noqa: E731
+        source = str(policy_file)
+    else:
+        from tensordict import TensorDict
+
+        from wbpose.envs.rsl_rl import RslRlVecEnv
+        from wbpose.rl import Runner
+
+        vec = RslRlVecEnv(env)
+        runner = Runner(vec, agent_cfg.to_rsl_rl(), log_dir=None, device=str(env.device))
+        runner.load_checkpoint(ckpt)
+        policy = runner.get_inference_policy(str(env.device))
+        act = lambda obs: policy(TensorDict(dict(obs), batch_size=[env.num_envs]))  # noqa: E731
+        source = str(ckpt)
+        if args["export"]:
+            from wbpose.rl import export_policy, policy_metadata
+
+            written = export_policy(runner, env, run_dir / "exported", policy_metadata(env, task.name, ckpt))
+            print("exported: " + ", ".join(str(p) for p in written.values()))
+
+    result = rollout(env, act, args["episodes"], args["max_steps"])
+    result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device), **result}
+    print(f"task {task.name}   policy {source}   envs {env.num_envs}   device {env.device}")
+    print(format_report(result))
+    if args["report"]:
+        report = Path(args["report"])
+    elif run_dir is not None:
+        report = run_dir / "play_report.json"
+    else:
+        report = Path("logs/play") / (Path(source).stem + "_report.json")
+    atomic_write_text(report, json.dumps(result, indent=2) + "\n")
     print(f"report written to {report}")
     return 0

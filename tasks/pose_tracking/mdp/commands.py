@@ -88,6 +88,8 @@ class KeypointPoseCommand:
         self.time_in_command = torch.zeros(n, device=dev)
         self.in_window = torch.zeros(n, dtype=torch.bool, device=dev)
         self.ended = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.just_completed = torch.zeros(n, dtype=torch.bool, device=dev)
+        """Commands that completed in the last step (their figures are in ``last``)."""
         self.pos_error = torch.zeros(n, device=dev)
         self.rot_error = torch.zeros(n, device=dev)
         self._win_pos, self._win_rot, self._win_n = (torch.zeros(n, device=dev) for _ in range(3))
@@ -150,6 +152,7 @@ class KeypointPoseCommand:
                            ("pos_final", self.pos_error), ("rot_final", self.rot_error)):
             self.last[key] = torch.where(done, value, self.last[key])
         self.has_completed |= done
+        self.just_completed = done.clone()
         self.episode_pos += done.float() * self.last["pos_window"]
         self.episode_rot += done.float() * self.last["rot_window"]
         self.episode_commands += done.float()
