@@ -30,3 +30,15 @@ def make_sim(alma, alma_model):
         return Simulation(copy.copy(alma_model), alma, SimCfg(num_worlds=num_worlds, device="cpu", **kw))
 
     return make
+
+
+@pytest.fixture(scope="module")
+def pose_env():
+    """A 4-world pose_tracking env on the CPU, shared by a test module."""
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg.scene.num_envs = 4
+    cfg.device = "cpu"
+    return ManagerBasedRLEnv(cfg)

@@ -1,6 +1,5 @@
 """The project's promises about itself: packaging, CI, command-line behaviour."""
 
-import re
 import subprocess
 import sys
 import tomllib
@@ -53,7 +52,7 @@ def test_play_rejects_a_mistyped_key_with_a_suggestion_and_exit_2():
 
 
 def test_play_rejects_a_value_of_the_wrong_type_and_an_unknown_device():
-    out = _cli("play.py", "num_envs=many")
+    out = _cli("play.py", "episodes=many")
     assert out.returncode == 2 and "expected int" in out.stderr
     out = _cli("play.py", "device=tpu")
     assert out.returncode == 2 and "valid choices" in out.stderr
@@ -65,14 +64,8 @@ def test_train_with_an_unknown_task_exits_2_listing_the_tasks():
     assert "unknown task 'no_such_task'" in out.stderr and "registered tasks" in out.stderr
 
 
-def test_play_runs_headless_and_writes_its_report(tmp_path):
-    report = tmp_path / "r.json"
-    out = _cli("play.py", "num_envs=2", "duration_s=0.5", "device=cpu", f"report={report}",
-               cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-2000:]
-    import json
-
-    data = json.loads(report.read_text())
-    assert data["unstable_worlds"] == 0
-    assert data["all_feet_down_fraction"] == 1.0
-    assert re.search(r"settled_base_height_m\s+0\.\d+", out.stdout)
+def test_train_rejects_unknown_and_mistyped_arguments_with_exit_2():
+    out = _cli("train.py", "task=pose_tracking", "max_iteration=3")
+    assert out.returncode == 2 and "did you mean 'max_iterations'" in out.stderr
+    out = _cli("train.py", "task=pose_tracking", "env.episode_length_s=long")
+    assert out.returncode == 2 and "expected float" in out.stderr and "Traceback" not in out.stderr

@@ -49,6 +49,26 @@ def config_file_overrides(path: str) -> dict[str, Any]:
     return out
 
 
+def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
+    """Reject unknown top-level keys, mistyped values of the script's own keys and unknown
+    devices before anything is loaded (dotted keys are checked against the configs later)."""
+    valid = sorted([*extra, *SHORTCUTS, "task", "config", "env.<...>", "agent.<...>"])
+    for key, value in overrides.items():
+        if key in extra:
+            check_value(key, value, extra[key])
+        elif key in SHORTCUTS:
+            check_value(key, value, 0 if key != "device" else "")
+        elif not (key in ("task", "config") or (key.split(".", 1)[0] in ("env", "agent") and "." in key)):
+            raise CliError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
+    if overrides.get("device"):
+        from wbpose.sim import resolve_device
+
+        try:
+            resolve_device(str(overrides["device"]))
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+
+
 def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied.
 

@@ -19,7 +19,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from wbpose.apps.common import build_configs, config_file_overrides, load_task
+from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
 from wbpose.config import atomic_write_text
 
@@ -94,6 +94,7 @@ def format_report(result: dict[str, Any]) -> str:
 
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
+    check_arguments(overrides, EXTRA)
     policy_file = overrides.get("policy") or ""
     checkpoint = overrides.get("checkpoint") or ""
     task_name = overrides.get("task")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import datetime
 from pathlib import Path
 
-from wbpose.apps.common import build_configs, load_task
+from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
 
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": ""}
@@ -22,6 +22,7 @@ EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name
 
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
+    check_arguments(overrides, EXTRA)
     task = load_task(overrides.get("task"))
     env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA)
     log_root = Path(args["log_root"])

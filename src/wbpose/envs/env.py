@@ -141,8 +141,9 @@ class ManagerBasedRLEnv:
         return self.obs_buf
 
     def set_training(self, training: bool) -> None:
-        """Observation noise on in training, off in play."""
+        """Observation noise on in training, off in play (the current observation follows)."""
         self.observation_manager.enable_noise = training
+        self.obs_buf = self.observation_manager.compute()
 
     def command(self, name: str):
         return self.command_manager.term(name)

@@ -1,0 +1,84 @@
+"""Command-line overrides onto the task configs: valid, unknown, mistyped, and the round trip
+through a run's params/env.yaml and agent.yaml."""
+
+import pytest
+
+from wbpose import tasks
+from wbpose.apps.common import build_configs
+from wbpose.cli import CliError, parse_overrides
+from wbpose.config import to_dict
+from wbpose.rl import dump_params
+
+TASK = tasks.get("pose_tracking")
+EXTRA = {"resume": False, "log_root": "logs"}
+
+
+def build(*argv):
+    return build_configs(TASK, parse_overrides(argv), EXTRA)
+
+
+def test_values_are_parsed_as_yaml_and_land_where_they_belong():
+    env, agent, own = build("num_envs=64", "seed=7", "env.episode_length_s=8", "agent.algorithm.learning_rate=3e-4",
+                            "max_iterations=10", "resume=true", "env.rewards.keypoint_tracking.weight=2",
+                            "env.commands.ee_pose.params.body_offset_z=[-0.2, 0.0]")
+    assert env.scene.num_envs == 64 and env.seed == 7 and agent.seed == 7
+    assert env.episode_length_s == 8.0 and isinstance(env.episode_length_s, float)
+    assert agent.algorithm.learning_rate == pytest.approx(3e-4)
+    assert agent.max_iterations == 10 and own["resume"] is True
+    assert env.rewards["keypoint_tracking"].weight == 2.0
+    assert env.commands["ee_pose"].params["body_offset_z"] == (-0.2, 0.0)
+
+
+@pytest.mark.parametrize("arg, hint", [
+    ("num_env=3", "num_envs"),
+    ("env.episode_lenght_s=3", "episode_length_s"),
+    ("agent.algorithm.learning_rat=1", "learning_rate"),
+    ("env.rewards.keypoint_trackin.weight=1", "keypoint_tracking"),
+])
+def test_an_unknown_key_is_rejected_with_the_closest_valid_one(arg, hint):
+    with pytest.raises(CliError, match=f"did you mean '{hint}'"):
+        build(arg)
+
+
+@pytest.mark.parametrize("arg, expected", [
+    ("num_envs=many", "expected int"),
+    ("env.episode_length_s=long", "expected float"),
+    ("resume=maybe", "expected bool"),
+    ("agent.actor.hidden_dims=5", "expected a list"),
+])
+def test_a_value_of_the_wrong_type_is_rejected(arg, expected):
+    with pytest.raises(CliError, match=expected):
+        build(arg)
+
+
+def test_an_argument_without_equals_is_rejected():
+    with pytest.raises(CliError, match="key=value"):
+        parse_overrides(["num_envs"])
+
+
+def test_resolved_configs_round_trip_through_params_files(tmp_path):
+    env, agent, _ = build("num_envs=32", "env.episode_length_s=6", "agent.algorithm.gamma=0.98",
+                          "env.rewards.action_rate.weight=-0.1")
+    dump_params(tmp_path, env, agent)
+    assert (tmp_path / "params" / "env.yaml").is_file() and (tmp_path / "params" / "agent.yaml").is_file()
+    env2, agent2, _ = build(f"config={tmp_path / 'params'}")
+    assert to_dict(env2) == to_dict(env)
+    assert to_dict(agent2) == to_dict(agent)
+    # a single file works too, and later arguments win over the file
+    env3, _, _ = build(f"config={tmp_path / 'params' / 'env.yaml'}", "num_envs=8")
+    assert env3.episode_length_s == 6 and env3.scene.num_envs == 8
+    assert env3.rewards["action_rate"].func is env.rewards["action_rate"].func
+
+
+def test_a_malformed_or_missing_config_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "env.yaml"
+    bad.write_text("scene: [unclosed\n")
+    with pytest.raises(CliError, match="malformed YAML"):
+        build(f"config={bad}")
+    with pytest.raises(CliError, match="not found"):
+        build(f"config={tmp_path / 'nope.yaml'}")
+
+
+def test_unknown_task_lists_the_registered_ones():
+    with pytest.raises(KeyError, match="pose_tracking"):
+        tasks.get("pose_trackin")

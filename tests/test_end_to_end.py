@@ -1,0 +1,83 @@
+"""train.py -> play.py export -> the exported TorchScript alone, as subprocesses on the CPU."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(script, *args, cwd):
+    out = subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+    return out
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    work = tmp_path_factory.mktemp("e2e")
+    run("train.py", "task=pose_tracking", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs", cwd=work)
+    runs = list((work / "logs" / "pose_tracking").iterdir())
+    assert len(runs) == 1
+    return work, runs[0]
+
+
+def test_training_writes_checkpoints_and_resolved_configs(trained):
+    _, run_dir = trained
+    assert (run_dir / "model_1.pt").is_file()
+    assert (run_dir / "params" / "env.yaml").is_file() and (run_dir / "params" / "agent.yaml").is_file()
+    ckpt = torch.load(run_dir / "model_1.pt", weights_only=False)
+    assert ckpt["iter"] == 1 and "env_state" in ckpt["infos"]
+    assert not list(run_dir.glob(".model_*"))  # no temporary files left behind
+
+
+def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
+    work, run_dir = trained
+    out = run("play.py", "task=pose_tracking", "num_envs=4", "episodes=1", "export=true", "device=cpu",
+              "log_root=logs", cwd=work)
+    assert "position_error_window_cm" in out.stdout
+    report = json.loads((run_dir / "play_report.json").read_text())
+    assert report["commands"] + report["failures"] > 0
+    exported = run_dir / "exported"
+    meta = json.loads((exported / "policy.json").read_text())
+    assert meta["observation"]["dim"] == 54 and meta["num_actions"] == 18
+    assert meta["joint_names"][0] == "LF_HAA" and meta["joint_names"][-1] == "WRIST_2"
+    assert meta["observation"]["layout"][-1] == {**meta["observation"]["layout"][-1], "slice": [45, 54]}
+    assert (exported / "policy.onnx").stat().st_size > 0
+
+    # the checkpoint's actor, rebuilt with rsl_rl alone, against torch.jit.load alone
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    ckpt = torch.load(sorted(run_dir.glob("model_*.pt"))[-1], weights_only=False)
+    obs = TensorDict({"policy": torch.randn(64, 54), "critic": torch.randn(64, 66)}, batch_size=[64])
+    actor = MLPModel(obs, {"actor": ["policy"], "critic": ["critic"]}, "actor", 18, hidden_dims=[512, 256, 128],
+                     activation="elu", obs_normalization=True,
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 1.0})
+    actor.load_state_dict(ckpt["actor_state_dict"])
+    actor.eval()
+    jit = torch.jit.load(str(exported / "policy.pt"))
+    with torch.no_grad():
+        torch.testing.assert_close(jit(obs["policy"]), actor(obs), atol=1e-5, rtol=1e-5)
+
+
+def test_resume_continues_the_run_at_the_next_iteration(trained):
+    work, run_dir = trained
+    run("train.py", "task=pose_tracking", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+        "resume=true", cwd=work)
+    assert (run_dir / "model_2.pt").is_file()
+    assert torch.load(run_dir / "model_2.pt", weights_only=False)["iter"] == 2
+
+
+def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "checkpoint=nope/model_3.pt"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "checkpoint not found" in out.stderr
+    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "log_root=empty"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr

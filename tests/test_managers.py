@@ -1,0 +1,592 @@
+"""The managers' behaviour, mostly on a small fake env (no physics), plus a few checks of the
+real pose-tracking environment on the CPU (one env for the whole module)."""
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from wbpose.managers import (
+    ActionManager,
+    CommandManager,
+    CommandTermCfg,
+    CurriculumManager,
+    CurriculumTermCfg,
+    EventManager,
+    EventTermCfg,
+    JointPositionActionCfg,
+    ObservationGroupCfg,
+    ObservationManager,
+    ObservationTermCfg,
+    RewardManager,
+    RewardTermCfg,
+    TerminationManager,
+    TerminationTermCfg,
+)
+from wbpose.robots import get as get_robot
+
+N = 4
+DT = 0.02
+
+
+def fake_env(n=N, **fields):
+    env = SimpleNamespace(num_envs=n, device="cpu", step_dt=DT,
+                          episode_length_buf=torch.zeros(n, dtype=torch.long))
+    for k, v in fields.items():
+        setattr(env, k, v)
+    return env
+
+
+def worlds(*ids, n=N):
+    m = torch.zeros(n, dtype=torch.bool)
+    m[list(ids)] = True
+    return m
+
+
+def read(attr):
+    """A term function returning ``env.<attr>``."""
+    return lambda env: getattr(env, attr)
+
+
+def never_called(env, **_):
+    raise AssertionError("this term must not be evaluated")
+
+
+# ---------------------------------------------------------------------------------- rewards
+def test_reward_is_the_weighted_sum_of_terms_times_dt():
+    env = fake_env(a=torch.tensor([1.0, 2.0, 3.0, 4.0]), b=torch.tensor([0.5, -1.0, 0.0, 2.0]))
+
+    def scaled(env, attr, k):
+        return getattr(env, attr) * k
+
+    rm = RewardManager({
+        "a": RewardTermCfg(read("a"), weight=2.0),
+        "b": RewardTermCfg(scaled, weight=-0.5, params={"attr": "b", "k": 3.0}),
+    }, env)
+    reward = rm.compute(DT).clone()
+    expected = (2.0 * env.a + -0.5 * 3.0 * env.b) * DT
+    torch.testing.assert_close(reward, expected)
+    torch.testing.assert_close(rm.step_values["a"], 2.0 * env.a * DT)
+    torch.testing.assert_close(rm.step_values["b"], -1.5 * env.b * DT)
+    # a second compute is this step's reward, not an accumulation of the first
+    torch.testing.assert_close(rm.compute(DT), expected)
+
+
+def test_a_zero_weight_term_is_not_evaluated():
+    env = fake_env(a=torch.ones(N))
+    rm = RewardManager({"a": RewardTermCfg(read("a"), weight=1.0),
+                        "off": RewardTermCfg(never_called, weight=0.0)}, env)
+    torch.testing.assert_close(rm.compute(DT), torch.full((N,), DT))
+    assert not rm.episode_sums["off"].any()
+    assert "Episode_Reward/off" in rm.log()
+
+
+def test_episode_sums_accumulate_and_masked_reset_clears_only_those_worlds():
+    env = fake_env(a=torch.zeros(N))
+    rm = RewardManager({"a": RewardTermCfg(read("a"), weight=3.0)}, env)
+    values = [torch.tensor([1.0, 2.0, 3.0, 4.0]), torch.tensor([0.0, 1.0, -1.0, 2.0]),
+              torch.tensor([2.0, 2.0, 2.0, 2.0])]
+    for v in values:
+        env.a = v
+        rm.compute(DT)
+        env.episode_length_buf += 1
+    total = 3.0 * DT * sum(values)
+    torch.testing.assert_close(rm.episode_sums["a"], total)
+
+    env.episode_length_buf = torch.tensor([3, 3, 3, 2])  # world 3's episode is 2 steps long
+    rm.reset(worlds(1, 3))
+    torch.testing.assert_close(rm.episode_sums["a"], torch.tensor([total[0], 0.0, total[2], 0.0]))
+    last = rm.last_episode["a"]
+    assert last[1].item() == pytest.approx(total[1].item() / (3 * DT))
+    assert last[3].item() == pytest.approx(total[3].item() / (2 * DT))
+    assert last[0] == 0.0 and last[2] == 0.0
+    # the log is the mean over worlds 1 and 3 only (0 and 2 have not finished an episode)
+    assert rm.log()["Episode_Reward/a"].item() == pytest.approx((last[1] + last[3]).item() / 2)
+
+    # world 1 goes on from zero; world 0 finishes now: the log covers 0, 1, 3
+    env.a = torch.ones(N)
+    rm.compute(DT)
+    torch.testing.assert_close(rm.episode_sums["a"], torch.tensor([total[0], 0.0, total[2], 0.0]) + 3.0 * DT)
+    env.episode_length_buf = torch.tensor([4, 1, 4, 1])
+    rm.reset(worlds(0))
+    w0 = (total[0].item() + 3.0 * DT) / (4 * DT)
+    assert rm.last_episode["a"][0].item() == pytest.approx(w0)
+    assert rm.last_episode["a"][1].item() == pytest.approx(last[1].item())  # kept from before
+    assert rm.log()["Episode_Reward/a"].item() == pytest.approx((w0 + last[1].item() + last[3].item()) / 3)
+
+
+def test_reward_log_is_zero_not_nan_before_any_episode_ends():
+    env = fake_env(a=torch.ones(N))
+    rm = RewardManager({"a": RewardTermCfg(read("a"))}, env)
+    rm.compute(DT)
+    assert rm.log()["Episode_Reward/a"].item() == 0.0
+
+
+# ------------------------------------------------------------------------------ terminations
+def time_out(env):
+    return env.episode_length_buf >= env.max_episode_length
+
+
+def termination_manager(env):
+    return TerminationManager({
+        "time_out": TerminationTermCfg(time_out, time_out=True),
+        "fell": TerminationTermCfg(read("fell")),
+        "float_flag": TerminationTermCfg(read("flag")),  # a 0/1 float term counts as bool
+    }, env)
+
+
+def test_failures_and_time_outs_are_reported_apart():
+    env = fake_env(max_episode_length=10, fell=worlds(0, 1), flag=torch.tensor([0.0, 0.0, 1.0, 0.0]))
+    env.episode_length_buf = torch.tensor([3, 10, 3, 12])
+    tm = termination_manager(env)
+    dones = tm.compute()
+    assert tm.terminated.tolist() == [True, True, True, False]
+    assert tm.time_outs.tolist() == [False, True, False, True]
+    assert tm.dones.tolist() == [True, True, True, True]
+    assert torch.equal(dones, tm.dones)
+    assert tm.term_dones["float_flag"].dtype == torch.bool
+
+    # the flags are this step's, not an accumulation
+    env.fell, env.flag = worlds(), torch.zeros(N)
+    env.episode_length_buf = torch.tensor([4, 0, 4, 0])
+    assert not tm.compute().any()
+    assert not tm.terminated.any() and not tm.time_outs.any()
+
+
+def test_termination_log_gives_the_last_cause_of_finished_worlds():
+    env = fake_env(max_episode_length=10, fell=worlds(0), flag=torch.zeros(N))
+    env.episode_length_buf = torch.tensor([3, 10, 3, 3])
+    tm = termination_manager(env)
+    tm.compute()
+    tm.reset(worlds(0, 1))
+    log = tm.log()
+    assert log["Episode_Termination/fell"].item() == pytest.approx(0.5)
+    assert log["Episode_Termination/time_out"].item() == pytest.approx(0.5)
+    assert log["Episode_Termination/float_flag"].item() == 0.0
+
+    # world 2 fails later; worlds 0 and 1 keep their causes though they did not reset again
+    env.fell = worlds(2)
+    env.episode_length_buf = torch.tensor([1, 1, 4, 4])
+    tm.compute()
+    tm.reset(worlds(2))
+    assert tm.last_cause["fell"].tolist() == [True, False, True, False]
+    assert tm.last_cause["time_out"].tolist() == [False, True, False, False]
+    log = tm.log()
+    assert log["Episode_Termination/fell"].item() == pytest.approx(2 / 3)
+    assert log["Episode_Termination/time_out"].item() == pytest.approx(1 / 3)
+
+
+# ------------------------------------------------------------------------------ observations
+def obs_env():
+    return fake_env(a=torch.arange(2 * N, dtype=torch.float32).view(N, 2),
+                    b=torch.linspace(-5.0, 5.0, 3 * N).view(N, 3),
+                    c=torch.full((N, 1), 0.25))
+
+
+def test_groups_concatenate_terms_in_order_and_clip_then_scale():
+    env = obs_env()
+    om = ObservationManager({
+        "g": ObservationGroupCfg({
+            "b": ObservationTermCfg(read("b"), clip=(-1.0, 2.0), scale=3.0),
+            "skipped": None,
+            "a": ObservationTermCfg(read("a")),
+        }, enable_noise=False),
+        "h": ObservationGroupCfg({"c": ObservationTermCfg(read("c"), scale=-2.0)}),
+    }, env)
+    out = om.compute()
+    assert set(out) == {"g", "h"}
+    # clip to [-1, 2] and then scale by 3: values lie in [-3, 6] (scale then clip would give [-1, 2])
+    torch.testing.assert_close(out["g"], torch.cat([env.b.clamp(-1.0, 2.0) * 3.0, env.a], dim=-1))
+    assert out["g"].min() == -3.0 and out["g"][:, :3].max() == 6.0
+    torch.testing.assert_close(out["h"], torch.full((N, 1), -0.5))
+    torch.testing.assert_close(om.compute_group("g"), out["g"])
+
+
+def test_layout_gives_the_slice_of_every_term():
+    env = obs_env()
+    om = ObservationManager({"g": ObservationGroupCfg({
+        "c": ObservationTermCfg(read("c"), frame="base", units="m"),
+        "b": ObservationTermCfg(read("b"), noise=0.1, scale=2.0),
+        "a": ObservationTermCfg(read("a"), frame="joint", units="rad"),
+    })}, env)
+    rows = om.layout("g")  # before any compute: the layout computes the dims itself
+    assert [r["name"] for r in rows] == ["c", "b", "a"]
+    assert [r["slice"] for r in rows] == [[0, 1], [1, 4], [4, 6]]
+    assert rows[0]["frame"] == "base" and rows[0]["units"] == "m"
+    assert rows[1]["noise"] == 0.1 and rows[1]["scale"] == 2.0
+    out = om.compute()["g"]
+    om.enable_noise = False
+    out = om.compute()["g"]
+    for r, value in zip(rows, (env.c, 2.0 * env.b, env.a)):
+        lo, hi = r["slice"]
+        torch.testing.assert_close(out[:, lo:hi], value)
+
+
+def noise_manager(env, group_noise=True):
+    return ObservationManager({
+        "noisy": ObservationGroupCfg({
+            "b": ObservationTermCfg(read("b"), noise=0.1),
+            "a": ObservationTermCfg(read("a")),  # no noise of its own
+        }, enable_noise=group_noise),
+    }, env)
+
+
+def test_noise_is_added_in_training_within_its_half_width():
+    env = obs_env()
+    om = noise_manager(env)
+    first, second = om.compute()["noisy"], om.compute()["noisy"]
+    for out in (first, second):
+        diff = out[:, :3] - env.b
+        assert diff.abs().max() <= 0.1 + 1e-6
+        assert (diff != 0).all()
+        assert torch.equal(out[:, 3:], env.a)
+    assert not torch.equal(first[:, :3], second[:, :3])
+
+
+def test_no_noise_in_play_mode_or_where_the_group_turns_it_off():
+    env = obs_env()
+    clean = torch.cat([env.b, env.a], dim=-1)
+    play = noise_manager(env)
+    play.enable_noise = False
+    assert torch.equal(play.compute()["noisy"], clean)
+    assert torch.equal(play.compute()["noisy"], clean)
+    quiet = noise_manager(env, group_noise=False)
+    assert quiet.enable_noise
+    assert torch.equal(quiet.compute()["noisy"], clean)
+
+
+# ----------------------------------------------------------------------------------- actions
+@pytest.fixture(scope="module")
+def robot():
+    return get_robot("alma")
+
+
+def action_env(robot, n=3):
+    return fake_env(n=n, robot=robot, sim=SimpleNamespace(ctrl=torch.full((n, robot.num_joints), -9.0)))
+
+
+def test_targets_are_scale_times_action_plus_default_written_to_ctrl(robot):
+    env = action_env(robot)
+    am = ActionManager({"joint_pos": JointPositionActionCfg(scale=0.5)}, env)
+    assert am.num_actions == robot.num_joints == 18
+    assert am.joint_names == robot.joint_names
+    q_def = torch.tensor(robot.default_joint_pos)
+    a = torch.linspace(-1.0, 1.0, 3 * 18).view(3, 18)
+    am.process(a)
+    torch.testing.assert_close(env.sim.ctrl, 0.5 * a + q_def)
+    torch.testing.assert_close(am.targets, 0.5 * a + q_def)
+    assert env.sim.ctrl.data_ptr() != am.targets.data_ptr()
+    torch.testing.assert_close(am.action, a)
+
+
+def test_actions_are_clipped_and_prev_action_is_the_previous_one(robot):
+    env = action_env(robot)
+    am = ActionManager({"joint_pos": JointPositionActionCfg(scale=0.5, clip=(-1.0, 1.0))}, env)
+    q_def = torch.tensor(robot.default_joint_pos)
+    a1 = torch.full((3, 18), 5.0)
+    a1[1] = -7.0
+    a1[2] = 0.3
+    am.process(a1)
+    clipped = a1.clamp(-1.0, 1.0)
+    torch.testing.assert_close(am.action, clipped)
+    torch.testing.assert_close(env.sim.ctrl, 0.5 * clipped + q_def)
+    assert not am.prev_action.any()
+    a2 = torch.full((3, 18), -0.2)
+    am.process(a2)
+    torch.testing.assert_close(am.prev_action, clipped)
+    torch.testing.assert_close(am.action, a2)
+    torch.testing.assert_close(env.sim.ctrl, 0.5 * a2 + q_def)
+
+
+def test_action_reset_clears_only_masked_worlds_and_restores_default_targets(robot):
+    env = action_env(robot)
+    am = ActionManager({"joint_pos": JointPositionActionCfg(scale=0.5)}, env)
+    q_def = torch.tensor(robot.default_joint_pos)
+    a1, a2 = torch.full((3, 18), 0.4), torch.full((3, 18), -0.6)
+    am.process(a1)
+    am.process(a2)
+    am.reset(worlds(1, n=3))
+    assert not am.action[1].any() and not am.prev_action[1].any()
+    torch.testing.assert_close(am.targets[1], q_def)
+    for w in (0, 2):
+        torch.testing.assert_close(am.action[w], a2[w])
+        torch.testing.assert_close(am.prev_action[w], a1[w])
+        torch.testing.assert_close(am.targets[w], 0.5 * a2[w] + q_def)
+    # after the reset the next prev_action of world 1 is zero, the others' is a2
+    am.process(a1)
+    assert not am.prev_action[1].any()
+    torch.testing.assert_close(am.prev_action[0], a2[0])
+
+
+def test_action_terms_split_joints_and_uncovered_joints_hold_default(robot):
+    env = action_env(robot, n=2)
+    arm = ("SH_ROT", "SH_FLE", "EL_FLE")
+    am = ActionManager({"arm": JointPositionActionCfg(joint_names=arm, scale=2.0, use_default_offset=False)}, env)
+    assert am.num_actions == 3 and am.joint_names == arm
+    am.process(torch.full((2, 3), 0.1))
+    q_def = torch.tensor(robot.default_joint_pos)
+    ids = [robot.joint_names.index(j) for j in arm]
+    expected = q_def.expand(2, -1).clone()
+    expected[:, ids] = 0.2  # q* = scale * a, no offset
+    torch.testing.assert_close(env.sim.ctrl, expected)
+
+    with pytest.raises(ValueError, match="unknown joints"):
+        ActionManager({"x": JointPositionActionCfg(joint_names=("NOPE",))}, env)
+    with pytest.raises(ValueError, match="twice"):
+        ActionManager({"x": JointPositionActionCfg(joint_names=arm),
+                       "y": JointPositionActionCfg(joint_names=("EL_FLE",))}, env)
+
+
+# ------------------------------------------------------------------------------------ events
+class Recorder:
+    """Term function recording the event mask it saw at each call."""
+
+    def __init__(self):
+        self.masks = []
+
+    def __call__(self, env):
+        self.masks.append(env.event_mask.clone())
+
+
+def test_startup_and_reset_events_run_in_their_mode_only_with_the_mask():
+    env = fake_env(event_mask=None)
+    startup, reset, interval = Recorder(), Recorder(), Recorder()
+    em = EventManager({
+        "s": EventTermCfg(startup, mode="startup"),
+        "r": EventTermCfg(reset, mode="reset"),
+        "i": EventTermCfg(interval, mode="interval", interval_range_s=(10.0, 10.0)),
+    }, env)
+    em.apply("startup", worlds(0, 1, 2, 3))
+    assert len(startup.masks) == 1 and startup.masks[0].all() and not reset.masks and not interval.masks
+    em.apply("reset", worlds(1, 2))
+    assert len(reset.masks) == 1 and reset.masks[0].tolist() == [False, True, True, False]
+    assert env.event_mask.tolist() == [False, True, True, False]
+    assert len(startup.masks) == 1 and not interval.masks
+
+
+def test_interval_event_fires_per_world_when_its_timer_runs_out():
+    env = fake_env(event_mask=None)
+    rec = Recorder()
+    em = EventManager({"push": EventTermCfg(rec, mode="interval", interval_range_s=(0.1, 0.1))}, env)
+    everyone = worlds(0, 1, 2, 3)
+
+    def fired():
+        em.apply("interval", everyone, DT)
+        return env.event_mask.tolist()
+
+    assert fired() == [False] * 4  # 0.02 s
+    assert fired() == [False] * 4  # 0.04 s
+    em.reset(worlds(2))  # world 2 starts a new episode: its timer starts again
+    assert fired() == [False] * 4  # 0.06 s
+    assert fired() == [False] * 4  # 0.08 s
+    assert fired() == [True, True, False, True]  # 0.10 s: the 5th apply
+    assert rec.masks[-1].tolist() == [True, True, False, True]
+    assert fired() == [False] * 4
+    assert fired() == [False, False, True, False]  # world 2: 5 applies after its reset
+    assert fired() == [False] * 4
+    assert fired() == [False] * 4
+    assert fired() == [True, True, False, True]  # 10th apply: 5 after the last firing
+
+
+def test_an_unknown_event_mode_raises():
+    with pytest.raises(ValueError, match="periodic"):
+        EventManager({"e": EventTermCfg(Recorder(), mode="periodic")}, fake_env())
+
+
+# ------------------------------------------------------------------------------- class terms
+class StatefulTerm:
+    """A class term: built with its params, called with the env, reset with a mask."""
+
+    instances = []
+
+    def __init__(self, env, gain, offset=0.0):
+        self.env, self.gain, self.offset = env, gain, offset
+        self.resets = []
+        StatefulTerm.instances.append(self)
+
+    def __call__(self, env):
+        return torch.full((env.num_envs,), self.gain + self.offset)
+
+    def reset(self, mask):
+        self.resets.append(mask.clone())
+
+
+PARAMS = {"gain": 2.0, "offset": 0.5}
+MANAGERS = {
+    "reward": lambda env: RewardManager({"t": RewardTermCfg(StatefulTerm, params=PARAMS)}, env),
+    "termination": lambda env: TerminationManager({"t": TerminationTermCfg(StatefulTerm, params=PARAMS)}, env),
+    "observation": lambda env: ObservationManager(
+        {"g": ObservationGroupCfg({"t": ObservationTermCfg(StatefulTerm, params=PARAMS)})}, env),
+    "event": lambda env: EventManager({"t": EventTermCfg(StatefulTerm, params=PARAMS, mode="reset")}, env),
+    "curriculum": lambda env: CurriculumManager({"t": CurriculumTermCfg(StatefulTerm, params=PARAMS)}, env),
+}
+
+
+@pytest.mark.parametrize("kind", list(MANAGERS))
+def test_a_class_term_is_built_with_its_params_and_reset_with_the_mask(kind):
+    StatefulTerm.instances.clear()
+    env = fake_env(event_mask=None, curriculum_mask=None)
+    manager = MANAGERS[kind](env)
+    assert len(StatefulTerm.instances) == 1
+    term = StatefulTerm.instances[0]
+    assert term.env is env and term.gain == 2.0 and term.offset == 0.5
+    mask = worlds(0, 3)
+    manager.reset(mask)
+    assert len(term.resets) == 1 and term.resets[0].tolist() == mask.tolist()
+
+
+def test_reward_class_term_value_is_used():
+    env = fake_env()
+    rm = RewardManager({"t": RewardTermCfg(StatefulTerm, weight=2.0, params=PARAMS)}, env)
+    torch.testing.assert_close(rm.compute(DT), torch.full((N,), 2.0 * 2.5 * DT))
+
+
+class FakeCommand:
+    def __init__(self, env, period):
+        self.env, self.period = env, period
+        self.ended = torch.zeros(env.num_envs, dtype=torch.bool)
+        self.resampled, self.resets, self.dts = [], [], []
+
+    def update(self, dt):
+        self.dts.append(dt)
+
+    def resample(self, mask):
+        self.resampled.append(mask.clone())
+
+    def reset(self, mask):
+        self.resets.append(mask.clone())
+
+    def log(self):
+        return {"Metrics/fake": torch.tensor(1.0)}
+
+
+def test_command_manager_resamples_reset_and_ended_worlds():
+    env = fake_env()
+    cm = CommandManager({"cmd": CommandTermCfg(FakeCommand, params={"period": 4.0})}, env)
+    cmd = cm.term("cmd")
+    assert isinstance(cmd, FakeCommand) and cmd.period == 4.0
+    cm.update(DT)
+    assert cmd.dts == [DT]
+    cmd.ended = worlds(3)
+    cm.resample(worlds(0))
+    assert cmd.resampled[-1].tolist() == [True, False, False, True]
+    cm.reset(worlds(1))
+    assert cmd.resets[-1].tolist() == [False, True, False, False]
+    assert cm.log() == {"Metrics/fake": torch.tensor(1.0)}
+
+
+def test_curriculum_terms_see_the_mask_and_their_values_are_logged():
+    seen = []
+
+    def level(env):
+        seen.append(env.curriculum_mask.clone())
+        return torch.tensor(3.0)
+
+    env = fake_env(curriculum_mask=None)
+    cm = CurriculumManager({"level": CurriculumTermCfg(level),
+                            "silent": CurriculumTermCfg(lambda env: None)}, env)
+    log = cm.compute(worlds(2))
+    assert seen[-1].tolist() == [False, False, True, False]
+    assert log == {"Curriculum/level": torch.tensor(3.0)}
+
+
+# ------------------------------------------------------------------------- the real env (CPU)
+@pytest.fixture(scope="module")
+def env():
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg.scene.num_envs = 4
+    cfg.device = "cpu"
+    env = ManagerBasedRLEnv(cfg)
+    # what the managers believe right after construction, before any test touches the env
+    env._test_finished_at_start = (env.reward_manager.finished_once.clone(),
+                                   env.termination_manager.finished_once.clone())
+    yield env
+
+
+def restore(env):
+    everyone = torch.ones(env.num_envs, dtype=torch.bool)
+    env._reset(everyone)
+    env.command_manager.resample(everyone)
+    env.set_training(True)
+    env.obs_buf = env.observation_manager.compute()
+
+
+@pytest.fixture
+def fresh(env):
+    restore(env)
+    yield env
+    restore(env)
+
+
+def zero_action(env):
+    return torch.zeros(env.num_envs, env.num_actions)
+
+
+def test_env_a_failure_resets_only_its_world(fresh):
+    env = fresh
+    env.step(zero_action(env))
+    before = env.episode_length_buf.clone()
+    assert (before == 1).all()
+    # push world 2's base into the ground: its knees hit the floor during the next step
+    env.sim.qpos[2, 2] = 0.05
+    env.sim.qvel[2, 2] = -5.0
+    _, reward, dones, extras = env.step(zero_action(env))
+    assert extras["terminated"].tolist() == [False, False, True, False]
+    assert not extras["time_outs"].any()
+    assert dones.tolist() == [False, False, True, False]
+    assert env.episode_length_buf.tolist() == [2, 2, 0, 2]
+    # world 2 is back at home, its episode sums and actions cleared
+    home_z = env.sim.home_qpos_t[2].item()
+    assert env.sim.qpos[2, 2].item() == pytest.approx(home_z)
+    assert env.sim.qpos[0, 2].item() != pytest.approx(home_z, abs=1e-7)  # the others went on
+    for name, sums in env.reward_manager.episode_sums.items():
+        assert sums[2] == 0.0, name
+    assert torch.isfinite(reward).all()
+
+
+def test_env_time_out_is_not_a_failure(fresh):
+    env = fresh
+    env.episode_length_buf[1] = env.max_episode_length - 1
+    _, _, dones, extras = env.step(zero_action(env))
+    assert extras["time_outs"].tolist() == [False, True, False, False]
+    assert not extras["terminated"][1]
+    assert dones[1] and not dones[[0, 2, 3]].any()
+    assert env.episode_length_buf.tolist() == [1, 0, 1, 1]
+    assert env.termination_manager.last_cause["time_out"][1]
+
+
+def test_env_observation_noise_only_in_training_and_only_on_the_policy(fresh):
+    env = fresh
+    env.step(zero_action(env))  # a state that is not exactly the home pose
+    om = env.observation_manager
+    env.set_training(False)
+    o1, o2 = om.compute(), om.compute()
+    for g in ("policy", "critic"):
+        assert torch.equal(o1[g], o2[g]), g
+    # without noise the critic starts with exactly the policy's 54 values
+    assert o1["policy"].shape == (4, 54)
+    assert torch.equal(o1["critic"][:, :54], o1["policy"])
+
+    env.set_training(True)
+    n1, n2 = om.compute(), om.compute()
+    assert not torch.equal(n1["policy"], n2["policy"])
+    assert torch.equal(n1["critic"], n2["critic"])
+    assert torch.equal(n1["critic"], o1["critic"])
+    # noise stays within the terms' half-widths (largest: 0.2 on the base angular velocity)
+    assert (n1["policy"] - o1["policy"]).abs().max() <= 0.2 + 1e-5
+    # the keypoint error and the last action carry no noise
+    layout = {r["name"]: r["slice"] for r in om.layout("policy")}
+    for name in ("last_action", "keypoint_error"):
+        lo, hi = layout[name]
+        assert torch.equal(n1["policy"][:, lo:hi], o1["policy"][:, lo:hi]), name
+
+
+@pytest.mark.xfail(strict=True, reason="env construction resets every world through the reward and "
+                   "termination managers, which then count all worlds as having finished an episode")
+def test_env_no_world_counts_as_finished_right_after_construction(env):
+    reward_finished, termination_finished = env._test_finished_at_start
+    assert not reward_finished.any()
+    assert not termination_finished.any()

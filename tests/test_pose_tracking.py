@@ -1,0 +1,151 @@
+"""The pose_tracking task: keypoint math, the target sampler, observation and action shapes."""
+
+import math
+
+import pytest
+import torch
+
+from wbpose.tasks.pose_tracking.mdp.commands import cube_keypoints
+from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler
+from wbpose.utils.math import quat_apply, quat_apply_inverse, quat_error_angle, quat_from_euler_xyz, quat_mul
+
+ALL = torch.ones(4, dtype=torch.bool)
+
+
+def restart(env):
+    env._reset(ALL)
+    env.command_manager.resample(ALL)
+
+
+def set_target(cmd, pos, quat):
+    from wbpose.utils.math import transform_points
+
+    cmd.target_pos_w[:] = pos
+    cmd.target_quat_w[:] = quat
+    cmd.target_keypoints_w = transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee)
+    cmd.update_keypoints()
+
+
+def test_the_keypoints_are_three_non_collinear_cube_vertices():
+    kp = cube_keypoints(0.3)
+    assert kp.shape == (3, 3)
+    assert torch.allclose(kp.abs(), torch.full((3, 3), 0.15))
+    assert torch.linalg.matrix_rank(torch.stack((kp[1] - kp[0], kp[2] - kp[0]))) == 2
+
+
+def test_equal_poses_give_zero_errors(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    s = pose_env.state
+    set_target(cmd, s.ee_pos_w, s.ee_quat_w)
+    assert torch.allclose(cmd.keypoint_dist, torch.zeros(4, 3), atol=1e-6)
+    assert torch.allclose(cmd.keypoint_error_b, torch.zeros(4, 9), atol=1e-6)
+    assert torch.allclose(quat_error_angle(s.ee_quat_w, cmd.target_quat_w), torch.zeros(4), atol=1e-3)
+
+
+def test_a_known_offset_and_rotation_give_the_right_errors(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    s = pose_env.state
+    # 10 cm along world x: every keypoint 10 cm away, in the base frame that is R_b^T (0.1, 0, 0)
+    set_target(cmd, s.ee_pos_w + torch.tensor([0.1, 0.0, 0.0]), s.ee_quat_w)
+    assert torch.allclose(cmd.keypoint_dist, torch.full((4, 3), 0.1), atol=1e-5)
+    expect = quat_apply_inverse(s.base_quat_w, torch.tensor([0.1, 0.0, 0.0]).expand(4, 3))
+    assert torch.allclose(cmd.keypoint_error_b.view(4, 3, 3), expect[:, None, :].expand(4, 3, 3), atol=1e-5)
+    # 90 deg about the EE's own z: each vertex moves by sqrt(2) * its distance to the z axis
+    qz = quat_from_euler_xyz(torch.zeros(4), torch.zeros(4), torch.full((4,), math.pi / 2))
+    set_target(cmd, s.ee_pos_w, quat_mul(s.ee_quat_w, qz))
+    assert torch.allclose(cmd.keypoint_dist, torch.full((4, 3), 0.3), atol=1e-5)
+    assert torch.allclose(quat_error_angle(s.ee_quat_w, cmd.target_quat_w), torch.full((4,), math.pi / 2), atol=1e-4)
+
+
+def test_the_body_transform_stays_in_its_ranges_and_targets_follow_the_start_heading(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    saved = cmd.sampler
+    try:  # a workspace of one pose at the base origin exposes the body transform alone
+        cmd.sampler = WorkspaceSampler(torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0, 0.0]]))
+        pos, quat = cmd._draw(500)
+    finally:
+        cmd.sampler = saved
+    from wbpose.utils.math import yaw_quat
+
+    heading = yaw_quat(pose_env.reset_base_quat_w)
+    rel = quat_apply_inverse(heading, pos - pose_env.reset_base_pos_w)
+    assert rel[..., :2].abs().max() <= 0.2 + 1e-5
+    assert rel[..., 2].min() >= -0.3 - 1e-5 and rel[..., 2].max() <= 0.1 + 1e-5
+    assert rel[..., :2].abs().max() > 0.15  # the range is used, not a corner of it
+    q_rel = quat_mul(torch.cat((heading[..., :1], -heading[..., 1:]), -1).expand_as(quat), quat)
+    w, x, y, z = q_rel.unbind(-1)
+    roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = torch.asin((2 * (w * y - z * x)).clamp(-1, 1))
+    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    for angle in (roll, pitch, yaw):
+        assert angle.abs().max() <= math.pi / 6 + 1e-4
+
+
+def test_targets_below_the_ground_margin_are_replaced_by_a_safe_pose_and_counted(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    before = int(cmd.fallbacks)
+    saved = cmd.min_height
+    try:
+        cmd.min_height = 10.0  # nothing can satisfy it
+        cmd.resample(ALL)
+    finally:
+        cmd.min_height = saved
+    assert int(cmd.fallbacks) - before == 4
+    expect = pose_env.reset_base_pos_w + quat_apply(pose_env.reset_base_quat_w, cmd.fallback_pos_b.expand(4, 3))
+    assert torch.allclose(cmd.target_pos_w, expect, atol=1e-5)
+    restart(pose_env)
+
+
+def test_targets_are_fixed_in_the_world_and_observed_in_the_base_frame(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    target = cmd.target_pos_w.clone()
+    for _ in range(3):
+        pose_env.step(torch.zeros(4, 18))
+    assert torch.equal(cmd.target_pos_w, target)
+    s = pose_env.state
+    diff = cmd.target_keypoints_w - cmd.keypoints_w
+    expect = quat_apply_inverse(s.base_quat_w[:, None, :], diff).reshape(4, 9)
+    assert torch.allclose(pose_env.get_observations()["policy"][:, 45:54], expect, atol=1e-5)
+
+
+def test_observation_is_54_values_and_action_18(pose_env):
+    restart(pose_env)
+    pose_env.set_training(False)
+    obs = pose_env.get_observations()
+    assert obs["policy"].shape == (4, 54)
+    assert pose_env.num_actions == 18
+    names = [row["name"] for row in pose_env.observation_manager.layout("policy")]
+    assert names == ["projected_gravity", "base_lin_vel", "base_ang_vel", "joint_pos", "last_action", "keypoint_error"]
+    # standing at q_def: gravity straight down in the base frame, joints at zero offset
+    assert torch.allclose(obs["policy"][:, 0:3], torch.tensor([0.0, 0.0, -1.0]).expand(4, 3), atol=1e-3)
+    assert obs["policy"][:, 9:27].abs().max() < 1e-5
+
+
+def test_the_action_sets_pd_targets_half_the_action_plus_q_def(pose_env):
+    restart(pose_env)
+    a = torch.linspace(-1, 1, 18).expand(4, 18)
+    pose_env.step(a)
+    q_def = torch.tensor(pose_env.robot.default_joint_pos)
+    assert torch.allclose(pose_env.sim.ctrl, 0.5 * a + q_def, atol=1e-6)
+
+
+def test_tracking_reward_is_paid_only_in_the_last_two_seconds_of_a_command(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    tracking = pose_env.reward_manager.terms["keypoint_tracking"]
+    window_steps = []
+    for step in range(1, int(4.0 / pose_env.step_dt) + 1):
+        pose_env.step(torch.zeros(4, 18))
+        if step == int(4.0 / pose_env.step_dt):
+            break
+        if bool(cmd.in_window[0]):
+            window_steps.append(step)
+        if step < int(2.0 / pose_env.step_dt):
+            assert tracking(pose_env).abs().max() == 0.0
+    assert window_steps[0] == int(2.0 / pose_env.step_dt) + 1
+    assert len(window_steps) == int(2.0 / pose_env.step_dt) - 1  # plus the final step, where it resamples
