@@ -143,11 +143,13 @@ def test_unknown_per_world_field_is_a_clear_error(alma):
 def test_cuda_graph_step_matches_plain_calls(alma):
     graphed = make_simulation(alma, SimCfg(num_worlds=8, device="cuda", cuda_graph=True))
     plain = make_simulation(alma, SimCfg(num_worlds=8, device="cuda", cuda_graph=False))
-    graphed.ctrl[:, 13] += 0.3
-    plain.ctrl[:, 13] += 0.3
-    for _ in range(20):
+    for sim in (graphed, plain):
+        sim.qpos[:, 2] += 1.0  # in the air: no contacts, so no contact-order noise between the two
+        sim.ctrl[:, 13] += 0.3
+    for _ in range(10):
         graphed.step()
         plain.step()
-    torch.testing.assert_close(graphed.qpos, plain.qpos, atol=1e-4, rtol=0)
+    assert graphed._graphs  # the step really ran as a graph
+    torch.testing.assert_close(graphed.qpos, plain.qpos, atol=1e-5, rtol=0)
     graphed.reset(worlds_with([1, 5], 8, graphed.torch_device))
     assert torch.allclose(graphed.qpos[1], torch.as_tensor(graphed.home_qpos, dtype=torch.float32, device="cuda"))

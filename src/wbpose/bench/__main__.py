@@ -1,9 +1,12 @@
-"""Benchmarks that print figures: ``python -m wbpose.bench sim [--worlds 1024 4096 8192]``.
+"""Benchmarks that print figures: ``python -m wbpose.bench {sim,env} [--worlds ...]``.
 
 ``sim``: physics steps/s of the ALMA model on a plane on the current device, for several world
 counts. Two columns: raw mujoco_warp (``decimation`` calls of mjw.step captured in one graph on
 CUDA) and ``Simulation.step()`` (the same plus the kinematics refresh the environment reads).
 A physics step is one world advanced by one substep.
+
+``env``: env steps/s of a task (random actions) next to physics-only policy steps/s of the same
+model and substeps, measured in one process, and their ratio.
 """
 
 from __future__ import annotations
@@ -36,22 +39,7 @@ def bench_sim(worlds: list[int], steps: int, device: str | None, decimation: int
     for n in worlds:
         sim = make_simulation(cfg_robot, SimCfg(num_worlds=n, device=device, decimation=decimation))
 
-        def raw():
-            for _ in range(decimation):
-                mjw.step(sim.model, sim.data)
-
-        if sim.use_graph:
-            with wp.ScopedDevice(sim.device):
-                raw()
-                with wp.ScopedCapture() as cap:
-                    raw()
-            graph = cap.graph
-            raw_fn = lambda: wp.capture_launch(graph)  # noqa: E731
-        else:
-            def raw_fn():
-                with wp.ScopedDevice(sim.device):
-                    raw()
-        t_raw = _timed(raw_fn, steps, sim.device)
+        t_raw = _timed(_raw_physics(sim, decimation), steps, sim.device)
         sim.reset(torch.ones(n, dtype=torch.bool, device=sim.torch_device))
         t_sim = _timed(sim.step, steps, sim.device)
         unstable = int(sim.unstable().sum())
@@ -65,6 +53,65 @@ def bench_sim(worlds: list[int], steps: int, device: str | None, decimation: int
         })
         del sim
     return rows
+
+
+def _raw_physics(sim, decimation: int):
+    """A callable advancing ``decimation`` raw mujoco_warp substeps (one graph on CUDA)."""
+    def raw():
+        for _ in range(decimation):
+            mjw.step(sim.model, sim.data)
+
+    if not sim.use_graph:
+        def plain():
+            with wp.ScopedDevice(sim.device):
+                raw()
+        return plain
+    with wp.ScopedDevice(sim.device):
+        raw()
+        with wp.ScopedCapture() as cap:
+            raw()
+    graph = cap.graph
+    return lambda: wp.capture_launch(graph)
+
+
+def bench_env(task_name: str, worlds: list[int], steps: int, device: str) -> list[dict]:
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    task = tasks.get(task_name)
+    rows = []
+    for n in worlds:
+        cfg = task.env_cfg()
+        cfg.scene.num_envs = n
+        cfg.device = device
+        env = ManagerBasedRLEnv(cfg)
+        env.set_training(True)
+        gen = torch.Generator(device=env.device).manual_seed(0)
+        actions = [2.0 * torch.rand(n, env.num_actions, device=env.device, generator=gen) - 1.0 for _ in range(8)]
+        k = [0]
+
+        def env_step():
+            env.step(actions[k[0] % 8])
+            k[0] += 1
+
+        t_env = _timed(env_step, steps, env.sim.device)
+        t_phys = _timed(_raw_physics(env.sim, env.sim.cfg.decimation), steps, env.sim.device)
+        rows.append({
+            "task": task_name, "worlds": n, "device": _device_name(env.sim.device),
+            "env_steps_per_s": n * steps / t_env,
+            "physics_policy_steps_per_s": n * steps / t_phys,
+            "ratio": t_phys / t_env,
+            "unstable_worlds": int(env.unstable_count),
+        })
+        del env
+    return rows
+
+
+def format_env_table(rows: list[dict], markdown: bool = False) -> str:
+    head = ["task", "worlds", "env steps/s", "physics-only steps/s", "env / physics", "unstable", "device"]
+    body = [[r["task"], f"{r['worlds']}", _si(r["env_steps_per_s"]), _si(r["physics_policy_steps_per_s"]),
+             f"{100 * r['ratio']:.0f} %", f"{r['unstable_worlds']}", r["device"]] for r in rows]
+    return _table(head, body, markdown)
 
 
 def _device_name(device: str) -> str:
@@ -82,6 +129,10 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
             "policy steps/s", "unstable", "device"]
     body = [[f"{r['worlds']}", _si(r["raw_steps_per_s"]), _si(r["sim_steps_per_s"]),
              _si(r["policy_steps_per_s"]), f"{r['unstable_worlds']}", r["device"]] for r in rows]
+    return _table(head, body, markdown)
+
+
+def _table(head: list[str], body: list[list[str]], markdown: bool) -> str:
     if markdown:
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(b) + " |" for b in body]
@@ -103,6 +154,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--decimation", type=int, default=4)
     p.add_argument("--robot", default="alma")
     p.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown to FILE")
+    e = sub.add_parser("env", help="env steps/s of a task next to physics-only steps/s")
+    e.add_argument("--task", nargs="+", default=["pose_tracking"])
+    e.add_argument("--worlds", type=int, nargs="+", default=None,
+                   help="world counts (default 1024 4096 on CUDA, 64 on CPU)")
+    e.add_argument("--steps", type=int, default=None)
+    e.add_argument("--device", default=None)
+    e.add_argument("--markdown", metavar="FILE")
     args = parser.parse_args(argv)
     try:
         from wbpose.sim import resolve_device
@@ -111,6 +169,16 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         parser.exit(2, f"error: {exc}\n")
     cuda = device.startswith("cuda")
+    if args.command == "env":
+        worlds = args.worlds or ([1024, 4096] if cuda else [64])
+        steps = args.steps or (200 if cuda else 20)
+        rows = [r for t in args.task for r in bench_env(t, worlds, steps, device)]
+        print(f"# python -m wbpose.bench env  ({steps} steps per row, random actions)")
+        print(format_env_table(rows))
+        if args.markdown:
+            with open(args.markdown, "w") as f:
+                f.write(format_env_table(rows, markdown=True) + "\n")
+        return 0
     worlds = args.worlds or ([1024, 4096, 8192] if cuda else [64])
     steps = args.steps or (200 if cuda else 20)
     rows = bench_sim(worlds, steps, device, args.decimation, args.robot)

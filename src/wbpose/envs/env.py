@@ -27,6 +27,7 @@ from wbpose.managers import (
     RewardManager,
     TerminationManager,
 )
+from wbpose.managers.base import masked_assign
 from wbpose.sim import SimCfg, Simulation, build_model
 
 
@@ -56,7 +57,6 @@ class ManagerBasedRLEnv:
         n = self.num_envs
         self.reset_buf = torch.ones(n, dtype=torch.bool, device=self.device)
         self.unstable_count = torch.zeros((), dtype=torch.long, device=self.device)
-        self._unstable_last = torch.zeros(n, dtype=torch.bool, device=self.device)
         # pose and joints at each world's reset (commands and the leg-joint reward read them)
         self.reset_base_pos_w = self.state.base_pos_w.clone()
         self.reset_base_quat_w = self.state.base_quat_w.clone()
@@ -64,6 +64,8 @@ class ManagerBasedRLEnv:
         self.event_mask = self.reset_buf
         self.curriculum_mask = self.reset_buf
         self.extras: dict = {"log": {}}
+        self._graph = None
+        self._graph_wanted = bool(s.graph_env_step and self.sim.device.startswith("cuda"))
 
         self.action_manager = ActionManager(cfg.actions, self)
         self.event_manager = EventManager(cfg.events, self)
@@ -81,11 +83,43 @@ class ManagerBasedRLEnv:
         self.obs_buf = self.observation_manager.compute()
 
     # ------------------------------------------------------------------ stepping
+    _EAGER_STEPS_BEFORE_CAPTURE = 3
+
     def step(self, action: torch.Tensor):
-        self.action_manager.process(action.to(self.device))
+        """One policy step; returns (obs, rewards, dones, extras) like rsl_rl expects."""
+        log_now = self.common_step_counter % self.cfg.log_interval == 0
+        if self._graph is None and self._graph_wanted and self.common_step_counter >= self._EAGER_STEPS_BEFORE_CAPTURE:
+            self._capture()
+        if self._graph is not None:
+            self._action_in.copy_(action)
+            self._graph.replay()
+            # the graph rewrites its outputs at every replay: hand out copies
+            obs, rewards, dones, time_outs, terminated, log = self._out
+            obs = {k: v.clone() for k, v in obs.items()}
+            rewards, dones, time_outs, terminated = rewards.clone(), dones.clone(), time_outs.clone(), terminated.clone()
+            log = {k: v.clone() for k, v in log.items()} if log_now else {}
+        else:
+            self._step_impl(action.to(self.device), full_log=log_now)
+            obs, rewards, dones, time_outs, terminated, log = self._out
+        self.common_step_counter += 1
+        self.obs_buf = obs
+        self.extras = {"log": log, "time_outs": time_outs, "terminated": terminated}
+        return obs, rewards, dones, self.extras
+
+    def _capture(self) -> None:
+        """Record one whole step (actions to observations) as a CUDA graph."""
+        self._action_in = self.action_manager.action.clone()
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph, stream=torch.cuda.current_stream(self.device)), self.sim.outer_capture():
+            self._step_impl(self._action_in, full_log=True)
+        self._graph = graph
+
+    def _step_impl(self, action: torch.Tensor, full_log: bool) -> None:
+        """The step itself: tensor work only (no host sync, no Python state), so that it can be
+        captured once and replayed."""
+        self.action_manager.process(action)
         self.sim.step()
         self.episode_length_buf += 1
-        self.common_step_counter += 1
         self.state.update()
         unstable = self.sim.unstable()
         self.command_manager.update(self.step_dt)
@@ -97,21 +131,18 @@ class ManagerBasedRLEnv:
         rewards = torch.where(unstable, torch.zeros_like(rewards), torch.nan_to_num(rewards))
         self.reset_buf = dones | unstable
         self.unstable_count += unstable.sum()
-        self._unstable_last = unstable
 
         log = self._reset(self.reset_buf)
         self.command_manager.resample(self.reset_buf)
         self.event_manager.apply("interval", torch.ones_like(self.reset_buf), self.step_dt)
-        self.obs_buf = self.observation_manager.compute()
-
-        if self.common_step_counter % self.cfg.log_interval == 0:
+        obs = self.observation_manager.compute()
+        if full_log:
             # running means over worlds: sampling them every few steps loses nothing
             log.update(self.reward_manager.log())
             log.update(self.termination_manager.log())
             log.update(self.command_manager.log())
             log["Episode/unstable_worlds_total"] = self.unstable_count.float()
-        self.extras = {"log": log, "time_outs": time_outs, "terminated": terminated}
-        return self.obs_buf, rewards, self.reset_buf, self.extras
+        self._out = (obs, rewards, self.reset_buf, time_outs, terminated, log)
 
     def _reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         """Reset the worlds in ``mask``: curriculum first (it reads the finished episode)."""
@@ -123,10 +154,9 @@ class ManagerBasedRLEnv:
         ctrl = self.reset_qpos[:, self.sim.joint_qpos_slice()]
         self.sim.reset(mask, qpos=self.reset_qpos, qvel=self.reset_qvel, ctrl=ctrl)
         self.state.update()
-        m = mask[:, None]
-        self.reset_base_pos_w = torch.where(m, self.state.base_pos_w, self.reset_base_pos_w)
-        self.reset_base_quat_w = torch.where(m, self.state.base_quat_w, self.reset_base_quat_w)
-        self.reset_joint_pos = torch.where(m, self.state.joint_pos, self.reset_joint_pos)
+        masked_assign(self.reset_base_pos_w, mask, self.state.base_pos_w)
+        masked_assign(self.reset_base_quat_w, mask, self.state.base_quat_w)
+        masked_assign(self.reset_joint_pos, mask, self.state.joint_pos)
         self.reward_manager.reset(mask)
         self.termination_manager.reset(mask)
         self.action_manager.reset(mask)

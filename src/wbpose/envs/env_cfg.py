@@ -32,6 +32,9 @@ class SimSettingsCfg:
     ls_iterations: int = 20
     cuda_graph: bool = True
     """Capture the physics step in a CUDA graph (CUDA devices only)."""
+    graph_env_step: bool = True
+    """On CUDA, capture the whole env step (physics + every manager) in one CUDA graph after
+    a few eager steps; the Python work per step is then one replay."""
 
 
 @dataclasses.dataclass

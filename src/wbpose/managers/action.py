@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import torch
 
+from wbpose.managers.base import masked_assign
 from wbpose.managers.terms import JointPositionActionCfg
 
 
@@ -59,5 +60,5 @@ class ActionManager:
         m = mask[:, None]
         self.action.masked_fill_(m, 0.0)
         self.prev_action.masked_fill_(m, 0.0)
-        self.targets.copy_(torch.where(m, self.default_targets.expand_as(self.targets), self.targets))
+        masked_assign(self.targets, mask, self.default_targets.expand_as(self.targets))
         return {}

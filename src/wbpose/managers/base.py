@@ -49,6 +49,13 @@ class Manager:
         return {}
 
 
+def masked_assign(dst: torch.Tensor, mask: torch.Tensor, src: torch.Tensor) -> None:
+    """dst[mask] = src[mask], in place and without indexing (no host sync; the same memory,
+    so a captured CUDA graph keeps reading and writing the live state)."""
+    m = mask.view(mask.shape + (1,) * (dst.dim() - mask.dim()))
+    dst.copy_(torch.where(m, src, dst))
+
+
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean of ``values`` over the worlds in ``mask`` (0 when empty), with no host sync."""
     m = mask.to(values.dtype)

@@ -38,9 +38,10 @@ class EventManager(Manager):
     def apply(self, mode: str, mask: torch.Tensor, dt: float = 0.0) -> None:
         if mode == "interval":
             for term in self._terms("interval"):
-                timer = self.timers[term.name] - dt
+                timer = self.timers[term.name]
+                timer -= dt
                 fire = timer <= 0.0
-                self.timers[term.name] = self._draw(term, fire, timer)
+                timer.copy_(self._draw(term, fire, timer))
                 self.env.event_mask = fire & mask
                 term(self.env)
             return
@@ -51,5 +52,5 @@ class EventManager(Manager):
     def reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         super().reset(mask)
         for term in self._terms("interval"):
-            self.timers[term.name] = self._draw(term, mask, self.timers[term.name])
+            self.timers[term.name].copy_(self._draw(term, mask, self.timers[term.name]))
         return {}

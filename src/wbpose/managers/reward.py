@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.managers.base import Manager, masked_mean
+from wbpose.managers.base import Manager, masked_assign, masked_mean
 from wbpose.managers.terms import RewardTermCfg
 
 
@@ -41,7 +41,7 @@ class RewardManager(Manager):
         seconds = (self.env.episode_length_buf * self.env.step_dt).clamp(min=self.env.step_dt)
         self.finished_once |= mask
         for name in self.terms:
-            self.last_episode[name] = torch.where(mask, self.episode_sums[name] / seconds, self.last_episode[name])
+            masked_assign(self.last_episode[name], mask, self.episode_sums[name] / seconds)
             self.episode_sums[name].masked_fill_(mask, 0.0)
         return {}
 

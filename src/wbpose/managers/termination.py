@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.managers.base import Manager, masked_mean
+from wbpose.managers.base import Manager, masked_assign, masked_mean
 from wbpose.managers.terms import TerminationTermCfg
 
 
@@ -39,7 +39,7 @@ class TerminationManager(Manager):
         super().reset(mask)
         self.finished_once |= mask
         for name in self.terms:
-            self.last_cause[name] = torch.where(mask, self.term_dones[name], self.last_cause[name])
+            masked_assign(self.last_cause[name], mask, self.term_dones[name])
         return {}
 
     def log(self) -> dict[str, torch.Tensor]:

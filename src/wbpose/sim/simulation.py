@@ -11,6 +11,7 @@ torch work before and after a graph launch is ordered without synchronisation.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from collections.abc import Iterable
 
@@ -122,6 +123,7 @@ class Simulation:
         self._home_ctrl_t = torch.as_tensor(self.home_ctrl, dtype=torch.float32, device=self.torch_device)
         self._layout = contact_layout(mjm, robot)
         self._graphs: dict[str, object] = {}
+        self._in_outer_capture = False
 
         self.ee_body_id = mjm.body(robot.ee_body).id
         self.base_body_id = mjm.body(robot.base_body).id
@@ -211,8 +213,8 @@ class Simulation:
     def _launch(self, key: str, fn) -> None:
         """Run ``fn`` (Warp launches only) on the device: plainly, or as a cached CUDA graph."""
         with wp.ScopedDevice(self.device):
-            if not self.use_graph:
-                fn()
+            if not self.use_graph or self._in_outer_capture:
+                fn()  # plain launches; inside an outer capture they are recorded into it
                 return
             graph = self._graphs.get(key)
             if graph is None:
@@ -228,6 +230,24 @@ class Simulation:
             mjw.step(self.model, self.data)
         # step() leaves xpos & co at the pre-integration state: bring poses up to the new qpos.
         mjw.kinematics(self.model, self.data)
+
+    @contextlib.contextmanager
+    def outer_capture(self):
+        """Let a CUDA graph captured by torch record the physics as plain kernel launches.
+
+        Use inside ``torch.cuda.graph(g, stream=torch.cuda.current_stream())``: Warp is told
+        the capture is external, and no Warp graph is launched inside it.
+        """
+        if not self.device.startswith("cuda"):
+            raise RuntimeError("outer_capture needs a CUDA device")
+        stream = wp.get_stream(self.device)
+        self._in_outer_capture = True
+        wp.capture_begin(device=self.device, stream=stream, external=True)
+        try:
+            yield
+        finally:
+            wp.capture_end(device=self.device, stream=stream)
+            self._in_outer_capture = False
 
     def step(self) -> None:
         """Advance ``decimation`` physics substeps (one graph launch on CUDA)."""

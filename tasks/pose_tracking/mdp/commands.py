@@ -17,7 +17,7 @@ from pathlib import Path
 import mujoco
 import torch
 
-from wbpose.managers.base import masked_mean
+from wbpose.managers.base import masked_assign, masked_mean
 from wbpose.utils.math import (
     normalize,
     quat_apply,
@@ -135,7 +135,7 @@ class KeypointPoseCommand:
         self.update_keypoints()
         d = self.keypoint_dist
         self.progress = (self.best_dist - d).clamp(min=0.0).sum(-1) / 3.0
-        self.best_dist = torch.minimum(self.best_dist, d)
+        torch.minimum(self.best_dist, d, out=self.best_dist)
         s = self.env.state
         self.pos_error = (s.ee_pos_w - self.target_pos_w).norm(dim=-1)
         self.rot_error = quat_error_angle(s.ee_quat_w, self.target_quat_w)
@@ -150,9 +150,9 @@ class KeypointPoseCommand:
         done = self.ended
         for key, value in (("pos_window", self._win_pos / win_n), ("rot_window", self._win_rot / win_n),
                            ("pos_final", self.pos_error), ("rot_final", self.rot_error)):
-            self.last[key] = torch.where(done, value, self.last[key])
+            masked_assign(self.last[key], done, value)
         self.has_completed |= done
-        self.just_completed = done.clone()
+        self.just_completed.copy_(done)
         self.episode_pos += done.float() * self.last["pos_window"]
         self.episode_rot += done.float() * self.last["rot_window"]
         self.episode_commands += done.float()
@@ -191,14 +191,13 @@ class KeypointPoseCommand:
         new_quat = torch.where(found[:, None], new_quat, fb_quat)
         self.fallbacks += (mask & ~found).sum()
 
-        m = mask[:, None]
-        self.target_pos_w = torch.where(m, new_pos, self.target_pos_w)
-        self.target_quat_w = torch.where(m, new_quat, self.target_quat_w)
-        target_kp = transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee)
-        self.target_keypoints_w = torch.where(mask[:, None, None], target_kp, self.target_keypoints_w)
+        masked_assign(self.target_pos_w, mask, new_pos)
+        masked_assign(self.target_quat_w, mask, new_quat)
+        masked_assign(self.target_keypoints_w, mask,
+                      transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee))
         self.update_keypoints()
-        self.best_dist = torch.where(m, self.keypoint_dist, self.best_dist)
-        self.progress = torch.where(mask, torch.zeros_like(self.progress), self.progress)
+        masked_assign(self.best_dist, mask, self.keypoint_dist)
+        self.progress = self.progress.masked_fill(mask, 0.0)
         for buf in (self.time_in_command, self._win_pos, self._win_rot, self._win_n):
             buf.masked_fill_(mask, 0.0)
         self.ended = self.ended & ~mask

@@ -1,0 +1,55 @@
+"""GPU-only paths: the whole env step captured as one CUDA graph (skipped on CPU)."""
+
+import pytest
+import torch
+import warp as wp
+
+pytestmark = pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graphs need a GPU (run on the device machine)")
+
+
+def make_env(graph: bool, n: int = 64):
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg.scene.num_envs = n
+    cfg.device = "cuda"
+    cfg.sim.graph_env_step = graph
+    env = ManagerBasedRLEnv(cfg)
+    env.set_training(False)
+    return env
+
+
+def test_a_graph_captured_env_step_behaves_like_the_eager_one():
+    graphed, eager = make_env(True), make_env(False)
+    cmd_g, cmd_e = graphed.command("ee_pose"), eager.command("ee_pose")
+    zero = torch.zeros(64, 18, device="cuda")
+    targets = []
+    dones_g = dones_e = None
+    for step in range(1, 605):
+        _, rew_g, dones_g, ex_g = graphed.step(zero)
+        _, rew_e, dones_e, ex_e = eager.step(zero)
+        targets.append(cmd_g.target_pos_w[0].clone())
+        if step == 600:
+            assert bool(ex_g["time_outs"].all()) and bool(ex_e["time_outs"].all())
+    assert graphed._graph is not None and eager._graph is None
+    torch.testing.assert_close(graphed.episode_length_buf, eager.episode_length_buf)
+    torch.testing.assert_close(cmd_g.time_in_command, cmd_e.time_in_command)
+    # the same physics: zero actions, the same resets (targets differ: other random draws)
+    torch.testing.assert_close(graphed.sim.qpos, eager.sim.qpos, atol=2e-3, rtol=0)
+    # the target changes exactly when a command is due (steps 200, 400, and the reset at 600)
+    changes = [i + 1 for i in range(1, len(targets)) if not torch.equal(targets[i], targets[i - 1])]
+    assert changes == [200, 400, 600]
+    # outputs handed out are copies: the next replay does not change them
+    obs, *_ = graphed.step(zero)
+    kept = obs["policy"].clone()
+    graphed.step(zero)
+    assert torch.equal(obs["policy"], kept)
+
+
+def test_graph_env_logs_and_rewards_are_finite():
+    env = make_env(True, n=256)
+    for _ in range(50):
+        _, rew, _, extras = env.step(2 * torch.rand(256, 18, device="cuda") - 1)
+        assert torch.isfinite(rew).all()
+    assert extras["log"] == {} or all(torch.isfinite(v).all() for v in extras["log"].values())
