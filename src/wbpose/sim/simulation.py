@@ -218,10 +218,11 @@ class Simulation:
                 return
             graph = self._graphs.get(key)
             if graph is None:
-                fn()  # loads the kernels' modules: nothing may be loaded during capture
-                with wp.ScopedCapture() as capture:
+                fn()  # this call's work, done eagerly: it also loads the kernels' modules
+                with wp.ScopedCapture() as capture:  # records for the next calls, runs nothing
                     fn()
-                graph = self._graphs[key] = capture.graph
+                self._graphs[key] = capture.graph
+                return
             wp.capture_launch(graph)
 
     def _step_fn(self) -> None:
