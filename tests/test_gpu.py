@@ -53,3 +53,17 @@ def test_graph_env_logs_and_rewards_are_finite():
         _, rew, _, extras = env.step(2 * torch.rand(256, 18, device="cuda") - 1)
         assert torch.isfinite(rew).all()
     assert extras["log"] == {} or all(torch.isfinite(v).all() for v in extras["log"].values())
+
+
+def test_noise_follows_set_training_after_the_step_was_captured():
+    env = make_env(True)
+    zero = torch.zeros(64, 18, device="cuda")
+    for _ in range(5):
+        env.step(zero)
+    assert env._graph is not None
+    env.set_training(True)
+    obs, *_ = env.step(zero)
+    assert not torch.equal(obs["policy"], obs["critic"][:, :54])  # noisy actor, clean critic
+    env.set_training(False)
+    obs, *_ = env.step(zero)
+    assert torch.equal(obs["policy"], obs["critic"][:, :54])

@@ -584,9 +584,27 @@ def test_env_observation_noise_only_in_training_and_only_on_the_policy(fresh):
         assert torch.equal(n1["policy"][:, lo:hi], o1["policy"][:, lo:hi]), name
 
 
-@pytest.mark.xfail(strict=True, reason="env construction resets every world through the reward and "
-                   "termination managers, which then count all worlds as having finished an episode")
 def test_env_no_world_counts_as_finished_right_after_construction(env):
     reward_finished, termination_finished = env._test_finished_at_start
     assert not reward_finished.any()
     assert not termination_finished.any()
+
+
+def test_the_first_observation_compute_calls_each_term_once():
+    from types import SimpleNamespace
+
+    from wbpose.managers import ObservationGroupCfg, ObservationManager, ObservationTermCfg
+
+    class Counter:
+        def __init__(self, env):
+            self.calls = 0
+
+        def __call__(self, env):
+            self.calls += 1
+            return torch.full((2, 1), float(self.calls))
+
+    om = ObservationManager({"policy": ObservationGroupCfg({"c": ObservationTermCfg(Counter)})},
+                            SimpleNamespace(num_envs=2, device="cpu"))
+    assert om.compute()["policy"][0, 0] == 1.0
+    assert om.compute()["policy"][0, 0] == 2.0
+    assert om.layout("policy")[0]["slice"] == [0, 1]

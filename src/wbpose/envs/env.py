@@ -78,7 +78,7 @@ class ManagerBasedRLEnv:
 
         all_worlds = torch.ones(n, dtype=torch.bool, device=self.device)
         self.event_manager.apply("startup", all_worlds)
-        self._reset(all_worlds)
+        self._reset(all_worlds, episode_ended=False)
         self.command_manager.resample(all_worlds)
         self.obs_buf = self.observation_manager.compute()
 
@@ -144,9 +144,11 @@ class ManagerBasedRLEnv:
             log["Episode/unstable_worlds_total"] = self.unstable_count.float()
         self._out = (obs, rewards, self.reset_buf, time_outs, terminated, log)
 
-    def _reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Reset the worlds in ``mask``: curriculum first (it reads the finished episode)."""
-        log = self.curriculum_manager.compute(mask)
+    def _reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
+        """Reset the worlds in ``mask``: curriculum first (it reads the finished episode).
+
+        ``episode_ended`` is False only for the start-up reset, which ends no episode."""
+        log = self.curriculum_manager.compute(mask) if episode_ended else {}
         qpos = self.sim.home_qpos_t.expand(self.num_envs, -1).clone()
         qvel = torch.zeros_like(self.sim.qvel)
         self.reset_qpos, self.reset_qvel = qpos, qvel
@@ -157,8 +159,8 @@ class ManagerBasedRLEnv:
         masked_assign(self.reset_base_pos_w, mask, self.state.base_pos_w)
         masked_assign(self.reset_base_quat_w, mask, self.state.base_quat_w)
         masked_assign(self.reset_joint_pos, mask, self.state.joint_pos)
-        self.reward_manager.reset(mask)
-        self.termination_manager.reset(mask)
+        self.reward_manager.reset(mask, episode_ended)
+        self.termination_manager.reset(mask, episode_ended)
         self.action_manager.reset(mask)
         self.command_manager.reset(mask)
         self.observation_manager.reset(mask)

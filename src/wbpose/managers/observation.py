@@ -19,12 +19,21 @@ class ObservationManager:
         self.groups = {g: {n: Term(n, t, env) for n, t in group.terms.items() if t is not None}
                        for g, group in cfg.items()}
         self.group_noise = {g: group.enable_noise for g, group in cfg.items()}
-        self.enable_noise = True
+        # a tensor, not a Python flag: a captured CUDA graph reads it at every replay
+        self._noise_gain = torch.ones((), device=env.device)
         self.dims: dict[str, dict[str, int]] = {}
+
+    @property
+    def enable_noise(self) -> bool:
+        return bool(self._noise_gain)
+
+    @enable_noise.setter
+    def enable_noise(self, on: bool) -> None:
+        self._noise_gain.fill_(1.0 if on else 0.0)
 
     def compute_group(self, group: str) -> torch.Tensor:
         parts = []
-        noisy = self.enable_noise and self.group_noise[group]
+        noisy = self.group_noise[group]
         for term in self.groups[group].values():
             value = term(self.env)
             cfg = term.cfg
@@ -33,21 +42,19 @@ class ObservationManager:
             if cfg.scale != 1.0:
                 value = value * cfg.scale
             if noisy and cfg.noise > 0.0:
-                value = value + (2.0 * torch.rand_like(value) - 1.0) * cfg.noise
+                value = value + (2.0 * torch.rand_like(value) - 1.0) * (cfg.noise * self._noise_gain)
             parts.append(value)
+        if group not in self.dims:
+            self.dims[group] = {n: int(p.shape[-1]) for n, p in zip(self.groups[group], parts)}
         return torch.cat(parts, dim=-1)
 
     def compute(self) -> dict[str, torch.Tensor]:
-        out = {g: self.compute_group(g) for g in self.groups}
-        if not self.dims:
-            for g in self.groups:
-                self.dims[g] = {n: int(t(self.env).shape[-1]) for n, t in self.groups[g].items()}
-        return out
+        return {g: self.compute_group(g) for g in self.groups}
 
     def layout(self, group: str) -> list[dict]:
         """name, slice, frame, units and noise of each term of a group, in order."""
-        if not self.dims:
-            self.compute()
+        if group not in self.dims:
+            self.compute_group(group)
         rows, start = [], 0
         for name, term in self.groups[group].items():
             dim = self.dims[group][name]

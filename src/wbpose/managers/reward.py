@@ -36,12 +36,16 @@ class RewardManager(Manager):
             self.episode_sums[name] += value
         return self.reward_buf
 
-    def reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    def reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
+        """Clear the sums of the worlds in ``mask``; unless this is the start-up reset (no
+        episode ended), their sums first become the worlds' last finished episode."""
         super().reset(mask)
-        seconds = (self.env.episode_length_buf * self.env.step_dt).clamp(min=self.env.step_dt)
-        self.finished_once |= mask
+        if episode_ended:
+            seconds = (self.env.episode_length_buf * self.env.step_dt).clamp(min=self.env.step_dt)
+            self.finished_once |= mask
+            for name in self.terms:
+                masked_assign(self.last_episode[name], mask, self.episode_sums[name] / seconds)
         for name in self.terms:
-            masked_assign(self.last_episode[name], mask, self.episode_sums[name] / seconds)
             self.episode_sums[name].masked_fill_(mask, 0.0)
         return {}
 

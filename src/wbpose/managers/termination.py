@@ -35,8 +35,10 @@ class TerminationManager(Manager):
     def dones(self) -> torch.Tensor:
         return self.terminated | self.time_outs
 
-    def reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    def reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
         super().reset(mask)
+        if not episode_ended:  # the start-up reset: nothing terminated
+            return {}
         self.finished_once |= mask
         for name in self.terms:
             masked_assign(self.last_cause[name], mask, self.term_dones[name])
