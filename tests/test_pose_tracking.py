@@ -149,3 +149,15 @@ def test_tracking_reward_is_paid_only_in_the_last_two_seconds_of_a_command(pose_
             assert tracking(pose_env).abs().max() == 0.0
     assert window_steps[0] == int(2.0 / pose_env.step_dt) + 1
     assert len(window_steps) == int(2.0 / pose_env.step_dt) - 1  # plus the final step, where it resamples
+
+
+def test_a_world_whose_physics_goes_non_finite_is_reset_and_counted(pose_env):
+    restart(pose_env)
+    before = int(pose_env.unstable_count)
+    pose_env.sim.qvel[1, 8] = float("nan")
+    obs, rew, dones, extras = pose_env.step(torch.zeros(4, 18))
+    assert dones.tolist() == [False, True, False, False]
+    assert bool(extras["terminated"][1]) and not bool(extras["time_outs"][1])
+    assert int(pose_env.unstable_count) == before + 1
+    assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
+    assert torch.isfinite(pose_env.sim.qpos).all() and pose_env.episode_length_buf[1] == 0
