@@ -21,8 +21,8 @@ def run(script, *args, cwd):
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     work = tmp_path_factory.mktemp("e2e")
-    run("train.py", "task=pose_tracking", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs", cwd=work)
-    runs = list((work / "logs" / "pose_tracking").iterdir())
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs", cwd=work)
+    runs = list((work / "logs" / "pose_tracking_flat").iterdir())
     assert len(runs) == 1
     return work, runs[0]
 
@@ -38,7 +38,7 @@ def test_training_writes_checkpoints_and_resolved_configs(trained):
 
 def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
     work, run_dir = trained
-    out = run("play.py", "task=pose_tracking", "num_envs=4", "episodes=1", "export=true", "device=cpu",
+    out = run("play.py", "task=pose_tracking_flat", "num_envs=4", "episodes=1", "export=true", "device=cpu",
               "log_root=logs", cwd=work)
     assert "position_error_window_cm" in out.stdout
     report = json.loads((run_dir / "play_report.json").read_text())
@@ -68,7 +68,7 @@ def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
 
 def test_resume_continues_the_run_at_the_next_iteration(trained):
     work, run_dir = trained
-    run("train.py", "task=pose_tracking", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
         "resume=true", cwd=work)
     assert (run_dir / "model_2.pt").is_file()
     assert torch.load(run_dir / "model_2.pt", weights_only=False)["iter"] == 2

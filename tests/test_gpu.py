@@ -11,7 +11,7 @@ def make_env(graph: bool, n: int = 64):
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
-    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs = n
     cfg.device = "cuda"
     cfg.sim.graph_env_step = graph

@@ -496,7 +496,7 @@ def env():
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
-    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs = 4
     cfg.device = "cpu"
     env = ManagerBasedRLEnv(cfg)

@@ -74,6 +74,19 @@ def latest_run(log_root: Path, task: str) -> Path | None:
     return runs[-1] if runs else None
 
 
+def latest_run_any(log_root: Path) -> tuple[str, Path] | None:
+    """(task, run) of the run, over all tasks, whose newest checkpoint is the most recent."""
+    best = None
+    if log_root.is_dir():
+        for task_dir in (p for p in log_root.iterdir() if p.is_dir()):
+            run = latest_run(log_root, task_dir.name)
+            if run is not None:
+                stamp = checkpoints(run)[-1].stat().st_mtime
+                if best is None or stamp > best[0]:
+                    best = (stamp, task_dir.name, run)
+    return None if best is None else (best[1], best[2])
+
+
 def resolve_checkpoint(checkpoint: str, log_root: Path, task: str) -> tuple[Path, Path]:
     """(run folder, checkpoint file) from ``checkpoint=`` or the latest run of the task."""
     if checkpoint:

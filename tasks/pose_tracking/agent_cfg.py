@@ -11,3 +11,8 @@ from wbpose.agents import AgentCfg
 class PoseTrackingAgentCfg(AgentCfg):
     experiment_name: str = "pose_tracking"
     max_iterations: int = 3000
+
+
+@dataclasses.dataclass
+class PoseTrackingFlatAgentCfg(PoseTrackingAgentCfg):
+    experiment_name: str = "pose_tracking_flat"

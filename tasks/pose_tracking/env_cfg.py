@@ -1,8 +1,12 @@
 """pose_tracking: the whole-body EE pose tracking task of Portela et al. (ICRA 2025).
 
-Flat ground here; every number below is from the paper (see shared/reference/spec.md):
-54-value observation, 18 actions q* = 0.5 a + q_def, a new keypoint command every 4 s with
-the tracking reward in its last 2 s, 12 s episodes, termination on base and knee contact.
+Every number below is from the paper (see shared/reference/spec.md): 54-value observation,
+18 actions q* = 0.5 a + q_def, a new keypoint command every 4 s with the tracking reward in
+its last 2 s, 12 s episodes, termination on base and knee contact; domain randomisation (EE
+payload U[0, 2] kg, EE impulses U[-10, 10] N every 3-4 s, base pushes U[-0.5, 0.5] m/s,
+observation noise). ``PoseTrackingFlatEnvCfg`` is all of it on a plane;
+``PoseTrackingEnvCfg`` adds the rough mix (rough, obstacles, stairs up/down, slopes) with the
+game-based terrain curriculum and reset states settled on every terrain cell.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from wbpose.managers import (
     RewardTermCfg,
     TerminationTermCfg,
 )
-from wbpose.tasks.pose_tracking.mdp import commands, events, observations as obs, rewards, terminations
+from wbpose.managers import CurriculumTermCfg
+from wbpose.tasks.pose_tracking.mdp import commands, curriculum, events, observations as obs, rewards, terminations
 
 COMMAND = "ee_pose"
 
@@ -39,7 +44,7 @@ def policy_terms(noise: bool) -> dict[str, ObservationTermCfg]:
 
 
 @dataclasses.dataclass
-class PoseTrackingEnvCfg(EnvCfg):
+class PoseTrackingFlatEnvCfg(EnvCfg):
     def __post_init__(self):
         self.episode_length_s = 12.0
         self.actions = {"joint_pos": JointPositionActionCfg(scale=0.5, use_default_offset=True)}
@@ -56,7 +61,9 @@ class PoseTrackingEnvCfg(EnvCfg):
             "policy": ObservationGroupCfg(policy_terms(noise=True), enable_noise=True),
             "critic": ObservationGroupCfg({**policy_terms(noise=False),
                                            "foot_forces": ObservationTermCfg(obs.foot_contact_forces, scale=0.01,
-                                                                             frame="world", units="10^2 N")},
+                                                                             frame="world", units="10^2 N"),
+                                           "ee_added_mass": ObservationTermCfg(obs.ee_added_mass, frame="-",
+                                                                               units="kg")},
                                           enable_noise=False),
         }
         c = {"command": COMMAND}
@@ -77,5 +84,24 @@ class PoseTrackingEnvCfg(EnvCfg):
         }
         self.events = {
             "reset_robot": EventTermCfg(events.reset_to_default, mode="reset", params={"joint_pos_noise": 0.0}),
+            "ee_mass": EventTermCfg(events.RandomizeEEMass, mode="startup", params={"mass_range": (0.0, 2.0)}),
+            "ee_impulse": EventTermCfg(events.EEImpulse, mode="interval", interval_range_s=(3.0, 4.0),
+                                       params={"force": 10.0}),
+            "push_base": EventTermCfg(events.push_base, mode="interval", interval_range_s=(10.0, 15.0),
+                                      params={"velocity": 0.5}),
         }
         self.curriculum = {}
+
+
+@dataclasses.dataclass
+class PoseTrackingEnvCfg(PoseTrackingFlatEnvCfg):
+    def __post_init__(self):
+        from wbpose.terrains import TerrainCfg
+
+        super().__post_init__()
+        self.scene.terrain = TerrainCfg()
+        self.events["reset_robot"] = EventTermCfg(events.ResetFromDataset, mode="reset", params={
+            "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0})
+        self.curriculum = {"terrain_levels": CurriculumTermCfg(curriculum.TerrainLevels, params={
+            "command": COMMAND, "up_position_m": 0.20, "up_orientation_deg": 20.0,
+            "down_position_m": 0.80, "down_orientation_deg": 120.0, "max_init_level": 4})}

@@ -4,6 +4,8 @@
     task=pose_tracking    checkpoint=<model_N.pt | run folder>   log_root=logs/rsl_rl
     policy=<policy.pt>    an exported TorchScript policy (its policy.json beside it)
     num_envs=16 episodes=1 device=cpu   report=<file.json> (default: inside the run)
+    terrain=stairs_up level=9   evaluate on one terrain type (and one difficulty level; default:
+                          worlds spread over all levels); figures are also reported per type
     export=true           write <run>/exported/policy.pt, policy.onnx and policy.json
     env.<path>=value      overrides of the run's env config
 
@@ -26,7 +28,7 @@ from wbpose.config import atomic_write_text
 SHIPPED = Path(__file__).resolve().parents[3] / "policies"
 DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
-         "report": "", "max_steps": 0}
+         "report": "", "max_steps": 0, "terrain": "", "level": -1}
 PLAY_NUM_ENVS = 16
 PAPER = {"position_error_window_cm": {"mean": 0.83}, "orientation_error_window_deg": {"mean": 3.45}}
 
@@ -53,6 +55,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
     cmd = next(t._instance for t in env.command_manager.terms.values())
     finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
     records = {k: [] for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
+    terrain_of_world = [env.terrain_col_types[int(t)] for t in env.terrain_types.tolist()]
+    terrain_records: list[str] = []
     failures = 0
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
@@ -65,10 +69,20 @@ def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
             done_cmd = cmd.just_completed & active
             for key in records:
                 records[key] += cmd.last[key][done_cmd].tolist()
+            terrain_records += [terrain_of_world[i] for i in done_cmd.nonzero().flatten().tolist()]
             failures += int((extras["terminated"] & active).sum())
             finished += (dones & active).long()
     deg = 180.0 / math.pi
+    per_terrain = {}
+    for name in sorted(set(terrain_records)):
+        sel = [i for i, t in enumerate(terrain_records) if t == name]
+        per_terrain[name] = {
+            "commands": len(sel),
+            "position_error_window_cm": _percentiles([100.0 * records["pos_window"][i] for i in sel]),
+            "orientation_error_window_deg": _percentiles([deg * records["rot_window"][i] for i in sel]),
+        }
     return {
+        "per_terrain": per_terrain,
         "commands": len(records["pos_window"]),
         "episodes": int(finished.clamp(max=episodes).sum()),
         "failures": failures,
@@ -89,7 +103,33 @@ def format_report(result: dict[str, Any]) -> str:
         s = result[key]
         ref = f"{paper[key]:.2f}" if key in paper else ""
         lines.append(f"{key:<30}{s['mean']:>9.2f}{s['median']:>9.2f}{s['p90']:>9.2f}{ref:>12}")
+    if len(result.get("per_terrain", {})) > 1:
+        lines.append(f"{'per terrain (window means)':<30}{'commands':>9}{'pos cm':>9}{'rot deg':>9}")
+        for name, r in result["per_terrain"].items():
+            lines.append(f"{name:<30}{r['commands']:>9}{r['position_error_window_cm']['mean']:>9.2f}"
+                         f"{r['orientation_error_window_deg']['mean']:>9.2f}")
     return "\n".join(lines)
+
+
+def place_for_evaluation(env, terrain: str, level: int) -> None:
+    """Put every world on the requested terrain type and level (or spread over all levels)."""
+    import torch
+
+    rows = env.terrain_origins.shape[0]
+    types = env.terrain_col_types
+    if terrain:
+        cols = [i for i, t in enumerate(types) if t == terrain]
+        if not cols:
+            raise CliError(f"terrain {terrain!r} is not in this task's terrain (available: {', '.join(sorted(set(types)))})")
+        cols_t = torch.tensor(cols, device=env.device)
+        env.terrain_types.copy_(cols_t[torch.arange(env.num_envs, device=env.device) % len(cols)])
+    if level >= rows:
+        raise CliError(f"level {level} is out of range: the terrain has levels 0..{rows - 1}")
+    idx = torch.arange(env.num_envs, device=env.device)
+    env.terrain_levels.copy_(torch.full_like(idx, level) if level >= 0 else (idx // max(len(set(types)), 1)) % rows)
+    all_worlds = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
+    env._reset(all_worlds, episode_ended=False)
+    env.command_manager.resample(all_worlds)
 
 
 def main(argv: list[str]) -> int:
@@ -116,13 +156,16 @@ def main(argv: list[str]) -> int:
                 raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
         task_name = task_name or policy_meta.get("task", DEFAULT_TASK)
     else:
-        from wbpose.rl import latest_run, resolve_checkpoint
+        from wbpose.rl import latest_run, latest_run_any, resolve_checkpoint
 
+        if task_name is None and not checkpoint:
+            newest = latest_run_any(log_root)  # no arguments: the latest local run of any task
+            task_name = newest[0] if newest else DEFAULT_TASK
         task_name = task_name or DEFAULT_TASK
         if not checkpoint and latest_run(log_root, str(task_name)) is None:
             raise CliError(f"no trained policy: policies/ is empty and there is no run of {task_name!r} under "
                            f"{log_root}. Train one first, e.g.\n  python train.py task={task_name}\n"
-                           f"(a quick CPU check: python train.py task={task_name} device=cpu num_envs=16 "
+                           f"(a quick CPU check: python train.py task=pose_tracking_flat device=cpu num_envs=16 "
                            f"max_iterations=2)")
         run_dir, ckpt = resolve_checkpoint(str(checkpoint), log_root, str(task_name))
 
@@ -141,7 +184,9 @@ def main(argv: list[str]) -> int:
 
     from wbpose.envs import ManagerBasedRLEnv
 
+    env_cfg.curriculum = {}  # evaluation does not move robots between levels
     env = ManagerBasedRLEnv(env_cfg)
+    place_for_evaluation(env, args["terrain"], args["level"])
     env.set_training(False)
     if policy_file:
         try:

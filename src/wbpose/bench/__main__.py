@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot", default="alma")
     p.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown to FILE")
     e = sub.add_parser("env", help="env steps/s of a task next to physics-only steps/s")
-    e.add_argument("--task", nargs="+", default=["pose_tracking"])
+    e.add_argument("--task", nargs="+", default=["pose_tracking_flat", "pose_tracking"])
     e.add_argument("--worlds", type=int, nargs="+", default=None,
                    help="world counts (default 1024 4096 on CUDA, 64 on CPU)")
     e.add_argument("--steps", type=int, default=None)

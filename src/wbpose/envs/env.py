@@ -32,15 +32,20 @@ from wbpose.sim import SimCfg, Simulation, build_model
 
 
 class ManagerBasedRLEnv:
-    def __init__(self, cfg: EnvCfg, terrain=None):
+    def __init__(self, cfg: EnvCfg):
         from wbpose.robots import get as get_robot
 
         self.cfg = cfg
         self.robot = get_robot(cfg.scene.robot)
         torch.manual_seed(cfg.seed)
         s = cfg.sim
+        self.terrain = None
+        if cfg.scene.terrain is not None:
+            from wbpose.terrains import TerrainGenerator
+
+            self.terrain = TerrainGenerator(cfg.scene.terrain)
         self.sim = Simulation(
-            build_model(self.robot, terrain),
+            build_model(self.robot, self.terrain),
             self.robot,
             SimCfg(num_worlds=cfg.scene.num_envs, device=cfg.device or None, timestep=s.timestep,
                    decimation=s.decimation, nconmax=s.nconmax, njmax=s.njmax, iterations=s.iterations,
@@ -55,6 +60,7 @@ class ManagerBasedRLEnv:
         self.state = RobotState(self.sim)
         self.state.update()
         n = self.num_envs
+        self._setup_terrain()
         self.reset_buf = torch.ones(n, dtype=torch.bool, device=self.device)
         self.unstable_count = torch.zeros((), dtype=torch.long, device=self.device)
         # pose and joints at each world's reset (commands and the leg-joint reward read them)
@@ -81,6 +87,29 @@ class ManagerBasedRLEnv:
         self._reset(all_worlds, episode_ended=False)
         self.command_manager.resample(all_worlds)
         self.obs_buf = self.observation_manager.compute()
+
+    def _setup_terrain(self) -> None:
+        """Cell origins, each world's (level, type) cell, and the coarse height map."""
+        n, dev = self.num_envs, self.device
+        if self.terrain is None:
+            self.terrain_origins = torch.zeros(1, 1, 3, device=dev)
+            self.terrain_col_types = ["flat"]
+            self.terrain_height = None
+        else:
+            from wbpose.terrains import HeightMap
+
+            self.terrain_origins = torch.as_tensor(self.terrain.cell_origins, dtype=torch.float32, device=dev)
+            self.terrain_col_types = list(self.terrain.col_types)
+            self.height_map = HeightMap(self.terrain, device=dev)
+            self.terrain_height = self.height_map.query
+        rows, cols = self.terrain_origins.shape[:2]
+        self.terrain_levels = torch.zeros(n, dtype=torch.long, device=dev)
+        self.terrain_types = torch.arange(n, device=dev) % cols
+
+    @property
+    def env_origins(self) -> torch.Tensor:
+        """(N, 3) the centre of each world's terrain cell, at the terrain's height there."""
+        return self.terrain_origins[self.terrain_levels, self.terrain_types]
 
     # ------------------------------------------------------------------ stepping
     _EAGER_STEPS_BEFORE_CAPTURE = 3

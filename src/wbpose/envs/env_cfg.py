@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from wbpose.managers.terms import (
     CommandTermCfg,
@@ -19,6 +20,8 @@ from wbpose.managers.terms import (
 class SceneCfg:
     robot: str = "alma"
     num_envs: int = 4096
+    terrain: Any = None
+    """A ``wbpose.terrains.TerrainCfg`` (a grid of terrain cells), or None for a flat plane."""
 
 
 @dataclasses.dataclass

@@ -37,3 +37,11 @@ def keypoint_error(env, command: str = "ee_pose") -> torch.Tensor:
 def foot_contact_forces(env) -> torch.Tensor:
     """Privileged (critic): net ground force on each foot, world frame, (N, 12)."""
     return env.state.foot_forces_w.reshape(env.num_envs, -1)
+
+
+def ee_added_mass(env) -> torch.Tensor:
+    """Privileged (critic): the payload added to the end-effector at start-up, kg, (N, 1)."""
+    added = getattr(env, "ee_added_mass", None)
+    if added is None:
+        return torch.zeros(env.num_envs, 1, device=env.device)
+    return added[:, None]

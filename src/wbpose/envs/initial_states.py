@@ -1,0 +1,160 @@
+"""Reset states per terrain cell: (base pose, joint angles) drawn from a dataset.
+
+Two sources:
+- ``settle`` (default): robots spawned at q_def at random spots of every cell, PD targets held
+  at q_def for ``duration_s``; states whose base tilt (angle between gravity and the
+  projected gravity) stays under ``max_tilt_deg`` are kept.
+- ``file``: a dataset written by another controller (e.g. a locomotion policy walking the
+  terrain, as in the paper). Format: an ``.npz`` with
+    qpos  float32 (rows, cols, K, nq)  full MuJoCo qpos (free base in world, then joints)
+    valid bool    (rows, cols, K)      which of the K slots hold a usable state
+    meta  0-d str                      JSON with at least {"robot": ..., "terrain_key": ...}
+  ``rows``/``cols`` are the terrain grid (difficulty levels x columns).
+
+Datasets are cached on disk (``$WBPOSE_CACHE`` or ``~/.cache/wbpose``) keyed by robot,
+terrain and settle parameters. ``InitialStates.sample(levels, types)`` draws for each world a
+valid state of its cell with integer arithmetic only (it runs inside a captured step).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+CACHE_VERSION = 1
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("WBPOSE_CACHE", Path.home() / ".cache" / "wbpose"))
+
+
+def tilt_deg(quat: torch.Tensor) -> torch.Tensor:
+    """Angle between gravity and the base z axis (wxyz quaternions)."""
+    w, x, y, z = quat.unbind(-1)
+    cos = 1.0 - 2.0 * (x * x + y * y)  # z component of the base z axis in the world
+    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0)))
+
+
+def settle(robot, terrain, mjm, per_cell: int = 16, duration_s: float = 2.0, max_tilt_deg: float = 55.0,
+           spot_range: float = 0.75, seed: int = 0, device: str | None = None) -> dict[str, np.ndarray]:
+    """Spawn, hold q_def, keep the stable states (see the module docstring)."""
+    import copy
+
+    from wbpose.sim import SimCfg, Simulation
+    from wbpose.utils.math import quat_from_euler_xyz
+
+    rows, cols = terrain.cell_origins.shape[:2]
+    n = rows * cols * per_cell
+    sim = Simulation(copy.copy(mjm), robot, SimCfg(num_worlds=n, device=device))
+    dev = sim.torch_device
+    gen = torch.Generator(device="cpu").manual_seed(seed)
+    origins = torch.as_tensor(terrain.cell_origins, dtype=torch.float32).reshape(rows * cols, 1, 3)
+    origins = origins.expand(-1, per_cell, 3).reshape(n, 3)
+    offset = (2.0 * torch.rand(n, 2, generator=gen) - 1.0) * spot_range
+    yaw = (2.0 * torch.rand(n, generator=gen) - 1.0) * math.pi
+    xy = origins[:, :2] + offset
+    ground = _footprint_height(terrain, xy, yaw)
+    qpos = torch.as_tensor(sim.home_qpos, dtype=torch.float32).expand(n, -1).clone()
+    qpos[:, 0:2] = xy
+    qpos[:, 2] = ground + robot.spawn_height + 0.03
+    qpos[:, 3:7] = quat_from_euler_xyz(torch.zeros(n), torch.zeros(n), yaw)
+    sim.reset(torch.ones(n, dtype=torch.bool, device=dev), qpos=qpos.to(dev))
+    for _ in range(int(round(duration_s / sim.step_dt))):
+        sim.step()
+    final = sim.qpos.detach().cpu()
+    valid = (tilt_deg(final[:, 3:7]) < max_tilt_deg) & torch.isfinite(final).all(1) & ~sim.unstable().cpu()
+    return {"qpos": final.reshape(rows, cols, per_cell, -1).numpy().astype(np.float32),
+            "valid": valid.reshape(rows, cols, per_cell).numpy()}
+
+
+def _footprint_height(terrain, xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Highest terrain under the robot's footprint (feet and trunk corners)."""
+    corners = torch.tensor([[0.45, 0.35], [0.45, -0.35], [-0.45, 0.35], [-0.45, -0.35], [0.0, 0.0]])
+    c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
+    px = xy[:, None, 0] + c * corners[:, 0] - s * corners[:, 1]
+    py = xy[:, None, 1] + s * corners[:, 0] + c * corners[:, 1]
+    heights = terrain.height_map().query(torch.stack((px, py), -1))
+    return heights.max(dim=1).values
+
+
+def dataset_key(robot, terrain, params: dict) -> str:
+    h = hashlib.sha256(json.dumps({"v": CACHE_VERSION, "robot": robot.name, "mjcf": Path(robot.mjcf).read_text(),
+                                   "q_def": list(robot.default_joint_pos), "terrain": terrain.key(),
+                                   "params": params}, sort_keys=True, default=str).encode())
+    return h.hexdigest()[:16]
+
+
+def save(path: Path, data: dict[str, np.ndarray], meta: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez(tmp, qpos=data["qpos"], valid=data["valid"], meta=np.array(json.dumps(meta)))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {"qpos": f["qpos"].astype(np.float32), "valid": f["valid"].astype(bool)}
+            meta = json.loads(str(f["meta"]))
+    except Exception as exc:
+        raise ValueError(f"malformed initial-state file {path}: {exc}") from None
+    if data["qpos"].ndim != 4 or data["valid"].shape != data["qpos"].shape[:3]:
+        raise ValueError(f"malformed initial-state file {path}: qpos must be (rows, cols, K, nq) and valid (rows, cols, K)")
+    return data, meta
+
+
+def load_or_settle(robot, terrain, mjm, device=None, **params) -> dict[str, np.ndarray]:
+    key = dataset_key(robot, terrain, params)
+    path = cache_dir() / "initial_states" / f"{robot.name}_{key}.npz"
+    if path.is_file():
+        try:
+            return load(path)[0]
+        except ValueError:
+            pass  # a broken cache file is rebuilt
+    data = settle(robot, terrain, mjm, device=device, **params)
+    save(path, data, {"robot": robot.name, "terrain_key": terrain.key(), "params": params, "source": "settle"})
+    valid = data["valid"]
+    print(f"initial states: settled {valid.size} robots, kept {int(valid.sum())} "
+          f"({100.0 * valid.mean():.0f} %), cached in {path}")
+    return data
+
+
+class InitialStates:
+    """Per-cell reset states on the device, sampled without host syncs."""
+
+    def __init__(self, data: dict[str, np.ndarray], fallback_qpos: torch.Tensor, cell_origins: torch.Tensor,
+                 device):
+        qpos = torch.as_tensor(data["qpos"], dtype=torch.float32)
+        valid = torch.as_tensor(data["valid"], dtype=torch.bool)
+        self.rows, self.cols, self.k, nq = qpos.shape
+        # valid slots first in each cell, so slot = randint % count picks among them only
+        order = torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
+        self.qpos = torch.gather(qpos, 2, order[..., None].expand_as(qpos)).to(device)
+        self.count = valid.sum(-1).to(device)
+        # a cell with no stable state falls back to q_def standing at the cell's origin
+        fb = fallback_qpos.to(device).expand(self.rows, self.cols, nq).clone()
+        fb[..., :3] += cell_origins.to(device)
+        self.fallback = fb
+        self.device = device
+
+    def sample(self, levels: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
+        count = self.count[levels, types]
+        slot = torch.randint(2**62, levels.shape, device=self.device) % count.clamp(min=1)
+        drawn = self.qpos[levels, types, slot]
+        return torch.where((count > 0)[:, None], drawn, self.fallback[levels, types])
+
+    @property
+    def kept_fraction(self) -> float:
+        return float(self.count.sum()) / float(self.rows * self.cols * self.k)

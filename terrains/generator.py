@@ -1,0 +1,235 @@
+"""The terrain generator: a grid of terrain cells as one height array, a MuJoCo height field, a mesh.
+
+Layout (legged_gym's curriculum layout): ``num_rows`` rows along x are difficulty levels, from
+``difficulty_range[0]`` in row 0 to ``difficulty_range[1]`` in the last row; ``num_cols`` columns
+along y are terrain types, given out by the cumulative ``proportions``. A flat border (height 0)
+of ``border`` metres surrounds the grid, and the whole is centred at the world origin.
+
+``heights[ix, iy]`` (first axis x) is the height of the sample at
+``corner + (ix, iy) * horizontal_scale``; the last row and column of samples close the border, so
+the array spans exactly ``num_rows * cell_size + 2 * border`` by ``num_cols * cell_size + 2 * border``.
+Between samples the surface is piecewise linear (MuJoCo triangulates its height field the same way).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from wbpose.sim.model import GROUND_CONTYPE
+from wbpose.terrains.types import TERRAIN_TYPES
+
+CODE_VERSION = "1"
+"""Part of ``TerrainGenerator.key()``: bump it when a change to the code changes what a cfg yields."""
+
+VERTICAL_SCALE = 0.005
+"""Passed to the terrain types for the common signature (legged_gym's unit); the heights are floats."""
+
+BASE_THICKNESS = 1.0
+"""Depth (m) of the height field's solid base below its lowest point (MuJoCo hfield size[3])."""
+
+SPAWN_PATCH = 1.0
+"""Side (m) of the square around a cell centre whose highest point is the cell origin's z."""
+
+
+def _default_proportions() -> dict[str, float]:
+    return {"flat": 0.1, "rough": 0.2, "obstacles": 0.2, "stairs_up": 0.2, "stairs_down": 0.2, "slope": 0.1}
+
+
+@dataclasses.dataclass
+class TerrainCfg:
+    num_rows: int = 10
+    """Difficulty levels (rows along x)."""
+    num_cols: int = 20
+    """Columns along y, given out to the terrain types by ``proportions``."""
+    cell_size: float = 8.0
+    """Side (m) of one square cell; a multiple of ``horizontal_scale``."""
+    horizontal_scale: float = 0.1
+    """Metres between height samples."""
+    border: float = 5.0
+    """Width (m) of the flat border around the grid; a multiple of ``horizontal_scale``."""
+    proportions: dict[str, float] = dataclasses.field(default_factory=_default_proportions)
+    """Share of the columns per terrain type (names of ``TERRAIN_TYPES``); normalised to sum 1."""
+    difficulty_range: tuple[float, float] = (0.0, 1.0)
+    """Difficulty of the first and of the last row."""
+    seed: int = 0
+
+
+def column_types(proportions: dict[str, float], num_cols: int) -> list[str]:
+    """The type of each column: column j takes the type whose cumulative share covers (j + 0.5) / num_cols.
+
+    Deterministic, in the order of ``proportions``; a type with a share below half a column may get
+    no column.
+    """
+    unknown = sorted(set(proportions) - set(TERRAIN_TYPES))
+    if unknown:
+        raise KeyError(f"unknown terrain types {unknown}; known: {', '.join(TERRAIN_TYPES)}")
+    names = list(proportions)
+    share = np.array([proportions[n] for n in names], dtype=float)
+    if (share < 0).any() or share.sum() <= 0:
+        raise ValueError(f"terrain proportions must be >= 0 with a positive sum, got {proportions}")
+    cumulative = np.cumsum(share / share.sum())
+    u = (np.arange(num_cols) + 0.5) / num_cols
+    which = np.minimum(np.searchsorted(cumulative, u, side="right"), len(names) - 1)
+    return [names[k] for k in which]
+
+
+def _pixels(length: float, horizontal_scale: float, what: str) -> int:
+    px = round(length / horizontal_scale)
+    if abs(px * horizontal_scale - length) > 1e-6 * max(1.0, length):
+        raise ValueError(f"{what} ({length} m) is not a multiple of horizontal_scale ({horizontal_scale} m)")
+    return px
+
+
+class TerrainGenerator:
+    """Builds the height array of a ``TerrainCfg`` on construction (numpy, no MuJoCo needed).
+
+    Usable as the ``terrain`` callback of ``wbpose.sim.build_model``: calling it with an
+    ``MjSpec`` attaches the height field (``attach``).
+
+    Attributes:
+        heights: (nx, ny) float32 heights (m), first axis x, border included.
+        corner: (2,) world xy of sample ``heights[0, 0]``.
+        difficulties: (num_rows,) difficulty of each row.
+        col_types: type name of each column.
+        cell_origins: (num_rows, num_cols, 3) world xy of each cell centre and, as z, the highest
+            terrain point within ``SPAWN_PATCH`` (1 m x 1 m) around it: the platform height on
+            obstacles, stairs and slopes; above the bumps on rough ground (legged_gym likewise
+            spawns on the highest point of the central patch).
+    """
+
+    def __init__(self, cfg: TerrainCfg | None = None):
+        self.cfg = cfg = cfg if cfg is not None else TerrainCfg()
+        if cfg.num_rows < 1 or cfg.num_cols < 1:
+            raise ValueError("num_rows and num_cols must be >= 1")
+        if cfg.horizontal_scale <= 0:
+            raise ValueError("horizontal_scale must be > 0")
+        hs = cfg.horizontal_scale
+        self.cell_px = _pixels(cfg.cell_size, hs, "cell_size")
+        self.border_px = _pixels(cfg.border, hs, "border")
+        if self.cell_px < 2:
+            raise ValueError("cell_size must span at least two samples")
+        nx = cfg.num_rows * self.cell_px + 2 * self.border_px + 1
+        ny = cfg.num_cols * self.cell_px + 2 * self.border_px + 1
+        self.corner = -0.5 * (np.array([nx, ny], dtype=float) - 1) * hs
+
+        lo, hi = cfg.difficulty_range
+        self.difficulties = lo + (hi - lo) * np.arange(cfg.num_rows) / max(cfg.num_rows - 1, 1)
+        self.col_types = column_types(cfg.proportions, cfg.num_cols)
+
+        self.heights = np.zeros((nx, ny), dtype=np.float32)
+        for i, difficulty in enumerate(self.difficulties):
+            for j, name in enumerate(self.col_types):
+                # One generator per cell: a cell does not change when another cell's type does.
+                rng = np.random.default_rng([cfg.seed, i, j])
+                cell = TERRAIN_TYPES[name](float(difficulty), self.cell_px, hs, VERTICAL_SCALE, rng)
+                self.heights[self.cell_slice(i, j)] = cell
+
+        self.cell_origins = self._cell_origins()
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def horizontal_scale(self) -> float:
+        return self.cfg.horizontal_scale
+
+    @property
+    def xs(self) -> np.ndarray:
+        """World x of each sample row (first axis of ``heights``)."""
+        return self.corner[0] + np.arange(self.heights.shape[0]) * self.horizontal_scale
+
+    @property
+    def ys(self) -> np.ndarray:
+        """World y of each sample column (second axis of ``heights``)."""
+        return self.corner[1] + np.arange(self.heights.shape[1]) * self.horizontal_scale
+
+    @property
+    def size(self) -> tuple[float, float]:
+        """Extent (m) of the height array along x and y, border included."""
+        nx, ny = self.heights.shape
+        return (nx - 1) * self.horizontal_scale, (ny - 1) * self.horizontal_scale
+
+    def cell_slice(self, row: int, col: int) -> tuple[slice, slice]:
+        """Index of cell (row, col) in ``heights``: ``cell_px`` samples per side, centre at ``cell_px // 2``."""
+        x0 = self.border_px + row * self.cell_px
+        y0 = self.border_px + col * self.cell_px
+        return slice(x0, x0 + self.cell_px), slice(y0, y0 + self.cell_px)
+
+    def _cell_origins(self) -> np.ndarray:
+        cfg, hs, c = self.cfg, self.horizontal_scale, self.cell_px // 2
+        r = min(round(SPAWN_PATCH / 2 / hs), c)
+        origins = np.zeros((cfg.num_rows, cfg.num_cols, 3))
+        for i in range(cfg.num_rows):
+            for j in range(cfg.num_cols):
+                sx, sy = self.cell_slice(i, j)
+                ix, iy = sx.start + c, sy.start + c
+                origins[i, j, :2] = self.corner + np.array([ix, iy]) * hs
+                origins[i, j, 2] = self.heights[ix - r:ix + r + 1, iy - r:iy + r + 1].max()
+        return origins
+
+    def key(self) -> str:
+        """sha256 of the cfg and ``CODE_VERSION``: equal keys mean equal terrains (for caching)."""
+        text = json.dumps({"cfg": dataclasses.asdict(self.cfg), "code": CODE_VERSION}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    # ------------------------------------------------------------------ MuJoCo
+    def attach(self, spec: mujoco.MjSpec, name: str = "terrain", friction: float = 1.0) -> None:
+        """Add the height field asset ``name`` and a geom ``name`` of it to the world body of ``spec``.
+
+        MuJoCo's hfield has ``nrow`` rows along y and ``ncol`` columns along x (row 0 at -y), spans
+        ``[-size[0], size[0]] x [-size[1], size[1]]`` around the geom, and rises ``data * size[2]``
+        above it, the data normalised to [0, 1]. The compiler renormalises any userdata to
+        min 0 / max 1 itself, so the lowest height must be at the geom's z and size[2] must be the
+        height range: both are set from ``heights`` here.
+        """
+        z_lo, z_hi = float(self.heights.min()), float(self.heights.max())
+        span = z_hi - z_lo if z_hi > z_lo else 1.0  # a flat field: all data 0, any positive scale
+        nx, ny = self.heights.shape
+        half_x, half_y = self.size[0] / 2, self.size[1] / 2
+        data = ((self.heights - z_lo) / span).T  # (ny, nx): MuJoCo's row-major rows are along y
+        spec.add_hfield(
+            name=name,
+            size=[half_x, half_y, span, BASE_THICKNESS],
+            nrow=ny,
+            ncol=nx,
+            userdata=np.ascontiguousarray(data, dtype=np.float32).ravel(),
+        )
+        spec.worldbody.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_HFIELD,
+            hfieldname=name,
+            pos=[self.corner[0] + half_x, self.corner[1] + half_y, z_lo],
+            contype=GROUND_CONTYPE,
+            conaffinity=0,
+            friction=[friction, 0.005, 0.0001],
+            rgba=[0.45, 0.45, 0.4, 1.0],
+        )
+
+    def __call__(self, spec: mujoco.MjSpec) -> None:
+        self.attach(spec)
+
+    # ------------------------------------------------------------------ mesh
+    def mesh(self):
+        """The surface as a ``trimesh.Trimesh``: one vertex per sample, two triangles per square, normals up."""
+        import trimesh
+
+        nx, ny = self.heights.shape
+        gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
+        vertices = np.stack([gx, gy, self.heights], axis=-1).reshape(-1, 3)
+        v = np.arange(nx * ny).reshape(nx, ny)
+        a, b = v[:-1, :-1].ravel(), v[1:, :-1].ravel()  # (ix, iy), (ix + 1, iy)
+        c, d = v[1:, 1:].ravel(), v[:-1, 1:].ravel()  # (ix + 1, iy + 1), (ix, iy + 1)
+        # Counter-clockwise seen from above, so the normals point up.
+        faces = np.concatenate([np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1)])
+        return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+
+    def export_mesh(self, path: str | Path) -> Path:
+        """Write the surface mesh; the format follows the extension (.obj, .stl, .ply, ...)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.mesh().export(str(path))
+        return path
