@@ -80,7 +80,9 @@ def _footprint_height(terrain, xy: torch.Tensor, yaw: torch.Tensor) -> torch.Ten
     c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
     px = xy[:, None, 0] + c * corners[:, 0] - s * corners[:, 1]
     py = xy[:, None, 1] + s * corners[:, 0] + c * corners[:, 1]
-    heights = terrain.height_map().query(torch.stack((px, py), -1))
+    from wbpose.terrains import HeightMap
+
+    heights = HeightMap(terrain).query(torch.stack((px, py), -1))
     return heights.max(dim=1).values
 
 

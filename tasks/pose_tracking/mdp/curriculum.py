@@ -35,7 +35,7 @@ class TerrainLevels:
         return self.levels.float().mean()
 
     def state_dict(self) -> dict:
-        return {"levels": self.levels.cpu()}
+        return {"levels": self.levels.detach().cpu().clone()}
 
     def load_state_dict(self, state: dict) -> None:
         levels = state["levels"].to(self.levels.device)

@@ -1,0 +1,107 @@
+"""Terrain curriculum rule and domain randomisation terms."""
+
+import math
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from wbpose.tasks.pose_tracking.mdp.curriculum import TerrainLevels
+from wbpose.tasks.pose_tracking.mdp.events import EEImpulse, push_base
+
+
+class FakeCommand:
+    def __init__(self, pos, rot_deg, count):
+        self.values = (torch.tensor(pos), torch.tensor([math.radians(r) for r in rot_deg]), torch.tensor(count))
+
+    def episode_errors(self):
+        return self.values
+
+
+def fake_env(levels, pos, rot_deg, count, num_levels=5):
+    env = SimpleNamespace(terrain_levels=torch.tensor(levels), terrain_origins=torch.zeros(num_levels, 3, 3))
+    env.command = lambda name, c=FakeCommand(pos, rot_deg, count): c
+    env.curriculum_mask = torch.ones(len(levels), dtype=torch.bool)
+    return env
+
+
+def test_the_curriculum_moves_levels_as_the_paper_says():
+    env = fake_env([2, 2, 2, 2, 2, 2], pos=[0.10, 0.10, 0.90, 0.90, 0.50, 0.10],
+                   rot_deg=[10.0, 30.0, 130.0, 90.0, 60.0, 10.0], count=[3.0, 3.0, 3.0, 3.0, 3.0, 0.0])
+    term = TerrainLevels(env, max_init_level=0)
+    env.terrain_levels.fill_(2)
+    mean = term(env)
+    # both small -> up; one not small -> stay; both large -> down; one not large -> stay; middling -> stay;
+    # no completed command -> stay
+    assert env.terrain_levels.tolist() == [3, 2, 1, 2, 2, 2]
+    assert mean == pytest.approx(12 / 6)
+
+
+def test_only_worlds_being_reset_move_and_levels_stay_in_range():
+    env = fake_env([0, 0, 4, 4], pos=[0.9, 0.9, 0.1, 0.1], rot_deg=[150.0, 150.0, 5.0, 5.0], count=[3.0] * 4)
+    term = TerrainLevels(env, max_init_level=0)
+    env.terrain_levels.copy_(torch.tensor([0, 0, 4, 4]))
+    env.curriculum_mask = torch.tensor([True, False, True, False])
+    torch.manual_seed(0)
+    term(env)
+    levels = env.terrain_levels.tolist()
+    assert levels[0] == 0          # cannot go below the first level
+    assert levels[1] == 0 and levels[3] == 4  # not being reset: unchanged
+    assert 0 <= levels[2] < 5      # past the top level: a random level
+
+
+def test_curriculum_state_survives_a_checkpoint():
+    env = fake_env([1, 2, 3], pos=[0.1] * 3, rot_deg=[1.0] * 3, count=[1.0] * 3)
+    term = TerrainLevels(env, max_init_level=0)
+    env.terrain_levels.copy_(torch.tensor([4, 1, 2]))
+    state = term.state_dict()
+    env.terrain_levels.zero_()
+    term.load_state_dict(state)
+    assert env.terrain_levels.tolist() == [4, 1, 2]
+
+
+def test_initial_levels_are_drawn_up_to_max_init_level():
+    env = fake_env([0] * 200, pos=[0.0] * 200, rot_deg=[0.0] * 200, count=[0.0] * 200, num_levels=10)
+    TerrainLevels(env, max_init_level=3)
+    assert env.terrain_levels.min() >= 0 and env.terrain_levels.max() <= 3
+    assert len(set(env.terrain_levels.tolist())) == 4
+
+
+def test_ee_mass_randomisation_changes_per_world_mass_within_range(pose_env):
+    sim = pose_env.sim
+    ee = sim.ee_body_id
+    added = pose_env.ee_added_mass
+    assert added.min() >= 0.0 and added.max() <= 2.0 and added.std() > 0.1
+    mass = sim.model_field("body_mass")
+    assert mass.shape[0] == pose_env.num_envs
+    base = float(sim.mjm.body_mass[ee])
+    torch.testing.assert_close(mass[:, ee], base + added)
+    ratio = (base + added) / base
+    inertia = sim.model_field("body_inertia")[:, ee]
+    torch.testing.assert_close(inertia, torch.as_tensor(sim.mjm.body_inertia[ee], dtype=torch.float32) * ratio[:, None])
+    # the rest of the robot is untouched
+    others = [i for i in range(mass.shape[1]) if i != ee]
+    torch.testing.assert_close(mass[:, others], torch.as_tensor(sim.mjm.body_mass[others], dtype=torch.float32).expand(
+        pose_env.num_envs, -1))
+
+
+def test_ee_impulse_pushes_only_firing_worlds_for_one_step(pose_env):
+    term = EEImpulse(pose_env, force=10.0)
+    xfrc = pose_env.sim.view("xfrc_applied")
+    pose_env.event_mask = torch.tensor([True, False, True, False])
+    term(pose_env)
+    f = xfrc[:, pose_env.sim.ee_body_id, :3]
+    assert f[[1, 3]].abs().sum() == 0 and f[[0, 2]].abs().sum() > 0 and f.abs().max() <= 10.0
+    pose_env.event_mask = torch.zeros(4, dtype=torch.bool)
+    term(pose_env)
+    assert xfrc[:, pose_env.sim.ee_body_id].abs().sum() == 0
+
+
+def test_base_push_changes_only_firing_worlds_velocity(pose_env):
+    before = pose_env.sim.qvel.clone()
+    pose_env.event_mask = torch.tensor([False, True, False, False])
+    push_base(pose_env, velocity=0.5)
+    delta = pose_env.sim.qvel - before
+    assert delta[[0, 2, 3]].abs().sum() == 0
+    assert 0 < delta[1, :2].abs().max() <= 0.5 and delta[1, 2:].abs().sum() == 0
+    pose_env.sim.qvel.copy_(before)
