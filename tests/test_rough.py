@@ -1,0 +1,98 @@
+"""pose_tracking on the rough mix, on a small terrain grid: settled reset states, terrain-aware
+targets, curriculum placement, and training end to end."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from wbpose.envs.initial_states import tilt_deg
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = {"num_rows": 2, "num_cols": 6, "cell_size": 4.0}
+
+
+@pytest.fixture(scope="module")
+def rough_env(tmp_path_factory):
+    os.environ["WBPOSE_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg.scene.num_envs = 12
+    cfg.device = "cpu"
+    for key, value in SMALL.items():
+        setattr(cfg.scene.terrain, key, value)
+    cfg.events["reset_robot"].params["per_cell"] = 3
+    return ManagerBasedRLEnv(cfg)
+
+
+def test_the_small_grid_holds_every_terrain_type(rough_env):
+    assert sorted(rough_env.terrain_col_types) == sorted(["flat", "rough", "obstacles", "stairs_up", "stairs_down",
+                                                          "slope"])
+
+
+def test_settled_states_are_stable_on_every_terrain_type(rough_env):
+    states = rough_env.event_manager.terms["reset_robot"]._instance.states
+    assert (states.count > 0).all(), states.count  # every cell kept some state
+    for r in range(states.rows):
+        for c in range(states.cols):
+            q = states.qpos[r, c, : int(states.count[r, c])]
+            assert (tilt_deg(q[:, 3:7]) < 55.0).all()
+            ground = rough_env.height_map.query(q[:, :2])
+            assert (q[:, 2] - ground > 0.3).all()  # standing on the surface, not inside it
+
+
+def test_worlds_start_on_their_own_cell(rough_env):
+    origins = rough_env.env_origins
+    xy = rough_env.sim.qpos[:, :2]
+    cell = rough_env.terrain.cfg.cell_size
+    assert ((xy - origins[:, :2]).abs() < cell / 2).all()
+    # q_init of the leg reward is the settled pose of the reset, not q_def
+    torch.testing.assert_close(rough_env.reset_joint_pos, rough_env.sim.qpos[:, 7:25])
+
+
+def test_targets_respect_the_terrain_margin(rough_env):
+    cmd = rough_env.command("ee_pose")
+    for _ in range(5):
+        cmd.resample(torch.ones(12, dtype=torch.bool))
+        ground = rough_env.height_map.query(cmd.target_pos_w[:, :2])
+        ok = cmd.target_pos_w[:, 2] >= ground + 0.08 - 1e-5
+        assert ok.all() or int(cmd.fallbacks) > 0
+
+
+def test_stepping_the_rough_env_is_stable(rough_env):
+    for _ in range(10):
+        obs, rew, dones, extras = rough_env.step(torch.zeros(12, 18))
+        assert torch.isfinite(rew).all()
+    assert int(rough_env.unstable_count) == 0
+
+
+def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(tmp_path):
+    args = ["task=pose_tracking", "num_envs=12", "device=cpu", "log_root=logs",
+            *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=2"]
+    env = {**os.environ, "WBPOSE_CACHE": str(tmp_path / "cache")}
+    for extra in (["max_iterations=1"], ["max_iterations=1", "resume=true"]):
+        out = subprocess.run([sys.executable, str(ROOT / "train.py"), *args, *extra], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr[-3000:]
+    run = next((tmp_path / "logs" / "pose_tracking").iterdir())
+    first = torch.load(run / "model_0.pt", weights_only=False)["infos"]["env_state"]["curriculum"]
+    second = torch.load(run / "model_1.pt", weights_only=False)["infos"]["env_state"]["curriculum"]
+    assert first["terrain_levels"]["levels"].shape == (12,)
+    # 24 steps complete no command, so no level moves: the resumed run kept the saved levels
+    # (fresh ones would be redrawn at random)
+    assert torch.equal(first["terrain_levels"]["levels"], second["terrain_levels"]["levels"])
+    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking", "num_envs=6", "device=cpu",
+                          "log_root=logs", "terrain=stairs_up", "level=1", "max_steps=20"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = json.loads((run / "play_report.json").read_text())
+    assert report["num_envs"] == 6
+    bad = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking", "device=cpu", "log_root=logs",
+                          "terrain=lava"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "available" in bad.stderr
