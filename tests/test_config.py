@@ -82,3 +82,11 @@ def test_a_malformed_or_missing_config_file_is_a_clear_error(tmp_path):
 def test_unknown_task_lists_the_registered_ones():
     with pytest.raises(KeyError, match="pose_tracking"):
         tasks.get("pose_trackin")
+
+
+def test_each_randomisation_term_can_be_switched_off_from_the_command_line():
+    env, _, _ = build("env.events.ee_mass=null", "env.events.push_base=null",
+                      "env.observations.policy.enable_noise=false")
+    assert env.events["ee_mass"] is None and env.events["push_base"] is None
+    assert env.events["ee_impulse"] is not None
+    assert env.observations["policy"].enable_noise is False
