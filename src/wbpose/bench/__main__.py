@@ -95,12 +95,21 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str) -> lis
             k[0] += 1
 
         t_env = _timed(env_step, steps, env.sim.device)
-        t_phys = _timed(_raw_physics(env.sim, env.sim.cfg.decimation), steps, env.sim.device)
+        physics = _raw_physics(env.sim, env.sim.cfg.decimation)
+        # Physics cost depends on the state (contacts, constraint rows), so two references:
+        # "random": carrying on from the env's states with its last random targets (no resets:
+        # robots end up lying, the most contacts); "standing": from the env's reset states with
+        # targets at q_def (the fewest contacts on flat ground).
+        t_random = _timed(physics, steps, env.sim.device)
+        env._reset(torch.ones(n, dtype=torch.bool, device=env.device), episode_ended=False)
+        t_standing = _timed(physics, steps, env.sim.device)
         rows.append({
             "task": task_name, "worlds": n, "device": _device_name(env.sim.device),
             "env_steps_per_s": n * steps / t_env,
-            "physics_policy_steps_per_s": n * steps / t_phys,
-            "ratio": t_phys / t_env,
+            "physics_random_steps_per_s": n * steps / t_random,
+            "physics_standing_steps_per_s": n * steps / t_standing,
+            "ratio_random": t_random / t_env,
+            "ratio_standing": t_standing / t_env,
             "unstable_worlds": int(env.unstable_count),
         })
         del env
@@ -108,9 +117,11 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str) -> lis
 
 
 def format_env_table(rows: list[dict], markdown: bool = False) -> str:
-    head = ["task", "worlds", "env steps/s", "physics-only steps/s", "env / physics", "unstable", "device"]
-    body = [[r["task"], f"{r['worlds']}", _si(r["env_steps_per_s"]), _si(r["physics_policy_steps_per_s"]),
-             f"{100 * r['ratio']:.0f} %", f"{r['unstable_worlds']}", r["device"]] for r in rows]
+    head = ["task", "worlds", "env steps/s", "physics-only (random states)", "env / physics",
+            "physics-only (standing)", "env / physics", "unstable", "device"]
+    body = [[r["task"], f"{r['worlds']}", _si(r["env_steps_per_s"]), _si(r["physics_random_steps_per_s"]),
+             f"{100 * r['ratio_random']:.0f} %", _si(r["physics_standing_steps_per_s"]),
+             f"{100 * r['ratio_standing']:.0f} %", f"{r['unstable_worlds']}", r["device"]] for r in rows]
     return _table(head, body, markdown)
 
 
