@@ -15,6 +15,8 @@ def make_env(graph: bool, n: int = 64):
     cfg.scene.num_envs = n
     cfg.device = "cuda"
     cfg.sim.graph_env_step = graph
+    for name in ("ee_mass", "ee_impulse", "push_base"):  # random physics would part the two envs
+        cfg.events[name] = None
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
     return env
@@ -67,3 +69,19 @@ def test_noise_follows_set_training_after_the_step_was_captured():
     env.set_training(False)
     obs, *_ = env.step(zero)
     assert torch.equal(obs["policy"], obs["critic"][:, :54])
+
+
+def test_the_rough_mix_with_randomisation_runs_as_a_graph():
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg.scene.num_envs = 128
+    cfg.device = "cuda"
+    cfg.scene.terrain.num_rows, cfg.scene.terrain.num_cols = 3, 6
+    cfg.events["reset_robot"].params["per_cell"] = 4
+    env = ManagerBasedRLEnv(cfg)
+    for _ in range(300):
+        _, rew, _, _ = env.step(2 * torch.rand(128, 18, device="cuda") - 1)
+        assert torch.isfinite(rew).all()
+    assert env._graph is not None and int(env.unstable_count) == 0
