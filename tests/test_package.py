@@ -69,3 +69,18 @@ def test_train_rejects_unknown_and_mistyped_arguments_with_exit_2():
     assert out.returncode == 2 and "did you mean 'max_iterations'" in out.stderr
     out = _cli("train.py", "task=pose_tracking", "env.episode_length_s=long")
     assert out.returncode == 2 and "expected float" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_benchmarks_run_and_print_their_tables(tmp_path):
+    md = tmp_path / "bench.md"
+    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--task", "pose_tracking_flat", "--worlds", "4",
+                          "--iterations", "1", "--device", "cpu", "--markdown", str(md)], capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "samples/s" in out.stdout and "| pose_tracking_flat | 4 |" in md.read_text()
+    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--worlds", "2", "--steps", "2", "--device", "cpu"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert out.returncode == 0 and "physics steps/s" in out.stdout
+    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--device", "tpu"], capture_output=True, text=True,
+                         timeout=60, cwd=tmp_path)
+    assert out.returncode == 2 and "valid choices" in out.stderr

@@ -7,6 +7,11 @@ A physics step is one world advanced by one substep.
 
 ``env``: env steps/s of a task (random actions) next to physics-only policy steps/s of the same
 model and substeps, measured in one process, and their ratio.
+
+``ppo``: PPO iterations of a task (rsl_rl, the task's agent config): collection and learning time
+per iteration, total samples/s, and the GPU memory the process holds at its peak.
+
+``all``: sim, env and ppo in one run; ``--markdown FILE`` writes every table to one file.
 """
 
 from __future__ import annotations
@@ -125,6 +130,79 @@ def format_env_table(rows: list[dict], markdown: bool = False) -> str:
     return _table(head, body, markdown)
 
 
+class _NullWriter:
+    """Lets rsl_rl's logger do its per-step bookkeeping (as in training) without writing."""
+
+    def add_scalar(self, *args, **kwargs) -> None:
+        pass
+
+
+def _gpu_used_gib(device: str) -> float:
+    """Memory the device has in use (this process's torch and Warp pools and its context)."""
+    free, total = torch.cuda.mem_get_info(torch.device(device))
+    return (total - free) / 2**30
+
+
+def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str) -> list[dict]:
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+    from wbpose.envs.rsl_rl import RslRlVecEnv
+    from wbpose.rl import Runner
+
+    task = tasks.get(task_name)
+    rows = []
+    for n in worlds:
+        cfg = task.env_cfg()
+        cfg.scene.num_envs = n
+        cfg.device = device
+        env = ManagerBasedRLEnv(cfg)
+        env.set_training(True)
+        vec = RslRlVecEnv(env)
+        agent = task.agent_cfg()
+        runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))
+        runner.logger.writer = _NullWriter()
+        alg, dev = runner.alg, env.sim.device
+        obs = vec.get_observations().to(str(env.device))
+        alg.train_mode()
+        collect, learn, peak = [], [], 0.0
+        for it in range(iterations + 1):  # the first iteration warms up (and captures the step)
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                for _ in range(agent.num_steps_per_env):
+                    actions = alg.act(obs)
+                    obs, rewards, dones, extras = vec.step(actions)
+                    alg.process_env_step(obs, rewards, dones, extras)
+                    runner.logger.process_env_step(rewards, dones, extras)
+                alg.compute_returns(obs)
+            wp.synchronize_device(dev)
+            t1 = time.perf_counter()
+            alg.update()
+            wp.synchronize_device(dev)
+            t2 = time.perf_counter()
+            if dev.startswith("cuda"):
+                peak = max(peak, _gpu_used_gib(dev))
+            if it > 0:
+                collect.append(t1 - t0)
+                learn.append(t2 - t1)
+        c, l = sum(collect) / len(collect), sum(learn) / len(learn)
+        rows.append({"task": task_name, "worlds": n, "device": _device_name(dev), "collect_s": c, "learn_s": l,
+                     "samples_per_s": n * agent.num_steps_per_env / (c + l),
+                     "gpu_used_gib": peak if dev.startswith("cuda") else None,
+                     "steps_per_env": agent.num_steps_per_env})
+        del runner, vec, env
+        if dev.startswith("cuda"):
+            torch.cuda.empty_cache()
+    return rows
+
+
+def format_ppo_table(rows: list[dict], markdown: bool = False) -> str:
+    head = ["task", "worlds", "collection s/it", "learning s/it", "samples/s", "GPU memory used (GiB)", "device"]
+    body = [[r["task"], f"{r['worlds']}", f"{r['collect_s']:.3f}", f"{r['learn_s']:.3f}", _si(r["samples_per_s"]),
+             "-" if r["gpu_used_gib"] is None else f"{r['gpu_used_gib']:.1f}", r["device"]] for r in rows]
+    return _table(head, body, markdown)
+
+
 def _device_name(device: str) -> str:
     if device.startswith("cuda"):
         return torch.cuda.get_device_name(torch.device(device))
@@ -172,6 +250,17 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--steps", type=int, default=None)
     e.add_argument("--device", default=None)
     e.add_argument("--markdown", metavar="FILE")
+    q = sub.add_parser("ppo", help="PPO iteration: collection / learning time, samples/s, GPU memory")
+    q.add_argument("--task", nargs="+", default=["pose_tracking_flat", "pose_tracking"])
+    q.add_argument("--worlds", type=int, nargs="+", default=None,
+                   help="world counts (default 1024 4096 8192 on CUDA, 64 on CPU)")
+    q.add_argument("--iterations", type=int, default=None, help="timed iterations (after one warm-up)")
+    q.add_argument("--device", default=None)
+    q.add_argument("--markdown", metavar="FILE")
+    a = sub.add_parser("all", help="sim, env and ppo in one run")
+    a.add_argument("--worlds", type=int, nargs="+", default=None)
+    a.add_argument("--device", default=None)
+    a.add_argument("--markdown", metavar="FILE")
     args = parser.parse_args(argv)
     try:
         from wbpose.sim import resolve_device
@@ -180,6 +269,26 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         parser.exit(2, f"error: {exc}\n")
     cuda = device.startswith("cuda")
+    if args.command in ("ppo", "all"):
+        sections = []
+        worlds = args.worlds or ([1024, 4096, 8192] if cuda else [64])
+        if args.command == "all":
+            steps = 200 if cuda else 20
+            sim_rows = bench_sim(worlds, steps, device, 4, "alma")
+            env_rows = [r for t in ("pose_tracking_flat", "pose_tracking") for r in bench_env(t, worlds, steps, device)]
+            sections += [("physics", format_table, sim_rows), ("env", format_env_table, env_rows)]
+        tasks_ = getattr(args, "task", ["pose_tracking_flat", "pose_tracking"])
+        iterations = getattr(args, "iterations", None) or (5 if cuda else 1)
+        ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device)]
+        sections.append(("ppo", format_ppo_table, ppo_rows))
+        for title, fmt, rows in sections:
+            print(f"# {title}  (python -m wbpose.bench {args.command}, {_device_name(device)})")
+            print(fmt(rows))
+        if args.markdown:
+            with open(args.markdown, "w") as f:
+                for title, fmt, rows in sections:
+                    f.write(f"### {title}\n\n{fmt(rows, markdown=True)}\n\n")
+        return 0
     if args.command == "env":
         worlds = args.worlds or ([1024, 4096] if cuda else [64])
         steps = args.steps or (200 if cuda else 20)
