@@ -136,6 +136,9 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         "task": task,
         "checkpoint": str(checkpoint) if checkpoint else None,
         "robot": robot.name,
+        "mjcf": Path(robot.mjcf).name,
+        "ee_site": robot.ee_site,
+        "imu_site": robot.imu_site,
         "joint_names": list(am.joint_names),
         "default_joint_pos": [float(robot.default_pose[j]) for j in am.joint_names],
         "action_scale": [float(x) for x in am.scale.tolist()],
@@ -153,6 +156,13 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         },
         "num_actions": env.num_actions,
     }
+    if cmd is not None and hasattr(cmd, "resampling_time_s"):
+        meta["command"] = {
+            "resampling_time_s": cmd.resampling_time_s, "reward_window_s": cmd.reward_window_s,
+            "body_offset_xy": cmd.body_offset_xy, "body_offset_z": list(cmd.body_offset_z),
+            "body_offset_rpy": cmd.body_offset_rpy, "min_height": cmd.min_height,
+            "target_frame": "heading frame of the base at the episode's start (yaw only, base position)",
+        }
     if cmd is not None and hasattr(cmd, "keypoints_ee"):
         meta["keypoints"] = {
             "offsets_ee": cmd.keypoints_ee.cpu().tolist(),

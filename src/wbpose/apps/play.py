@@ -24,6 +24,7 @@ from typing import Any
 from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
 from wbpose.config import atomic_write_text
+from wbpose.utils.stats import percentiles
 
 SHIPPED = Path(__file__).resolve().parents[3] / "policies"
 DEFAULT_TASK = "pose_tracking"
@@ -38,13 +39,6 @@ def shipped_policy() -> Path | None:
     return found[0] if found else None
 
 
-def _percentiles(values: list[float]) -> dict[str, float]:
-    import numpy as np
-
-    if not values:
-        return {"mean": math.nan, "median": math.nan, "p90": math.nan}
-    a = np.asarray(values, dtype=float)
-    return {"mean": float(a.mean()), "median": float(np.median(a)), "p90": float(np.percentile(a, 90))}
 
 
 def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
@@ -78,18 +72,18 @@ def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
         sel = [i for i, t in enumerate(terrain_records) if t == name]
         per_terrain[name] = {
             "commands": len(sel),
-            "position_error_window_cm": _percentiles([100.0 * records["pos_window"][i] for i in sel]),
-            "orientation_error_window_deg": _percentiles([deg * records["rot_window"][i] for i in sel]),
+            "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
+            "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
         }
     return {
         "per_terrain": per_terrain,
         "commands": len(records["pos_window"]),
         "episodes": int(finished.clamp(max=episodes).sum()),
         "failures": failures,
-        "position_error_window_cm": _percentiles([100.0 * x for x in records["pos_window"]]),
-        "orientation_error_window_deg": _percentiles([deg * x for x in records["rot_window"]]),
-        "position_error_final_cm": _percentiles([100.0 * x for x in records["pos_final"]]),
-        "orientation_error_final_deg": _percentiles([deg * x for x in records["rot_final"]]),
+        "position_error_window_cm": percentiles([100.0 * x for x in records["pos_window"]]),
+        "orientation_error_window_deg": percentiles([deg * x for x in records["rot_window"]]),
+        "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
+        "orientation_error_final_deg": percentiles([deg * x for x in records["rot_final"]]),
         "paper_flat_mean": {"position_cm": 0.83, "orientation_deg": 3.45},
     }
 

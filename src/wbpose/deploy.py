@@ -1,0 +1,322 @@
+"""The exported policy alone, on C MuJoCo, as it would run on the robot.
+
+    python deploy.py policy=<exported/policy.pt> [targets=<poses.yaml|json>] [num_targets=10]
+                     [seed=0] [hold_s=4.0] [viewer=false] [report=<file.json>] [mjcf=<robot.xml>]
+
+Reads only policy.pt (TorchScript) and policy.json beside it; imports neither the environment
+nor the managers (a test checks), so it is the reference for integrating the policy on
+hardware. Per control step (``control_dt`` from policy.json, 50 Hz) it builds the 54-value
+observation from what the robot has:
+- projected gravity from the IMU orientation (sensor ``imu_quat``),
+- base linear velocity in the base frame, as a state estimator gives it (``imu_linvel``),
+- base angular velocity from the gyro (``imu_gyro``),
+- joint encoders relative to q_def, the previous action,
+- the keypoint command: for each of the 3 keypoints, target minus current position in the
+  base frame; current keypoints come from forward kinematics of the encoders placed at the
+  estimated base pose (here the simulator's; on the robot, the state estimator's),
+and writes PD targets q* = action_scale * a + q_def, which the MJCF's position actuators track
+at the simulation rate (``sim_dt``).
+
+Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
+the base at the start (yaw only, base position), as in training; or sampled from the task's
+arm workspace with the training body transform. Each is held ``hold_s`` seconds; errors are
+averaged over the last ``reward_window_s`` (2 s), like play.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from wbpose.cli import CliError, parse_overrides, resolve
+from wbpose.config import atomic_write_text
+from wbpose.utils.stats import percentiles
+
+DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
+            "viewer": False, "report": "", "mjcf": ""}
+
+
+# ----------------------------------------------------------------------------- small math (numpy)
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
+    return out
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, np.asarray(v, float), np.asarray(q, float))
+    return out
+
+
+def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    qc = np.array([q[0], -q[1], -q[2], -q[3]], dtype=float)
+    return rotate(qc, v)
+
+
+def heading(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def angle_between(q_meas: np.ndarray, q_cmd: np.ndarray) -> float:
+    dq = quat_mul(q_meas, np.array([q_cmd[0], -q_cmd[1], -q_cmd[2], -q_cmd[3]]))
+    return 2.0 * math.atan2(float(np.linalg.norm(dq[1:])), abs(float(dq[0])))
+
+
+# ----------------------------------------------------------------------------- the robot side
+class Robot:
+    """C MuJoCo model of the robot on flat ground, read through its sensors."""
+
+    def __init__(self, mjcf: Path, meta: dict):
+        if not mjcf.is_file():
+            raise CliError(f"robot file not found: {mjcf}")
+        try:
+            spec = mujoco.MjSpec.from_file(str(mjcf))
+            spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1],
+                                    contype=1, conaffinity=0)
+            self.model = spec.compile()
+        except Exception as exc:
+            raise CliError(f"could not compile robot file {mjcf}: {exc}") from None
+        self.model.opt.timestep = float(meta["sim_dt"])
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.joint_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in meta["joint_names"]])
+        self.actuators = np.array([m.actuator(j).id for j in meta["joint_names"]])
+        self.ee_site = m.site(meta.get("ee_site", "ee")).id
+        self.sensor = {name: (int(m.sensor_adr[m.sensor(name).id]), int(m.sensor_dim[m.sensor(name).id]))
+                       for name in ("imu_quat", "imu_gyro", "imu_linvel")}
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+        if key >= 0:
+            mujoco.mj_resetDataKeyframe(m, self.data, key)
+        mujoco.mj_forward(m, self.data)
+
+    def read(self, name: str) -> np.ndarray:
+        adr, dim = self.sensor[name]
+        return self.data.sensordata[adr:adr + dim].copy()
+
+    def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state estimator's base pose (here: the simulator's)."""
+        return self.data.qpos[0:3].copy(), self.data.qpos[3:7].copy()
+
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, self.data.site_xmat[self.ee_site])
+        return self.data.site_xpos[self.ee_site].copy(), q
+
+
+class ObservationBuilder:
+    """The policy input from sensors, term by term in policy.json's layout."""
+
+    def __init__(self, meta: dict):
+        self.layout = meta["observation"]["layout"]
+        self.dim = int(meta["observation"]["dim"])
+        self.q_def = np.asarray(meta["default_joint_pos"], dtype=float)
+        self.keypoints_ee = np.asarray(meta["keypoints"]["offsets_ee"], dtype=float)
+        self.terms = {
+            "projected_gravity": self._projected_gravity, "base_lin_vel": self._lin_vel,
+            "base_ang_vel": self._ang_vel, "joint_pos": self._joint_pos, "last_action": self._last_action,
+            "keypoint_error": self._keypoint_error,
+        }
+        unknown = [row["name"] for row in self.layout if row["name"] not in self.terms]
+        if unknown:
+            raise CliError(f"policy.json names observation terms this deployment does not know: {unknown}")
+
+    def keypoints_w(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        return np.stack([pos + rotate(quat, k) for k in self.keypoints_ee])
+
+    def _projected_gravity(self, robot, ctx):
+        return rotate_inverse(robot.read("imu_quat"), np.array([0.0, 0.0, -1.0]))
+
+    def _lin_vel(self, robot, ctx):
+        return robot.read("imu_linvel")
+
+    def _ang_vel(self, robot, ctx):
+        return robot.read("imu_gyro")
+
+    def _joint_pos(self, robot, ctx):
+        return robot.data.qpos[robot.joint_qpos] - self.q_def
+
+    def _last_action(self, robot, ctx):
+        return ctx["last_action"]
+
+    def _keypoint_error(self, robot, ctx):
+        base_pos, base_quat = robot.base_pose()
+        current = self.keypoints_w(*robot.ee_pose())
+        return np.concatenate([rotate_inverse(base_quat, t - c) for t, c in zip(ctx["target_keypoints_w"], current)])
+
+    def __call__(self, robot: Robot, last_action: np.ndarray, target_keypoints_w: np.ndarray) -> np.ndarray:
+        ctx = {"last_action": last_action, "target_keypoints_w": target_keypoints_w}
+        obs = np.zeros(self.dim)
+        for row in self.layout:
+            lo, hi = row["slice"]
+            obs[lo:hi] = np.asarray(self.terms[row["name"]](robot, ctx)) * float(row.get("scale", 1.0))
+        return obs
+
+
+# ----------------------------------------------------------------------------- targets
+def load_targets(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    import yaml
+
+    if not path.is_file():
+        raise CliError(f"targets file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())  # JSON is YAML too
+        out = [(np.asarray(t["pos"], dtype=float), np.asarray(t["quat"], dtype=float)) for t in data]
+    except Exception as exc:
+        raise CliError(f"malformed targets file {path}: expected a list of {{pos: [x, y, z], quat: [w, x, y, z]}} "
+                       f"({exc})") from None
+    for pos, quat in out:
+        if pos.shape != (3,) or quat.shape != (4,) or not np.isfinite(np.r_[pos, quat]).all():
+            raise CliError(f"malformed targets file {path}: every pos needs 3 numbers and every quat 4")
+    return [(p, q / np.linalg.norm(q)) for p, q in out]
+
+
+def workspace_file(robot_name: str) -> Path:
+    import importlib.util
+
+    spec = importlib.util.find_spec("wbpose.tasks.pose_tracking")  # locates, does not import the task
+    return Path(list(spec.submodule_search_locations)[0]) / f"workspace_{robot_name}.npz"
+
+
+def sample_targets(meta: dict, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Workspace poses moved by the training body transform, in the start heading frame."""
+    path = workspace_file(meta["robot"])
+    try:
+        with np.load(path) as f:
+            pos_b, quat_b = f["pos"].astype(float), f["quat"].astype(float)
+    except Exception as exc:
+        raise CliError(f"cannot read the arm workspace {path}: {exc}") from None
+    rng = np.random.default_rng(seed)
+    c = meta.get("command", {})
+    xy, (z0, z1), a = c.get("body_offset_xy", 0.2), c.get("body_offset_z", (-0.3, 0.1)), c.get("body_offset_rpy",
+                                                                                               math.pi / 6)
+    out = []
+    for i in rng.integers(len(pos_b), size=n):
+        offset = np.array([rng.uniform(-xy, xy), rng.uniform(-xy, xy), rng.uniform(z0, z1)])
+        q_delta = np.empty(4)
+        mujoco.mju_euler2Quat(q_delta, rng.uniform(-a, a, 3), "XYZ")
+        out.append((offset + rotate(q_delta, pos_b[i]), quat_mul(q_delta, quat_b[i])))
+    return out
+
+
+# ----------------------------------------------------------------------------- the loop
+def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
+        viewer: bool, mjcf: str) -> dict[str, Any]:
+    import torch
+
+    meta_path = policy_path.with_suffix(".json")
+    if not policy_path.is_file():
+        raise CliError(f"policy file not found: {policy_path}")
+    if not meta_path.is_file():
+        raise CliError(f"policy metadata not found: {meta_path} (export writes it beside policy.pt)")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
+    try:
+        policy = torch.jit.load(str(policy_path), map_location="cpu")
+    except Exception as exc:
+        raise CliError(f"cannot load TorchScript policy {policy_path}: {exc}") from None
+    policy.eval()
+    torch.set_num_threads(1)
+
+    if not mjcf:
+        from wbpose.robots import get  # the shipped robot files (no env, no managers)
+
+        mjcf = str(get(meta["robot"]).mjcf)
+    robot = Robot(Path(mjcf), meta)
+    build = ObservationBuilder(meta)
+    decimation = int(round(float(meta["control_dt"]) / float(meta["sim_dt"])))
+    scale = np.asarray(meta["action_scale"], dtype=float)
+    q_def = np.asarray(meta["default_joint_pos"], dtype=float)
+    window_s = float(meta.get("command", {}).get("reward_window_s", 2.0))
+    hold_steps = int(round(hold_s / float(meta["control_dt"])))
+    window_steps = int(round(window_s / float(meta["control_dt"])))
+
+    robot.data.ctrl[robot.actuators] = q_def
+    for _ in range(int(round(settle_s / float(meta["sim_dt"])))):
+        mujoco.mj_step(robot.model, robot.data)
+    start_pos, start_quat = robot.base_pose()
+    frame = heading(start_quat)
+    targets = targets if targets is not None else sample_targets(meta, num_targets, seed)
+
+    handle = _open_viewer(robot) if viewer else None
+    action = np.zeros(len(q_def))
+    latencies, records = [], []
+    for pos_h, quat_h in targets:
+        target_pos = start_pos + rotate(frame, pos_h)
+        target_quat = quat_mul(frame, quat_h)
+        target_kp = build.keypoints_w(target_pos, target_quat)
+        pos_err, rot_err = [], []
+        for step in range(hold_steps):
+            obs = build(robot, action, target_kp)
+            x = torch.as_tensor(obs, dtype=torch.float32)[None]
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                out = policy(x)
+            latencies.append(time.perf_counter() - t0)
+            action = out[0].numpy().astype(float)
+            robot.data.ctrl[robot.actuators] = scale * action + q_def
+            for _ in range(decimation):
+                mujoco.mj_step(robot.model, robot.data)
+            if handle is not None:
+                handle.sync()
+            if step >= hold_steps - window_steps:
+                ee_pos, ee_quat = robot.ee_pose()
+                pos_err.append(float(np.linalg.norm(ee_pos - target_pos)))
+                rot_err.append(angle_between(ee_quat, target_quat))
+        records.append((float(np.mean(pos_err)), float(np.mean(rot_err)), pos_err[-1], rot_err[-1]))
+    if handle is not None:
+        handle.close()
+    lat = np.asarray(latencies[5:] or latencies) * 1e3
+    deg = 180.0 / math.pi
+    return {
+        "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)", "targets": len(records),
+        "hold_s": hold_s, "window_s": window_s,
+        "position_error_window_cm": percentiles([100 * r[0] for r in records]),
+        "orientation_error_window_deg": percentiles([deg * r[1] for r in records]),
+        "position_error_final_cm": percentiles([100 * r[2] for r in records]),
+        "orientation_error_final_deg": percentiles([deg * r[3] for r in records]),
+        "inference_latency_ms": {"mean": float(lat.mean()), "p99": float(np.percentile(lat, 99)),
+                                 "calls": int(lat.size), "batch": 1, "threads": 1},
+    }
+
+
+def _open_viewer(robot: Robot):
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise CliError("viewer=true needs a display (DISPLAY or WAYLAND_DISPLAY is not set)")
+    import mujoco.viewer
+
+    return mujoco.viewer.launch_passive(robot.model, robot.data)
+
+
+def main(argv: list[str]) -> int:
+    args = resolve(parse_overrides(argv), DEFAULTS)
+    if not args["policy"]:
+        raise CliError("policy=<exported policy.pt> is required (play.py export=true writes one)")
+    targets = load_targets(Path(args["targets"])) if args["targets"] else None
+    if args["num_targets"] < 1 or args["hold_s"] <= 0:
+        raise CliError("num_targets must be >= 1 and hold_s > 0")
+    result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
+                 args["viewer"], args["mjcf"])
+    print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}")
+    print(f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}")
+    for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
+                "orientation_error_final_deg"):
+        s = result[key]
+        print(f"{key:<30}{s['mean']:>9.2f}{s['median']:>9.2f}{s['p90']:>9.2f}")
+    lat = result["inference_latency_ms"]
+    print(f"inference latency (CPU, batch 1, 1 thread): mean {lat['mean']:.3f} ms, p99 {lat['p99']:.3f} ms")
+    report = Path(args["report"]) if args["report"] else Path("logs/deploy") / (Path(args["policy"]).stem + "_report.json")
+    atomic_write_text(report, json.dumps(result, indent=2) + "\n")
+    print(f"report written to {report}")
+    return 0

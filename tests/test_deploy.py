@@ -1,0 +1,90 @@
+"""deploy.py: the exported policy alone on C MuJoCo, with an observation built from sensors."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sh(*args, cwd, env=None):
+    return subprocess.run([sys.executable, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=600,
+                          env=env)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    work = tmp_path_factory.mktemp("deploy")
+    out = sh(ROOT / "train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu",
+             "log_root=logs", cwd=work)
+    assert out.returncode == 0, out.stderr[-2000:]
+    out = sh(ROOT / "play.py", "task=pose_tracking_flat", "num_envs=2", "max_steps=2", "export=true", "device=cpu",
+             "log_root=logs", cwd=work)
+    assert out.returncode == 0, out.stderr[-2000:]
+    policy = next((work / "logs" / "pose_tracking_flat").glob("*/exported/policy.pt"))
+    return work, policy
+
+
+def test_deploy_runs_the_exported_policy_without_the_training_stack(exported, tmp_path):
+    work, policy = exported
+    targets = tmp_path / "targets.yaml"
+    targets.write_text("- {pos: [0.6, 0.0, 0.5], quat: [1, 0, 0, 0]}\n- {pos: [0.4, -0.3, 0.2], quat: [0, 0, 1, 0]}\n")
+    report = tmp_path / "r.json"
+    code = ("import sys; from wbpose.deploy import main; main(sys.argv[1:]); "
+            "bad = [m for m in sys.modules if m.startswith(('wbpose.envs', 'wbpose.managers', 'wbpose.sim', "
+            "'mujoco_warp', 'warp', 'rsl_rl'))]; print('IMPORTED', bad)")
+    out = sh("-c", code, f"policy={policy}", f"targets={targets}", "hold_s=1.0", f"report={report}", cwd=work)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "IMPORTED []" in out.stdout
+    data = json.loads(report.read_text())
+    assert data["targets"] == 2
+    assert data["inference_latency_ms"]["mean"] > 0 and data["inference_latency_ms"]["p99"] >= data[
+        "inference_latency_ms"]["mean"] * 0.5
+    assert np.isfinite(data["position_error_window_cm"]["mean"])
+    assert "inference latency" in out.stdout
+
+
+def test_sampled_targets_and_bad_input(exported, tmp_path):
+    work, policy = exported
+    out = sh(ROOT / "deploy.py", f"policy={policy}", "num_targets=2", "hold_s=0.5", f"report={tmp_path / 'r.json'}",
+             cwd=work)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads((tmp_path / "r.json").read_text())["targets"] == 2
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("- {pos: [1, 2], quat: [1, 0, 0, 0]}\n")
+    for args, message in ((["policy=nope.pt"], "policy file not found"),
+                          ([f"policy={policy}", f"targets={bad}"], "malformed targets file"),
+                          ([f"policy={policy}", "num_target=3"], "did you mean 'num_targets'")):
+        out = sh(ROOT / "deploy.py", *args, cwd=work)
+        assert out.returncode == 2 and message in out.stderr, out.stderr
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = sh(ROOT / "deploy.py", f"policy={policy}", "viewer=true", "num_targets=1", cwd=work, env=env)
+    assert out.returncode == 2 and "display" in out.stderr
+
+
+def test_the_sensor_observation_equals_the_env_observation(pose_env, exported):
+    from wbpose.deploy import ObservationBuilder, Robot
+
+    _, policy = exported
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    env = pose_env
+    env.set_training(False)
+    torch.manual_seed(1)
+    for _ in range(15):
+        obs, *_ = env.step(torch.rand(4, 18) * 0.6 - 0.3)
+    robot = Robot(Path(env.robot.mjcf), meta)
+    build = ObservationBuilder(meta)
+    cmd = env.command("ee_pose")
+    for w in range(4):
+        robot.data.qpos[:] = env.sim.qpos[w].double().numpy()
+        robot.data.qvel[:] = env.sim.qvel[w].double().numpy()
+        mujoco.mj_forward(robot.model, robot.data)
+        mine = build(robot, env.action_manager.action[w].double().numpy(), cmd.target_keypoints_w[w].double().numpy())
+        np.testing.assert_allclose(mine, obs["policy"][w].double().numpy(), atol=1e-5)
