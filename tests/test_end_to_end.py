@@ -81,3 +81,28 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "play.py"), "log_root=empty"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr
+
+
+def test_play_renders_a_video_and_plots_histograms_or_says_why_not(trained, tmp_path):
+    work, run_dir = trained
+    gif, png = tmp_path / "roll.gif", tmp_path / "errors.png"
+    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking_flat", "num_envs=2", "device=cpu",
+                          "log_root=logs", "max_steps=30", "video=true", "video_steps=20", f"video_file={gif}",
+                          "plot=true", f"plot_file={png}"], cwd=work, capture_output=True, text=True, timeout=600)
+    if out.returncode == 2:  # a machine without offscreen OpenGL: the message says what to install
+        assert "offscreen OpenGL" in out.stderr and "EGL" in out.stderr
+        return
+    assert out.returncode == 0, out.stderr[-3000:]
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 10 and im.size == (480, 360)
+    assert png.stat().st_size > 1000
+
+
+def test_a_video_file_of_another_kind_is_refused(trained):
+    work, _ = trained
+    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking_flat", "num_envs=2", "device=cpu",
+                          "log_root=logs", "max_steps=2", "video=true", "video_file=x.avi"], cwd=work,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 2 and ("gif or .mp4" in out.stderr or "offscreen OpenGL" in out.stderr)

@@ -7,6 +7,9 @@
     terrain=stairs_up level=9   evaluate on one terrain type (and one difficulty level; default:
                           worlds spread over all levels); figures are also reported per type
     export=true           write <run>/exported/policy.pt, policy.onnx and policy.json
+    video=true            render world 0 to <run>/play.gif (video_file=<.gif|.mp4>, video_steps=300), through
+                          MuJoCo's offscreen renderer (EGL or OSMesa)
+    plot=true             histograms of both errors to <run>/play_errors.png (needs matplotlib)
     env.<path>=value      overrides of the run's env config
 
 Every completed command contributes its position error |dp| and orientation error (angle of
@@ -29,7 +32,8 @@ from wbpose.utils.stats import percentiles
 SHIPPED = Path(__file__).resolve().parents[3] / "policies"
 DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
-         "report": "", "max_steps": 0, "terrain": "", "level": -1}
+         "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
+         "video_steps": 300, "plot": False, "plot_file": ""}
 PLAY_NUM_ENVS = 16
 PAPER = {"position_error_window_cm": {"mean": 0.83}, "orientation_error_window_deg": {"mean": 3.45}}
 
@@ -41,7 +45,7 @@ def shipped_policy() -> Path | None:
 
 
 
-def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
+def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0) -> dict[str, Any]:
     """Run until every world finished ``episodes`` episodes; gather per-command figures."""
     import torch
 
@@ -59,6 +63,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
         while bool((finished < episodes).any()) and steps < limit:
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
+            if recorder is not None and steps <= video_steps:
+                recorder.capture()
             active = finished < episodes
             done_cmd = cmd.just_completed & active
             for key in records:
@@ -85,6 +91,9 @@ def rollout(env, act, episodes: int, max_steps: int = 0) -> dict[str, Any]:
         "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
         "orientation_error_final_deg": percentiles([deg * x for x in records["rot_final"]]),
         "paper_flat_mean": {"position_cm": 0.83, "orientation_deg": 3.45},
+        "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
+                        "rot_window_deg": [deg * x for x in records["rot_window"]],
+                        "terrain": terrain_records},
     }
 
 
@@ -128,6 +137,10 @@ def place_for_evaluation(env, terrain: str, level: int) -> None:
 
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
+    if overrides.get("video") is True:
+        from wbpose.apps.media import choose_gl_backend
+
+        choose_gl_backend()  # before anything imports mujoco
     check_arguments(overrides, EXTRA)
     policy_file = overrides.get("policy") or ""
     checkpoint = overrides.get("checkpoint") or ""
@@ -208,7 +221,13 @@ def main(argv: list[str]) -> int:
             written = export_policy(runner, env, run_dir / "exported", policy_metadata(env, task.name, ckpt))
             print("exported: " + ", ".join(str(p) for p in written.values()))
 
-    result = rollout(env, act, args["episodes"], args["max_steps"])
+    recorder = None
+    out_dir = run_dir if run_dir is not None else Path("logs/play")
+    if args["video"]:
+        from wbpose.apps.media import VideoRecorder
+
+        recorder = VideoRecorder(env, Path(args["video_file"] or out_dir / "play.gif"))
+    result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"])
     result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device), **result}
     print(f"task {task.name}   policy {source}   envs {env.num_envs}   device {env.device}")
     print(format_report(result))
@@ -220,4 +239,11 @@ def main(argv: list[str]) -> int:
         report = Path("logs/play") / (Path(source).stem + "_report.json")
     atomic_write_text(report, json.dumps(result, indent=2) + "\n")
     print(f"report written to {report}")
+    if recorder is not None:
+        print(f"video written to {recorder.save()}")
+    if args["plot"]:
+        from wbpose.apps.media import save_histograms
+
+        png = save_histograms(result, result["per_command"], Path(args["plot_file"] or out_dir / "play_errors.png"))
+        print(f"histograms written to {png}")
     return 0

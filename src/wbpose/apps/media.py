@@ -1,0 +1,121 @@
+"""Rollout videos and error histograms for play.py (optional: OpenGL, pillow, matplotlib).
+
+Videos render world 0 with MuJoCo's offscreen renderer. MuJoCo picks its OpenGL backend when it
+is first imported, so ``choose_gl_backend()`` must run before anything imports mujoco: it
+probes EGL, then OSMesa, in a subprocess and sets ``MUJOCO_GL`` to the first that works.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from wbpose.cli import CliError
+
+_PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\".1\"/>"
+          "</worldbody></mujoco>'); r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()")
+
+
+def choose_gl_backend() -> str:
+    """Set MUJOCO_GL to a working offscreen backend (EGL, else OSMesa) or explain what is missing."""
+    if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL"):
+        return os.environ["MUJOCO_GL"]
+    tried = [os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") else ["egl", "osmesa"]
+    for backend in tried:
+        env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+        probe = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=120)
+        if probe.returncode == 0:
+            os.environ["MUJOCO_GL"] = backend
+            os.environ["PYOPENGL_PLATFORM"] = backend
+            return backend
+    raise CliError(f"video=true needs offscreen OpenGL for MuJoCo's renderer; none works here (tried "
+                   f"{', '.join(t.upper() for t in tried)}). Install EGL (e.g. Debian libegl1) or OSMesa "
+                   f"(libosmesa6), or set MUJOCO_GL to a backend that works.")
+
+
+class VideoRecorder:
+    """Frames of world 0 (robot, EE target and current EE as spheres), written as GIF or MP4."""
+
+    def __init__(self, env, path: Path, width: int = 480, height: int = 360, every: int = 2):
+        import mujoco
+
+        self.env, self.path, self.every = env, path, max(1, every)
+        self.model = env.sim.mjm
+        self.data = mujoco.MjData(self.model)
+        self.renderer = mujoco.Renderer(self.model, height, width)
+        self.camera = mujoco.MjvCamera()
+        self.camera.distance, self.camera.azimuth, self.camera.elevation = 3.2, 135.0, -20.0
+        self.frames = []
+        self.count = 0
+        if path.suffix.lower() not in (".gif", ".mp4"):
+            raise CliError(f"video file must end in .gif or .mp4, got {path.name}")
+
+    def capture(self) -> None:
+        import mujoco
+        import numpy as np
+
+        self.count += 1
+        if self.count % self.every:
+            return
+        sim = self.env.sim
+        self.data.qpos[:] = sim.qpos[0].detach().cpu().double().numpy()
+        mujoco.mj_forward(self.model, self.data)
+        self.camera.lookat[:] = self.data.qpos[:3]
+        self.renderer.update_scene(self.data, camera=self.camera)
+        cmd = next(t._instance for t in self.env.command_manager.terms.values())
+        scene = self.renderer.scene
+        for pos, rgba in ((cmd.target_pos_w[0], (0.1, 0.9, 0.2, 0.8)), (self.env.state.ee_pos_w[0], (0.9, 0.2, 0.1, 0.8))):
+            if scene.ngeom < scene.maxgeom:
+                mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.04, 0, 0]),
+                                    pos.detach().cpu().double().numpy(), np.eye(3).flatten(), np.array(rgba, dtype=np.float32))
+                scene.ngeom += 1
+        self.frames.append(self.renderer.render().copy())
+
+    def save(self) -> Path:
+        if not self.frames:
+            raise CliError("no video frames were recorded")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fps = round(1.0 / (self.env.step_dt * self.every))
+        if self.path.suffix.lower() == ".mp4":
+            try:
+                import imageio.v3 as iio
+            except ImportError:
+                raise CliError("an .mp4 video needs imageio with ffmpeg (pip install imageio[ffmpeg]); "
+                               "a .gif needs only pillow") from None
+            iio.imwrite(self.path, self.frames, fps=fps)
+        else:
+            from PIL import Image
+
+            images = [Image.fromarray(f) for f in self.frames]
+            images[0].save(self.path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+        return self.path
+
+
+def save_histograms(result: dict, records: dict, path: Path) -> Path:
+    """Histograms of the window position (cm) and orientation (deg) errors, as a PNG."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise CliError("plot=true needs matplotlib: pip install 'wbpose[plot]' (or pip install matplotlib)") from None
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for ax, key, label in ((axes[0], "pos_window_cm", "position error (cm)"),
+                           (axes[1], "rot_window_deg", "orientation error (deg)")):
+        values = records[key]
+        ax.hist(values, bins=40, color="#3b6ea8")
+        ax.set_xlabel(label)
+        ax.set_ylabel("commands")
+        if values:
+            mean = sum(values) / len(values)
+            ax.axvline(mean, color="k", lw=1)
+            ax.set_title(f"mean {mean:.2f}, n={len(values)}", fontsize=9)
+    fig.suptitle(f"{result['task']}: errors over the reward window ({result['policy']})", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
