@@ -7,6 +7,11 @@
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
 iteration after its last checkpoint, with the curriculum state it had.
+
+Several GPUs of one host (rsl_rl's multi-GPU PPO over NCCL), one process per GPU:
+    torchrun --nproc_per_node=N train.py task=pose_tracking distributed=true
+Each process owns cuda:LOCAL_RANK and its own worlds, seeds with seed + RANK, and only rank 0
+logs, saves checkpoints and writes params/.
 """
 
 from __future__ import annotations
@@ -17,7 +22,29 @@ from pathlib import Path
 from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
 
-EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": ""}
+EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False}
+
+
+def distributed_settings(distributed: bool, environ: dict, device: str, seed: int) -> dict:
+    """rank, local_rank, world_size, device and seed of this process (validated).
+
+    torchrun sets WORLD_SIZE, RANK and LOCAL_RANK; rsl_rl's runner reads them too, and requires
+    the device to be cuda:LOCAL_RANK.
+    """
+    world = int(environ.get("WORLD_SIZE", "1"))
+    if not distributed:
+        if world > 1:
+            raise CliError(f"started with WORLD_SIZE={world} (torchrun?) but distributed=false: pass distributed=true")
+        return {"rank": 0, "local_rank": 0, "world_size": 1, "device": device, "seed": seed}
+    if "LOCAL_RANK" not in environ or "RANK" not in environ:
+        raise CliError("distributed=true needs torchrun's WORLD_SIZE, RANK and LOCAL_RANK: "
+                       "torchrun --nproc_per_node=<gpus> train.py task=... distributed=true")
+    rank, local = int(environ["RANK"]), int(environ["LOCAL_RANK"])
+    if device and not device.startswith("cuda"):
+        raise CliError(f"distributed=true runs one process per GPU (NCCL); device={device!r} is not a GPU")
+    if device not in ("", "cuda", f"cuda:{local}"):
+        raise CliError(f"distributed=true puts rank {rank} on cuda:{local}; drop device= or pass device=cuda")
+    return {"rank": rank, "local_rank": local, "world_size": world, "device": f"cuda:{local}", "seed": seed + rank}
 
 
 def main(argv: list[str]) -> int:
@@ -25,6 +52,11 @@ def main(argv: list[str]) -> int:
     check_arguments(overrides, EXTRA)
     task = load_task(overrides.get("task"))
     env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA)
+    import os
+
+    dist = distributed_settings(args["distributed"], dict(os.environ), env_cfg.device, agent_cfg.seed)
+    env_cfg.device, env_cfg.seed, agent_cfg.seed = dist["device"], dist["seed"], dist["seed"]
+    lead = dist["rank"] == 0
     log_root = Path(args["log_root"])
 
     resume_from = None
@@ -46,15 +78,18 @@ def main(argv: list[str]) -> int:
     env = ManagerBasedRLEnv(env_cfg)
     env.set_training(True)
     vec = RslRlVecEnv(env)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    dump_params(run_dir, env_cfg, agent_cfg)
+    if lead:  # only rank 0 writes to the run folder
+        run_dir.mkdir(parents=True, exist_ok=True)
+        dump_params(run_dir, env_cfg, agent_cfg)
     runner = Runner(vec, agent_cfg.to_rsl_rl(), log_dir=str(run_dir), device=str(env.device))
     if resume_from is not None:
         start = runner.load_checkpoint(resume_from)
-        print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
+        if lead:
+            print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
     iterations = int(agent_cfg.max_iterations)
     if iterations < 1:
         raise CliError("max_iterations must be >= 1")
     runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
-    print(f"run folder: {run_dir}")
+    if lead:
+        print(f"run folder: {run_dir}")
     return 0
