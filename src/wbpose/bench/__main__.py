@@ -79,7 +79,26 @@ def _raw_physics(sim, decimation: int):
     return lambda: wp.capture_launch(graph)
 
 
-def bench_env(task_name: str, worlds: list[int], steps: int, device: str) -> list[dict]:
+_PHYSICS_STATE = ("qpos", "qvel", "ctrl", "act", "qacc_warmstart", "xfrc_applied", "time")
+
+
+def _snapshot(sim) -> dict[str, torch.Tensor]:
+    return {k: sim.view(k).clone() for k in _PHYSICS_STATE}
+
+
+def _restore(sim, snap: dict[str, torch.Tensor]) -> None:
+    for k, v in snap.items():
+        sim.view(k).copy_(v)
+
+
+def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk: int = 24) -> list[dict]:
+    """Env steps/s against physics-only steps/s measured on the same states.
+
+    Physics cost depends on the state (contacts, constraint rows). So the steps are timed in
+    chunks: ``chunk`` env steps, then the same chunk replayed as raw physics from the chunk's
+    start state with the PD targets the env applied, then the env's state put back. The second
+    reference, "standing", is physics from the env's reset states with targets at q_def.
+    """
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
@@ -91,30 +110,49 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str) -> lis
         cfg.device = device
         env = ManagerBasedRLEnv(cfg)
         env.set_training(True)
+        sim, dev, am = env.sim, env.sim.device, env.action_manager
         gen = torch.Generator(device=env.device).manual_seed(0)
         actions = [2.0 * torch.rand(n, env.num_actions, device=env.device, generator=gen) - 1.0 for _ in range(8)]
-        k = [0]
-
-        def env_step():
-            env.step(actions[k[0] % 8])
-            k[0] += 1
-
-        t_env = _timed(env_step, steps, env.sim.device)
-        physics = _raw_physics(env.sim, env.sim.cfg.decimation)
-        # Physics cost depends on the state (contacts, constraint rows), so two references:
-        # "random": carrying on from the env's states with its last random targets (no resets:
-        # robots end up lying, the most contacts); "standing": from the env's reset states with
-        # targets at q_def (the fewest contacts on flat ground).
-        t_random = _timed(physics, steps, env.sim.device)
+        targets = []
+        for a in actions:
+            t = am.default_targets.expand(n, -1).clone()
+            t[:, am.joint_ids] = torch.clamp(a, am.clip_lo, am.clip_hi) * am.scale + am.offset
+            targets.append(t)
+        physics = _raw_physics(sim, sim.cfg.decimation)
+        for i in range(8):  # warm-up: the env captures its step graph after a few eager steps
+            env.step(actions[i])
+        t_env = t_same = 0.0
+        done = 0
+        while done < steps:
+            m = min(chunk, steps - done)
+            start = _snapshot(sim)
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            for i in range(m):
+                env.step(actions[(done + i) % 8])
+            wp.synchronize_device(dev)
+            t_env += time.perf_counter() - t0
+            end = _snapshot(sim)
+            _restore(sim, start)
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            for i in range(m):
+                sim.ctrl.copy_(targets[(done + i) % 8])
+                physics()
+            wp.synchronize_device(dev)
+            t_same += time.perf_counter() - t0
+            _restore(sim, end)
+            done += m
         env._reset(torch.ones(n, dtype=torch.bool, device=env.device), episode_ended=False)
-        t_standing = _timed(physics, steps, env.sim.device)
+        t_standing = _timed(physics, steps, dev)
         rows.append({
-            "task": task_name, "worlds": n, "device": _device_name(env.sim.device),
+            "task": task_name, "worlds": n, "device": _device_name(dev),
             "env_steps_per_s": n * steps / t_env,
-            "physics_random_steps_per_s": n * steps / t_random,
+            "physics_same_steps_per_s": n * steps / t_same,
             "physics_standing_steps_per_s": n * steps / t_standing,
-            "ratio_random": t_random / t_env,
+            "ratio_same": t_same / t_env,
             "ratio_standing": t_standing / t_env,
+            "overhead_same": 1.0 - t_same / t_env,
             "unstable_worlds": int(env.unstable_count),
         })
         del env
@@ -122,11 +160,12 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str) -> lis
 
 
 def format_env_table(rows: list[dict], markdown: bool = False) -> str:
-    head = ["task", "worlds", "env steps/s", "physics-only (random states)", "env / physics",
+    head = ["task", "worlds", "env steps/s", "physics-only (same states)", "env / physics", "overhead",
             "physics-only (standing)", "env / physics", "unstable", "device"]
-    body = [[r["task"], f"{r['worlds']}", _si(r["env_steps_per_s"]), _si(r["physics_random_steps_per_s"]),
-             f"{100 * r['ratio_random']:.0f} %", _si(r["physics_standing_steps_per_s"]),
-             f"{100 * r['ratio_standing']:.0f} %", f"{r['unstable_worlds']}", r["device"]] for r in rows]
+    body = [[r["task"], f"{r['worlds']}", _si(r["env_steps_per_s"]), _si(r["physics_same_steps_per_s"]),
+             f"{100 * r['ratio_same']:.0f} %", f"{100 * r['overhead_same']:.0f} %",
+             _si(r["physics_standing_steps_per_s"]), f"{100 * r['ratio_standing']:.0f} %",
+             f"{r['unstable_worlds']}", r["device"]] for r in rows]
     return _table(head, body, markdown)
 
 
