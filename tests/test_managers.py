@@ -608,3 +608,14 @@ def test_the_first_observation_compute_calls_each_term_once():
     assert om.compute()["policy"][0, 0] == 1.0
     assert om.compute()["policy"][0, 0] == 2.0
     assert om.layout("policy")[0]["slice"] == [0, 1]
+
+
+def test_a_reward_term_can_opt_out_of_the_dt_factor():
+    from types import SimpleNamespace
+
+    from wbpose.managers import RewardManager, RewardTermCfg
+
+    env = SimpleNamespace(num_envs=2, device="cpu", step_dt=0.02, episode_length_buf=torch.zeros(2, dtype=torch.long))
+    rm = RewardManager({"per_second": RewardTermCfg(lambda env: torch.ones(2), weight=2.0),
+                        "per_step": RewardTermCfg(lambda env: torch.ones(2), weight=3.0, scale_by_dt=False)}, env)
+    torch.testing.assert_close(rm.compute(0.02), torch.full((2,), 2.0 * 0.02 + 3.0))

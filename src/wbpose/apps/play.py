@@ -29,7 +29,14 @@ from wbpose.cli import CliError, parse_overrides
 from wbpose.config import atomic_write_text
 from wbpose.utils.stats import percentiles
 
-SHIPPED = Path(__file__).resolve().parents[3] / "policies"
+def _shipped_dir() -> Path | None:
+    import importlib.util
+
+    spec = importlib.util.find_spec("wbpose.policies")
+    return Path(list(spec.submodule_search_locations)[0]) if spec and spec.submodule_search_locations else None
+
+
+SHIPPED = _shipped_dir()
 DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
@@ -39,7 +46,7 @@ PAPER = {"position_error_window_cm": {"mean": 0.83}, "orientation_error_window_d
 
 
 def shipped_policy() -> Path | None:
-    found = sorted(SHIPPED.glob("*.pt")) if SHIPPED.is_dir() else []
+    found = sorted(SHIPPED.glob("*.pt")) if SHIPPED is not None and SHIPPED.is_dir() else []
     return found[0] if found else None
 
 

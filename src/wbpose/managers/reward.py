@@ -18,6 +18,7 @@ class RewardManager(Manager):
         super().__init__(cfg, env)
         n, dev = env.num_envs, env.device
         self.weights = {name: float(t.cfg.weight) for name, t in self.terms.items()}
+        self.dt_scaled = {name: bool(t.cfg.scale_by_dt) for name, t in self.terms.items()}
         self.episode_sums = {name: torch.zeros(n, device=dev) for name in self.terms}
         self.last_episode = {name: torch.zeros(n, device=dev) for name in self.terms}
         self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
@@ -30,7 +31,7 @@ class RewardManager(Manager):
             weight = self.weights[name]
             if weight == 0.0:
                 continue
-            value = term(self.env) * (weight * dt)
+            value = term(self.env) * (weight * dt if self.dt_scaled[name] else weight)
             self.step_values[name] = value
             self.reward_buf += value
             self.episode_sums[name] += value

@@ -22,6 +22,8 @@ class TermCfg:
 class RewardTermCfg(TermCfg):
     weight: float = 1.0
     """Multiplies the term, and the policy step dt multiplies both (Isaac Lab's convention)."""
+    scale_by_dt: bool = True
+    """False for terms that are already per step (e.g. a progress in metres closed this step)."""
 
 
 @dataclasses.dataclass
