@@ -102,7 +102,7 @@ class ManagerBasedRLEnv:
             self.terrain_col_types = list(self.terrain.col_types)
             self.height_map = HeightMap(self.terrain, device=dev)
             self.terrain_height = self.height_map.query
-        rows, cols = self.terrain_origins.shape[:2]
+        cols = self.terrain_origins.shape[1]
         self.terrain_levels = torch.zeros(n, dtype=torch.long, device=dev)
         self.terrain_types = torch.arange(n, device=dev) % cols
 
