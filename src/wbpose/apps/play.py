@@ -42,7 +42,8 @@ EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": ""}
 PLAY_NUM_ENVS = 16
-PAPER = {"position_error_window_cm": {"mean": 0.83}, "orientation_error_window_deg": {"mean": 3.45}}
+# the paper's simulation figures, flat ground, added mass in [0, 2] kg, 10 000 commands (means)
+PAPER_FLAT_MEAN = {"position_error_window_cm": 0.83, "orientation_error_window_deg": 3.45}
 
 
 def shipped_policy() -> Path | None:
@@ -97,7 +98,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "orientation_error_window_deg": percentiles([deg * x for x in records["rot_window"]]),
         "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
         "orientation_error_final_deg": percentiles([deg * x for x in records["rot_final"]]),
-        "paper_flat_mean": {"position_cm": 0.83, "orientation_deg": 3.45},
+        "paper_flat_mean": PAPER_FLAT_MEAN,
         "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
                         "terrain": terrain_records},
@@ -107,11 +108,10 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
 def format_report(result: dict[str, Any]) -> str:
     lines = [f"commands {result['commands']}   episodes {result['episodes']}   failures {result['failures']}",
              f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}{'paper mean':>12}"]
-    paper = {"position_error_window_cm": 0.83, "orientation_error_window_deg": 3.45}
     for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
                 "orientation_error_final_deg"):
         s = result[key]
-        ref = f"{paper[key]:.2f}" if key in paper else ""
+        ref = f"{PAPER_FLAT_MEAN[key]:.2f}" if key in PAPER_FLAT_MEAN else ""
         lines.append(f"{key:<30}{s['mean']:>9.2f}{s['median']:>9.2f}{s['p90']:>9.2f}{ref:>12}")
     if len(result.get("per_terrain", {})) > 1:
         lines.append(f"{'per terrain (window means)':<30}{'commands':>9}{'pos cm':>9}{'rot deg':>9}")
@@ -142,13 +142,9 @@ def place_for_evaluation(env, terrain: str, level: int) -> None:
     env.command_manager.resample(all_worlds)
 
 
-def main(argv: list[str]) -> int:
-    overrides = parse_overrides(argv)
-    if overrides.get("video") is True:
-        from wbpose.apps.media import choose_gl_backend
-
-        choose_gl_backend()  # before anything imports mujoco
-    check_arguments(overrides, EXTRA)
+def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None]:
+    """(task, policy file, run folder, checkpoint) of what to play: policy=, checkpoint=, the
+    shipped policy, or the latest local run."""
     policy_file = overrides.get("policy") or ""
     checkpoint = overrides.get("checkpoint") or ""
     task_name = overrides.get("task")
@@ -182,7 +178,17 @@ def main(argv: list[str]) -> int:
                            f"(a quick CPU check: python train.py task=pose_tracking_flat device=cpu num_envs=16 "
                            f"max_iterations=2)")
         run_dir, ckpt = resolve_checkpoint(str(checkpoint), log_root, str(task_name))
+    return str(task_name), str(policy_file), run_dir, ckpt
 
+
+def main(argv: list[str]) -> int:
+    overrides = parse_overrides(argv)
+    if overrides.get("video") is True:
+        from wbpose.apps.media import choose_gl_backend
+
+        choose_gl_backend()  # before anything imports mujoco
+    check_arguments(overrides, EXTRA)
+    task_name, policy_file, run_dir, ckpt = resolve_source(overrides)
     task = load_task(task_name)
     cfg_overrides = {k: v for k, v in overrides.items() if k not in ("policy", "task")}
     if run_dir is not None and (run_dir / "params").is_dir():
