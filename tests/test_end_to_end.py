@@ -1,6 +1,7 @@
 """train.py -> play.py export -> the exported TorchScript alone, as subprocesses on the CPU."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -106,3 +107,21 @@ def test_a_video_file_of_another_kind_is_refused(trained):
                           "log_root=logs", "max_steps=2", "video=true", "video_file=x.avi"], cwd=work,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 2 and ("gif or .mp4" in out.stderr or "offscreen OpenGL" in out.stderr)
+
+
+def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(trained, tmp_path):
+    import shutil
+
+    work, run_dir = trained
+    shipped = tmp_path / "policies"
+    shipped.mkdir()
+    for suffix in (".pt", ".json"):
+        shutil.copy(run_dir / "exported" / f"policy{suffix}", shipped / f"pose_tracking_alma{suffix}")
+    env = {**os.environ, "WBPOSE_POLICIES": str(shipped)}
+    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "device=cpu", "num_envs=2", "max_steps=10",
+                          f"report={tmp_path / 'r.json'}"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["task"] == "pose_tracking_flat" and report["policy"].endswith("pose_tracking_alma.pt")
+    assert "paper mean" in out.stdout

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -42,12 +43,16 @@ EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": ""}
 PLAY_NUM_ENVS = 16
+# playing the shipped policy with no arguments: a few hundred commands on flat ground
+SHIPPED_EVAL = {"task": "pose_tracking_flat", "num_envs": 64, "episodes": 2}
 # the paper's simulation figures, flat ground, added mass in [0, 2] kg, 10 000 commands (means)
 PAPER_FLAT_MEAN = {"position_error_window_cm": 0.83, "orientation_error_window_deg": 3.45}
 
 
 def shipped_policy() -> Path | None:
-    found = sorted(SHIPPED.glob("*.pt")) if SHIPPED is not None and SHIPPED.is_dir() else []
+    """The first policy in policies/ (or in $WBPOSE_POLICIES, a folder that replaces it)."""
+    folder = Path(os.environ["WBPOSE_POLICIES"]) if os.environ.get("WBPOSE_POLICIES") else SHIPPED
+    found = sorted(folder.glob("*.pt")) if folder is not None and folder.is_dir() else []
     return found[0] if found else None
 
 
@@ -142,9 +147,9 @@ def place_for_evaluation(env, terrain: str, level: int) -> None:
     env.command_manager.resample(all_worlds)
 
 
-def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None]:
-    """(task, policy file, run folder, checkpoint) of what to play: policy=, checkpoint=, the
-    shipped policy, or the latest local run."""
+def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None, bool]:
+    """(task, policy file, run folder, checkpoint, shipped) of what to play: policy=,
+    checkpoint=, the shipped policy (evaluated on flat ground), or the latest local run."""
     policy_file = overrides.get("policy") or ""
     checkpoint = overrides.get("checkpoint") or ""
     task_name = overrides.get("task")
@@ -152,8 +157,10 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None]
 
     run_dir = ckpt = None
     policy_meta: dict = {}
-    if not policy_file and not checkpoint and task_name is None and shipped_policy() is not None:
+    shipped = not policy_file and not checkpoint and task_name is None and shipped_policy() is not None
+    if shipped:
         policy_file = str(shipped_policy())
+        task_name = SHIPPED_EVAL["task"]
     if policy_file:
         path = Path(str(policy_file))
         if not path.is_file():
@@ -178,7 +185,7 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None]
                            f"(a quick CPU check: python train.py task=pose_tracking_flat device=cpu num_envs=16 "
                            f"max_iterations=2)")
         run_dir, ckpt = resolve_checkpoint(str(checkpoint), log_root, str(task_name))
-    return str(task_name), str(policy_file), run_dir, ckpt
+    return str(task_name), str(policy_file), run_dir, ckpt, shipped
 
 
 def main(argv: list[str]) -> int:
@@ -188,9 +195,12 @@ def main(argv: list[str]) -> int:
 
         choose_gl_backend()  # before anything imports mujoco
     check_arguments(overrides, EXTRA)
-    task_name, policy_file, run_dir, ckpt = resolve_source(overrides)
+    task_name, policy_file, run_dir, ckpt, shipped = resolve_source(overrides)
     task = load_task(task_name)
     cfg_overrides = {k: v for k, v in overrides.items() if k not in ("policy", "task")}
+    if shipped:
+        cfg_overrides.setdefault("num_envs", SHIPPED_EVAL["num_envs"])
+        cfg_overrides.setdefault("episodes", SHIPPED_EVAL["episodes"])
     if run_dir is not None and (run_dir / "params").is_dir():
         cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
     cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
