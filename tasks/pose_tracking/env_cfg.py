@@ -87,7 +87,8 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "ee_mass": EventTermCfg(events.RandomizeEEMass, mode="startup", params={"mass_range": (0.0, 2.0)}),
             "ee_impulse": EventTermCfg(events.EEImpulse, mode="interval", interval_range_s=(3.0, 4.0),
                                        params={"force": 10.0}),
-            "push_base": EventTermCfg(events.push_base, mode="interval", interval_range_s=(10.0, 15.0),
+            # the paper gives no push interval; 6-10 s puts about one push in most 12 s episodes
+            "push_base": EventTermCfg(events.push_base, mode="interval", interval_range_s=(6.0, 10.0),
                                       params={"velocity": 0.5}),
         }
         self.curriculum = {}
