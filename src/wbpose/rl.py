@@ -131,7 +131,7 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
     """What a robot-side integration needs: joint order, q_def, scales, gains, rates, layout."""
     robot = env.robot
     am = env.action_manager
-    cmd = next((t._instance for t in env.command_manager.terms.values()), None)
+    cmd = env.command_manager.primary
     meta = {
         "task": task,
         "checkpoint": str(checkpoint) if checkpoint else None,

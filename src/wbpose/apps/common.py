@@ -49,6 +49,19 @@ def config_file_overrides(path: str) -> dict[str, Any]:
     return out
 
 
+def _is_dotted(key: str) -> bool:
+    return "." in key and key.split(".", 1)[0] in ("env", "agent")
+
+
+def _check_device(device: str) -> None:
+    from wbpose.sim import resolve_device
+
+    try:
+        resolve_device(device)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
 def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
     """Reject unknown top-level keys, mistyped values of the script's own keys and unknown
     devices before anything is loaded (dotted keys are checked against the configs later)."""
@@ -58,15 +71,10 @@ def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
             check_value(key, value, extra[key])
         elif key in SHORTCUTS:
             check_value(key, value, 0 if key != "device" else "")
-        elif not (key in ("task", "config") or (key.split(".", 1)[0] in ("env", "agent") and "." in key)):
+        elif not (key in ("task", "config") or _is_dotted(key)):
             raise CliError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
     if overrides.get("device"):
-        from wbpose.sim import resolve_device
-
-        try:
-            resolve_device(str(overrides["device"]))
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
+        _check_device(str(overrides["device"]))
 
 
 def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
@@ -75,33 +83,23 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     ``extra`` are the script's own top-level keys with their defaults; anything else must
     be a shortcut or start with ``env.`` / ``agent.``.
     """
+    check_arguments(overrides, extra)
     env_cfg, agent_cfg = task.env_cfg(), task.agent_cfg()
-    roots = {"env": env_cfg, "agent": agent_cfg}
     own = dict(extra)
     dotted: dict[str, Any] = {}
     if overrides.get("config"):
         dotted.update(config_file_overrides(str(overrides["config"])))
     for key, value in overrides.items():
-        if key in ("task", "config"):
-            continue
         if key in own:
             own[key] = check_value(key, value, extra[key])
         elif key in SHORTCUTS:
             for target in SHORTCUTS[key]:
                 dotted[target] = value
-        elif key.split(".", 1)[0] in roots and "." in key:
+        elif _is_dotted(key):
             dotted[key] = value
-        else:
-            valid = sorted([*extra, *SHORTCUTS, "task", "config", "env.<...>", "agent.<...>"])
-            raise CliError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
-    apply_overrides(roots, dotted)
+    apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
     if env_cfg.scene.num_envs < 1:
         raise CliError("num_envs must be >= 1")
-    if env_cfg.device:
-        from wbpose.sim import resolve_device
-
-        try:
-            resolve_device(env_cfg.device)
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
+    if env_cfg.device:  # also when it came from a config file
+        _check_device(env_cfg.device)
     return env_cfg, agent_cfg, own

@@ -64,7 +64,7 @@ class VideoRecorder:
         mujoco.mj_forward(self.model, self.data)
         self.camera.lookat[:] = self.data.qpos[:3]
         self.renderer.update_scene(self.data, camera=self.camera)
-        cmd = next(t._instance for t in self.env.command_manager.terms.values())
+        cmd = self.env.command_manager.primary
         scene = self.renderer.scene
         for pos, rgba in ((cmd.target_pos_w[0], (0.1, 0.9, 0.2, 0.8)), (self.env.state.ee_pos_w[0], (0.9, 0.2, 0.1, 0.8))):
             if scene.ngeom < scene.maxgeom:

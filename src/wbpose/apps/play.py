@@ -63,7 +63,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     import torch
 
     env.set_training(False)
-    cmd = next(t._instance for t in env.command_manager.terms.values())
+    cmd = env.command_manager.primary
     finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
     records = {k: [] for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
     terrain_of_world = [env.terrain_col_types[int(t)] for t in env.terrain_types.tolist()]

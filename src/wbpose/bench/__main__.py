@@ -91,6 +91,18 @@ def _restore(sim, snap: dict[str, torch.Tensor]) -> None:
         sim.view(k).copy_(v)
 
 
+def _training_env(task, num_envs: int, device: str):
+    """The task's env with ``num_envs`` worlds on ``device``, in training mode (noise on)."""
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = task.env_cfg()
+    cfg.scene.num_envs = num_envs
+    cfg.device = device
+    env = ManagerBasedRLEnv(cfg)
+    env.set_training(True)
+    return env
+
+
 def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk: int = 24) -> list[dict]:
     """Env steps/s against physics-only steps/s measured on the same states.
 
@@ -100,16 +112,11 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk:
     reference, "standing", is physics from the env's reset states with targets at q_def.
     """
     from wbpose import tasks
-    from wbpose.envs import ManagerBasedRLEnv
 
     task = tasks.get(task_name)
     rows = []
     for n in worlds:
-        cfg = task.env_cfg()
-        cfg.scene.num_envs = n
-        cfg.device = device
-        env = ManagerBasedRLEnv(cfg)
-        env.set_training(True)
+        env = _training_env(task, n, device)
         sim, dev, am = env.sim, env.sim.device, env.action_manager
         gen = torch.Generator(device=env.device).manual_seed(0)
         actions = [2.0 * torch.rand(n, env.num_actions, device=env.device, generator=gen) - 1.0 for _ in range(8)]
@@ -184,18 +191,13 @@ def _gpu_used_gib(device: str) -> float:
 
 def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str) -> list[dict]:
     from wbpose import tasks
-    from wbpose.envs import ManagerBasedRLEnv
     from wbpose.envs.rsl_rl import RslRlVecEnv
     from wbpose.rl import Runner
 
     task = tasks.get(task_name)
     rows = []
     for n in worlds:
-        cfg = task.env_cfg()
-        cfg.scene.num_envs = n
-        cfg.device = device
-        env = ManagerBasedRLEnv(cfg)
-        env.set_training(True)
+        env = _training_env(task, n, device)
         vec = RslRlVecEnv(env)
         agent = task.agent_cfg()
         runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))

@@ -39,10 +39,6 @@ class Manager:
         self.env = env
         self.terms = {name: Term(name, term_cfg, env) for name, term_cfg in cfg.items() if term_cfg is not None}
 
-    @property
-    def active_terms(self) -> list[str]:
-        return list(self.terms)
-
     def reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         for term in self.terms.values():
             term.reset(mask)

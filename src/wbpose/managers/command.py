@@ -22,6 +22,11 @@ class CommandManager(Manager):
     def term(self, name: str):
         return self.terms[name]._instance
 
+    @property
+    def primary(self):
+        """The first command term (the task's command), or None when there is none."""
+        return next((t._instance for t in self.terms.values()), None)
+
     def update(self, dt: float) -> None:
         for t in self.terms.values():
             t._instance.update(dt)
