@@ -2,7 +2,6 @@
 
 import math
 
-import pytest
 import torch
 
 from wbpose.tasks.pose_tracking.mdp.commands import cube_keypoints

@@ -1,37 +1,27 @@
-"""The pre-sampled arm workspace (tasks/pose_tracking/workspace.py): sampling, file, binning, sampler.
+"""The pre-sampled arm workspace (tasks/pose_tracking/workspace.py): sampling, file, binning, sampler."""
 
-The module is loaded from its file so these tests do not depend on the task package's __init__.
-"""
-
-import importlib.util
 import subprocess
 import sys
-from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 import torch
 
-from wbpose.robots import get
 from wbpose.sim import build_model, robot_contacts
-
-_FILE = Path(__file__).resolve().parents[1] / "tasks" / "pose_tracking" / "workspace.py"
-_spec = importlib.util.spec_from_file_location("pose_tracking_workspace", _FILE)
-ws = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ws)
+from wbpose.tasks.pose_tracking import workspace as ws
 
 N = 500
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return get("alma")
+def robot(alma):
+    return alma
 
 
 @pytest.fixture(scope="module")
-def model(robot):
-    return build_model(robot)
+def model(alma_model):  # read only here: the session's compiled model
+    return alma_model
 
 
 @pytest.fixture(scope="module")
@@ -218,7 +208,7 @@ def test_load_or_generate_keeps_a_matching_file_and_regenerates_a_stale_one(tmp_
 
 def test_command_line_writes_a_file(tmp_path):
     out = tmp_path / "cli.npz"
-    res = subprocess.run([sys.executable, str(_FILE), "--out", str(out), "--num", "40", "--seed", "3"],
+    res = subprocess.run([sys.executable, ws.__file__, "--out", str(out), "--num", "40", "--seed", "3"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "occupancy" in res.stdout

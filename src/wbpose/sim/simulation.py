@@ -17,7 +17,6 @@ from collections.abc import Iterable
 
 import mujoco
 import mujoco_warp as mjw
-import numpy as np
 import torch
 import warp as wp
 
