@@ -1,18 +1,26 @@
+#!/usr/bin/env bash
 # One training chunk on the GPU machine (a device call lasts at most 10 minutes), resuming the
-# run carried in .runs/ when there is one. Source it after the devkit prefix:
-#   . scripts/train_chunk.sh <task> <minutes> [key=value ...]
-# It brings back, under $OUT/run/, the latest checkpoint and params/ (env.yaml, agent.yaml);
-# put them into .runs/<task>/<run>/ here and carry .runs in the next call (docs/training.md).
-. scripts/device_env.sh
-task=$1; minutes=$2; shift 2
-root=.runs
+# run found under <runs>/<task>/ when there is one. After the devkit prefix and
+# `. scripts/device_env.sh`:
+#   bash scripts/train_chunk.sh <runs> <task> <seconds> [key=value ...]
+# e.g. bash scripts/train_chunk.sh .runs/a pose_tracking_flat 480 agent.algorithm.entropy_coef=0.005
+# Several chunks may run at once (one GPU, separate <runs> folders). Brings back, under
+# $OUT/<name of runs>/, the log, the latest checkpoint and params/ (env.yaml, agent.yaml);
+# put them into <runs>/<task>/<run>/ here and carry <runs> in the next call (docs/training.md).
+set -o pipefail
+root=$1; task=$2; seconds=$3; shift 3
+name=$(basename "$root")
+out="${OUT:-/tmp}/$name"
+mkdir -p "$out/run/params"
 resume=""
 ls "$root/$task"/*/model_*.pt >/dev/null 2>&1 && resume="resume=true"
-timeout $((minutes * 60)) python train.py task="$task" log_root="$root" $resume agent.save_interval=20 "$@" 2>&1 \
-  | grep -E "Learning iteration|Steps per second|Mean reward|Mean episode length|_error_window|terrain_levels|resuming|Error|Traceback" \
-  | tee "$OUT/train.log" | tail -n 30
+echo "[$name] $task for ${seconds}s ${resume:-new run} $*"
+timeout --signal=INT --kill-after=20 "$seconds" python train.py task="$task" log_root="$root" $resume \
+  agent.save_interval=25 "$@" > "$out/train_full.log" 2>&1
+grep -E "Learning iteration|Steps per second|Mean reward|Mean episode length|error_window|terrain_levels|resuming|Error|Traceback" \
+  "$out/train_full.log" > "$out/train.log"
 run=$(ls -d "$root/$task"/*/ | tail -n 1)
-mkdir -p "$OUT/run/params"
-cp "$(ls -v "$run"/model_*.pt | tail -n 1)" "$OUT/run/"
-cp "$run"/params/*.yaml "$OUT/run/params/"
-echo "run $(basename "$run"): $(ls "$OUT/run")"
+cp "$(ls -v "$run"/model_*.pt | tail -n 1)" "$out/run/"
+cp "$run"/params/*.yaml "$out/run/params/"
+echo "[$name] run $(basename "$run"): $(ls "$out/run" | tr '\n' ' ')"
+tail -n 40 "$out/train.log" | grep -E "Learning iteration|error_window|Mean reward" | tail -n 6 | sed "s/^/[$name] /"

@@ -125,3 +125,33 @@ def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(t
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["task"] == "pose_tracking_flat" and report["policy"].endswith("pose_tracking_alma.pt")
     assert "paper mean" in out.stdout
+
+
+def test_play_of_a_checkpoint_alone_plays_the_task_it_was_trained_on(trained):
+    work, run_dir = trained
+    report = work / "alone.json"
+    run("play.py", f"checkpoint={run_dir / 'model_1.pt'}", "num_envs=2", "max_steps=3", "device=cpu",
+        f"report={report}", cwd=work)
+    assert json.loads(report.read_text())["task"] == "pose_tracking_flat"
+
+
+def test_an_interrupted_training_saves_its_last_iteration(tmp_path):
+    import signal
+
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=4",
+                             "max_iterations=1000", "device=cpu", "log_root=logs", "agent.save_interval=1000"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        for line in proc.stdout:
+            if "Learning iteration 2/" in line:
+                break
+        proc.send_signal(signal.SIGINT)  # what `timeout --signal=INT` sends at the end of a chunk
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, rest[-2000:]
+    (run_dir,) = (tmp_path / "logs" / "pose_tracking_flat").iterdir()
+    saved = sorted(int(p.stem.split("_")[1]) for p in run_dir.glob("model_*.pt"))
+    assert saved[0] == 0 and saved[-1] >= 2  # rsl_rl saved iteration 0; the interrupt saved the last one
+    assert "interrupted: saved" in rest

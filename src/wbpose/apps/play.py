@@ -147,6 +147,14 @@ def place_for_evaluation(env, terrain: str, level: int) -> None:
     env.command_manager.resample(all_worlds)
 
 
+def task_of_run(checkpoint: Path) -> str | None:
+    """The registered task a checkpoint was trained on: its run lives in <log_root>/<task>/<run>/."""
+    from wbpose import tasks
+
+    run = checkpoint if checkpoint.is_dir() else checkpoint.parent
+    return run.parent.name if run.parent.name in tasks.names() else None
+
+
 def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None, bool]:
     """(task, policy file, run folder, checkpoint, shipped) of what to play: policy=,
     checkpoint=, the shipped policy (evaluated on flat ground), or the latest local run."""
@@ -178,6 +186,8 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
         if task_name is None and not checkpoint:
             newest = latest_run_any(log_root)  # no arguments: the latest local run of any task
             task_name = newest[0] if newest else DEFAULT_TASK
+        if task_name is None and checkpoint:
+            task_name = task_of_run(Path(str(checkpoint)))
         task_name = task_name or DEFAULT_TASK
         if not checkpoint and latest_run(log_root, str(task_name)) is None:
             raise CliError(f"no trained policy: policies/ is empty and there is no run of {task_name!r} under "

@@ -89,7 +89,14 @@ def main(argv: list[str]) -> int:
     iterations = int(agent_cfg.max_iterations)
     if iterations < 1:
         raise CliError("max_iterations must be >= 1")
-    runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
+    try:
+        runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
+    except KeyboardInterrupt:  # Ctrl-C or `timeout --signal=INT`: keep what was learned since the last save
+        if lead:
+            last = run_dir / f"model_{runner.current_learning_iteration}.pt"
+            runner.save(str(last))
+            print(f"interrupted: saved {last}")
+        return 130
     if lead:
         print(f"run folder: {run_dir}")
     return 0

@@ -12,6 +12,11 @@ model and substeps, measured in one process, and their ratio.
 per iteration, total samples/s, and the GPU memory the process holds at its peak.
 
 ``all``: sim, env and ppo in one run; ``--markdown FILE`` writes every table to one file.
+
+``profile``: where the time of one env step goes: the step run eagerly under torch.profiler,
+each phase (actions, physics, state, commands, terminations, rewards, resets, events,
+observations) wrapped in a named range; prints the device time per phase and step and the
+costliest kernels. The captured graph replays the same kernels without the launch overhead.
 """
 
 from __future__ import annotations
@@ -166,6 +171,70 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk:
     return rows
 
 
+PROFILED_PHASES = {
+    "action_manager": ("process",), "sim": ("step", "reset"), "state": ("update",),
+    "command_manager": ("update", "resample"), "termination_manager": ("compute",),
+    "reward_manager": ("compute",), "curriculum_manager": ("compute",), "event_manager": ("apply",),
+    "observation_manager": ("compute",),
+}
+
+
+def _wrap_in_ranges(env) -> None:
+    """Wrap the step's phases (PROFILED_PHASES) of this env instance in profiler ranges."""
+    from torch.profiler import record_function
+
+    def wrapped(label, fn):
+        def call(*args, **kwargs):
+            with record_function(label):
+                return fn(*args, **kwargs)
+        return call
+
+    for owner, methods in PROFILED_PHASES.items():
+        obj = getattr(env, owner)
+        for m in methods:
+            setattr(obj, m, wrapped(f"{owner}.{m}", getattr(obj, m)))
+
+
+def bench_profile(task_name: str, num_envs: int, steps: int, device: str, top: int = 15) -> str:
+    """Device time per step of each phase of the eager env step, and the costliest kernels."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from wbpose import tasks
+
+    env = _training_env(tasks.get(task_name), num_envs, device)
+    env._graph_wanted = False  # profile the eager step: the graph hides the phases
+    _wrap_in_ranges(env)
+    act = lambda: torch.rand(num_envs, env.num_actions, device=device) * 2 - 1  # noqa: E731
+    for _ in range(5):
+        env.step(act())
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.startswith("cuda") else [])
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    with profile(activities=activities) as prof:
+        for _ in range(steps):
+            env.step(act())
+        wp.synchronize_device(device)
+    wall = (time.perf_counter() - t0) / steps
+    events = prof.key_averages()
+    dev = lambda e: getattr(e, "device_time_total", 0.0) or getattr(e, "cuda_time_total", 0.0)  # noqa: E731
+    cpu = lambda e: e.cpu_time_total  # noqa: E731
+    phases = [e for e in events if e.key in {f"{o}.{m}" for o, ms in PROFILED_PHASES.items() for m in ms}]
+    kernels = sorted((e for e in events if e.device_type is not None and "cuda" in str(e.device_type).lower()),
+                     key=dev, reverse=True)
+    lines = [f"# profile: {task_name}, {num_envs} envs, {steps} eager steps, {_device_name(device)}; "
+             f"wall {wall * 1e3:.2f} ms per eager step (profiler on)",
+             f"{'phase':<36}{'calls/step':>11}{'device ms/step':>16}{'host ms/step':>14}"]
+    for e in sorted(phases, key=dev, reverse=True):
+        lines.append(f"{e.key:<36}{e.count / steps:>11.1f}{dev(e) / 1e3 / steps:>16.3f}{cpu(e) / 1e3 / steps:>14.3f}")
+    if kernels:
+        lines.append(f"{'kernel':<70}{'calls/step':>11}{'device ms/step':>16}")
+        for e in kernels[:top]:
+            lines.append(f"{e.key[:69]:<70}{e.count / steps:>11.1f}{dev(e) / 1e3 / steps:>16.3f}")
+        total = sum(dev(e) for e in kernels) / 1e3 / steps
+        lines.append(f"{'all kernels':<70}{sum(e.count for e in kernels) / steps:>11.1f}{total:>16.3f}")
+    return "\n".join(lines)
+
+
 def format_env_table(rows: list[dict], markdown: bool = False) -> str:
     head = ["task", "worlds", "env steps/s", "physics-only (same states)", "env / physics", "overhead",
             "physics-only (standing)", "env / physics", "unstable", "device"]
@@ -302,6 +371,11 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--worlds", type=int, nargs="+", default=None)
     a.add_argument("--device", default=None)
     a.add_argument("--markdown", metavar="FILE")
+    f = sub.add_parser("profile", help="device time per phase of the (eager) env step, and the top kernels")
+    f.add_argument("--task", default="pose_tracking_flat")
+    f.add_argument("--worlds", type=int, default=None, help="envs (default: 4096 on CUDA, 64 on CPU)")
+    f.add_argument("--steps", type=int, default=None)
+    f.add_argument("--device", default=None)
     args = parser.parse_args(argv)
     try:
         from wbpose.sim import resolve_device
@@ -329,6 +403,9 @@ def main(argv: list[str] | None = None) -> int:
             with open(args.markdown, "w") as f:
                 for title, fmt, rows in sections:
                     f.write(f"### {title}\n\n{fmt(rows, markdown=True)}\n\n")
+        return 0
+    if args.command == "profile":
+        print(bench_profile(args.task, args.worlds or (4096 if cuda else 64), args.steps or (50 if cuda else 5), device))
         return 0
     if args.command == "env":
         worlds = args.worlds or ([1024, 4096] if cuda else [64])

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The evaluation of issue 6 for one checkpoint, all play.py runs at once on one GPU:
+#   bash scripts/evaluate.sh <checkpoint> <out dir> [num_envs=4096] [what=flat|sweep|terrains|all]
+# flat: flat ground, EE mass U[0, 2] kg (one episode per world: 3 commands each); sweep: the same
+# with the EE mass fixed at 2.5 ... 4.5 kg (the paper's Table I); terrains: the rough mix, every
+# terrain type at the hardest level (9) and at the middle one (5). A checkpoint of the rough task
+# is evaluated on its flat cells (terrain=flat); one of the flat task on its plane.
+ck=$1; out=$2; n=${3:-4096}; what=${4:-all}
+mkdir -p "$out"
+run=$(dirname "$ck"); task=$(basename "$(dirname "$run")")
+flat=""; [ "$task" = pose_tracking ] && flat="terrain=flat level=0"
+play() { label=$1; shift; python play.py checkpoint="$ck" num_envs="$n" episodes=1 report="$out/$label.json" "$@" \
+  > "$out/$label.log" 2>&1; echo "== $label"; grep -E "^commands|error_window|^[a-z_]+ +[0-9]+ +[0-9.]+ +[0-9.]+$" "$out/$label.log"; }
+[ "$what" = flat ] || [ "$what" = all ] && play flat $flat &
+if [ "$what" = sweep ] || [ "$what" = all ]; then
+  for m in 2.5 3.0 3.5 4.0 4.5; do
+    play "mass_$m" $flat "env.events.ee_mass.params.mass_range=[$m,$m]" &
+  done
+fi
+if [ "$task" = pose_tracking ] && { [ "$what" = terrains ] || [ "$what" = all ]; }; then
+  play terrains_level9 level=9 &
+  play terrains_level5 level=5 &
+fi
+wait
