@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Device call after the devkit prefix: A/B training chunk (two runs at once), then the profile and
+# the flat env benchmark at 4096 envs. Figures and checkpoints under $OUT.
+. scripts/device_env.sh
+nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
+secs=${1:-400}
+bash scripts/train_chunk.sh .runs/a pose_tracking_flat "$secs" &
+bash scripts/train_chunk.sh .runs/b pose_tracking_flat "$secs" agent.actor.init_std=0.5 agent.algorithm.entropy_coef=0.005 &
+wait
+F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT'
+timeout 80 python -m wbpose.bench profile --task pose_tracking_flat --worlds 4096 --steps 30 2>&1 | grep -vE "$F" | tee "$OUT/profile.txt" | head -40
+timeout 75 python -m wbpose.bench env --task pose_tracking_flat --worlds 4096 --markdown "$OUT/bench_env.md" 2>&1 | grep -vE "$F" | tail -6
+tar -C ~/.cache/warp -cf - . | xz -6 -T8 > "$OUT/warp-cache.tar.xz"
