@@ -58,29 +58,65 @@ def test_a_known_offset_and_rotation_give_the_right_errors(pose_env):
     assert torch.allclose(quat_error_angle(s.ee_quat_w, cmd.target_quat_w), torch.full((4,), math.pi / 2), atol=1e-4)
 
 
+def draw_targets(env, sampler, draws, offsets=None):
+    """(draws * N) targets from the command's resampling kernel with ``sampler`` swapped in."""
+    cmd = env.command("ee_pose")
+    saved = cmd.sampler, cmd._offset_lo.clone(), cmd._offset_span.clone()
+    pos, quat = [], []
+    try:
+        cmd.sampler = sampler
+        if offsets is not None:
+            cmd._offset_lo.fill_(offsets)
+            cmd._offset_span.zero_()
+        for _ in range(draws):
+            cmd.resample(ALL)
+            pos.append(cmd.target_pos_w.clone())
+            quat.append(cmd.target_quat_w.clone())
+    finally:
+        cmd.sampler = saved[0]
+        cmd._offset_lo.copy_(saved[1])
+        cmd._offset_span.copy_(saved[2])
+    return torch.cat(pos), torch.cat(quat)
+
+
 def test_the_body_transform_stays_in_its_ranges_and_targets_follow_the_start_heading(pose_env):
     restart(pose_env)
-    cmd = pose_env.command("ee_pose")
-    saved = cmd.sampler
-    try:  # a workspace of one pose at the base origin exposes the body transform alone
-        cmd.sampler = WorkspaceSampler(torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0, 0.0]]))
-        pos, quat = cmd._draw(500)
-    finally:
-        cmd.sampler = saved
+    # a workspace of one pose at the base origin exposes the body transform alone
+    pos, quat = draw_targets(pose_env, WorkspaceSampler(torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0, 0.0]])), 125)
     from wbpose.utils.math import yaw_quat
 
-    heading = yaw_quat(pose_env.reset_base_quat_w)
-    rel = quat_apply_inverse(heading, pos - pose_env.reset_base_pos_w)
+    heading = yaw_quat(pose_env.reset_base_quat_w).repeat(125, 1)
+    rel = quat_apply_inverse(heading, pos - pose_env.reset_base_pos_w.repeat(125, 1))
     assert rel[..., :2].abs().max() <= 0.2 + 1e-5
     assert rel[..., 2].min() >= -0.3 - 1e-5 and rel[..., 2].max() <= 0.1 + 1e-5
-    assert rel[..., :2].abs().max() > 0.15  # the range is used, not a corner of it
-    q_rel = quat_mul(torch.cat((heading[..., :1], -heading[..., 1:]), -1).expand_as(quat), quat)
+    assert rel[..., :2].abs().max() > 0.15 and rel[..., 2].min() < -0.25  # the range is used, not a corner of it
+    q_rel = quat_mul(torch.cat((heading[..., :1], -heading[..., 1:]), -1), quat)
     w, x, y, z = q_rel.unbind(-1)
     roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = torch.asin((2 * (w * y - z * x)).clamp(-1, 1))
     yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     for angle in (roll, pitch, yaw):
         assert angle.abs().max() <= math.pi / 6 + 1e-4
+        assert angle.abs().max() > math.pi / 6 * 0.8
+
+
+def test_the_kernel_draws_rings_uniformly_then_a_pose_of_the_ring(pose_env):
+    restart(pose_env)
+    # 4 poses: three in the inner ring, one far out; no body transform, targets = poses (+ start)
+    poses = torch.tensor([[0.05, 0.0, 0.5], [0.0, 0.05, 0.5], [-0.05, 0.0, 0.5], [1.0, 0.0, 0.5]])
+    quats = torch.tensor([[1.0, 0.0, 0.0, 0.0]]).expand(4, 4)
+    sampler = WorkspaceSampler(poses, quats, num_bins=5)
+    pos, _ = draw_targets(pose_env, sampler, 400, offsets=0.0)
+    from wbpose.utils.math import yaw_quat
+
+    heading = yaw_quat(pose_env.reset_base_quat_w).repeat(400, 1)
+    rel = quat_apply_inverse(heading, pos - pose_env.reset_base_pos_w.repeat(400, 1))
+    which = (rel[:, None, :] - poses[None]).norm(dim=-1).argmin(-1)
+    assert ((rel - poses[which]).norm(dim=-1) < 1e-4).all()  # only stored poses come out
+    share = torch.bincount(which, minlength=4).float() / len(which)
+    # ring of 3 poses and ring of 1 pose, each half of the draws; 1600 draws: sd ~1.3 %
+    assert abs(share[3] - 0.5) < 0.05
+    assert (share[:3] - 1 / 6).abs().max() < 0.05
 
 
 def test_targets_below_the_ground_margin_are_replaced_by_a_safe_pose_and_counted(pose_env):
@@ -160,3 +196,31 @@ def test_a_world_whose_physics_goes_non_finite_is_reset_and_counted(pose_env):
     assert int(pose_env.unstable_count) == before + 1
     assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
     assert torch.isfinite(pose_env.sim.qpos).all() and pose_env.episode_length_buf[1] == 0
+
+
+def test_the_state_kernel_matches_the_torch_formulas(pose_env):
+    """RobotState.update() (one Warp kernel) against the same quantities written in torch."""
+    from wbpose.utils.math import normalize
+
+    restart(pose_env)
+    for _ in range(5):  # a moving, tilted robot: random targets and a push
+        pose_env.step(torch.rand(4, 18) * 2 - 1)
+    sim, s = pose_env.sim, pose_env.state
+    sim.qvel[:, :6] += torch.randn(4, 6)
+    sim.qpos[:, 3:7] = normalize(sim.qpos[:, 3:7] + 0.2 * torch.randn(4, 4))
+    sim.forward()
+    s.update()
+    q = sim.qpos[:, 3:7]
+    torch.testing.assert_close(s.base_pos_w, sim.qpos[:, :3])
+    torch.testing.assert_close(s.base_quat_w, q)
+    torch.testing.assert_close(s.base_lin_vel_b, quat_apply_inverse(q, sim.qvel[:, :3]), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(s.base_ang_vel_b, sim.qvel[:, 3:6])
+    gravity = quat_apply_inverse(q, torch.tensor([0.0, 0.0, -1.0]).expand(4, 3))
+    torch.testing.assert_close(s.projected_gravity_b, gravity, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(s.joint_pos, sim.qpos[:, 7:25])
+    torch.testing.assert_close(s.joint_vel, sim.qvel[:, 6:24])
+    torch.testing.assert_close(s.ee_pos_w, sim.view("site_xpos")[:, sim.ee_site_id])
+    site_q = torch.as_tensor(sim.mjm.site_quat[sim.ee_site_id], dtype=torch.float32)
+    ee_q = quat_mul(sim.view("xquat")[:, sim.ee_body_id], site_q.expand(4, 4))
+    torch.testing.assert_close(s.ee_quat_w, ee_q, atol=1e-6, rtol=1e-5)
+    restart(pose_env)

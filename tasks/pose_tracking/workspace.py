@@ -246,9 +246,10 @@ class WorkspaceSampler:
         self.num_bins = num_bins
         self.pos = torch.as_tensor(pos[order], device=self.device)
         self.quat = torch.as_tensor(quat[order], device=self.device)
-        self.bin_count = torch.as_tensor(counts, dtype=torch.int64, device=self.device)
-        self.bin_start = torch.as_tensor(np.cumsum(counts) - counts, dtype=torch.int64, device=self.device)
-        self.nonempty_bins = torch.as_tensor(np.flatnonzero(counts), dtype=torch.int64, device=self.device)
+        # int32: the tables are read by the resampling kernel as well (mdp/sampling.py)
+        self.bin_count = torch.as_tensor(counts, dtype=torch.int32, device=self.device)
+        self.bin_start = torch.as_tensor(np.cumsum(counts) - counts, dtype=torch.int32, device=self.device)
+        self.nonempty_bins = torch.as_tensor(np.flatnonzero(counts), dtype=torch.int32, device=self.device)
         self.bin_fractions = self.bin_count.to(torch.float32) / len(pos)
         """Share of the stored poses in each ring (num_bins,)."""
 

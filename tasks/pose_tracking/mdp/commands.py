@@ -16,17 +16,15 @@ from pathlib import Path
 
 import mujoco
 import torch
+import warp as wp
 
 from wbpose.managers.base import masked_assign, masked_mean
+from wbpose.tasks.pose_tracking.mdp import sampling
 from wbpose.utils.math import (
-    normalize,
-    quat_apply,
     quat_apply_inverse,
     quat_error_angle,
-    quat_from_euler_xyz,
     quat_mul,
     transform_points,
-    yaw_quat,
 )
 
 _HERE = Path(__file__).resolve().parents[1]
@@ -76,6 +74,7 @@ class KeypointPoseCommand:
         self._offset_lo = torch.tensor([-xy, -xy, z0, -a, -a, -a], device=dev)
         self._offset_span = torch.tensor([xy, xy, z1, a, a, a], device=dev) - self._offset_lo
         self.fallback_pos_b, self.fallback_quat_b = self._default_ee_pose(env)
+        self._fallback_host = (self.fallback_pos_b.tolist(), self.fallback_quat_b.tolist())  # kernel constants
 
         z3 = lambda: torch.zeros(n, 3, device=dev)  # noqa: E731
         self.target_pos_w, self.target_quat_w = z3(), torch.zeros(n, 4, device=dev)
@@ -98,7 +97,14 @@ class KeypointPoseCommand:
         self.has_completed = torch.zeros(n, dtype=torch.bool, device=dev)
         # the episode's commands, for the curriculum: sums of window means and their count
         self.episode_pos, self.episode_rot, self.episode_commands = (torch.zeros(n, device=dev) for _ in range(3))
-        self.fallbacks = torch.zeros((), dtype=torch.long, device=dev)
+        self.fallbacks = torch.zeros(1, dtype=torch.int32, device=dev)
+        """Resamples that found no target above the ground and took the q_def EE pose."""
+        # the resampling kernel's random states, one per world, seeded from torch's generator
+        self._rng_states = torch.zeros(n, dtype=torch.int32, device=dev)
+        seed = int(torch.randint(0, 2**31 - 1, (1,)).item())
+        wp.launch(sampling.seed_states, dim=n, inputs=[seed, wp.from_torch(self._rng_states, dtype=wp.uint32)],
+                  device=env.sim.device)
+        self._no_map = torch.zeros(1, 1, device=dev)
         self.update_keypoints()
 
     # --------------------------------------------------------------- geometry
@@ -158,43 +164,24 @@ class KeypointPoseCommand:
         self.episode_commands += done.float()
 
     # --------------------------------------------------------------- sampling
-    def _draw(self, tries: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(tries, N) candidate target poses in the world, drawn in one batch for all worlds."""
-        env, dev = self.env, self.env.device
-        n = env.num_envs
-        pos_b, quat_b = self.sampler.sample(tries * n)
-        u = self._offset_lo + self._offset_span * torch.rand(tries * n, 6, device=dev)
-        q_delta = quat_from_euler_xyz(u[:, 3], u[:, 4], u[:, 5])
-        rel_pos = (u[:, :3] + quat_apply(q_delta, pos_b)).view(tries, n, 3)
-        rel_quat = quat_mul(q_delta, quat_b).view(tries, n, 4)
-        heading = yaw_quat(env.reset_base_quat_w)
-        pos_w = env.reset_base_pos_w + quat_apply(heading, rel_pos)
-        quat_w = normalize(quat_mul(heading.expand(tries, n, 4), rel_quat))
-        return pos_w, quat_w
-
-    def _ground_height(self, xy: torch.Tensor) -> torch.Tensor:
-        height = getattr(self.env, "terrain_height", None)
-        return height(xy) if height is not None else torch.zeros(xy.shape[:-1], device=xy.device)
-
     def resample(self, mask: torch.Tensor) -> None:
-        env, n = self.env, self.env.num_envs
-        pos, quat = self._draw(self.max_tries)
-        valid = pos[..., 2] >= self._ground_height(pos[..., :2]) + self.min_height
-        first = valid.int().argmax(dim=0)
-        found = valid.any(dim=0)
-        idx = torch.arange(n, device=env.device)
-        new_pos, new_quat = pos[first, idx], quat[first, idx]
-        heading = yaw_quat(env.reset_base_quat_w)
-        fb_pos = env.reset_base_pos_w + quat_apply(heading, self.fallback_pos_b.expand(n, 3))
-        fb_quat = quat_mul(heading, self.fallback_quat_b.expand(n, 4))
-        new_pos = torch.where(found[:, None], new_pos, fb_pos)
-        new_quat = torch.where(found[:, None], new_quat, fb_quat)
-        self.fallbacks += (mask & ~found).sum()
-
-        masked_assign(self.target_pos_w, mask, new_pos)
-        masked_assign(self.target_quat_w, mask, new_quat)
-        masked_assign(self.target_keypoints_w, mask,
-                      transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee))
+        """New targets for the worlds in ``mask``: one Warp kernel (mdp/sampling.py) draws up to
+        ``max_tries`` candidates per world and writes target pose and keypoints in place."""
+        env = self.env
+        hmap = getattr(env, "height_map", None)
+        grid = hmap.values if hmap is not None else self._no_map
+        origin = hmap.origin if hmap is not None else (0.0, 0.0)
+        spacing = hmap.spacing if hmap is not None else 1.0
+        s, f = self.sampler, lambda t, dtype=wp.float32: wp.from_torch(t, dtype=dtype)  # noqa: E731
+        fb_p, fb_q = self._fallback_host
+        wp.launch(sampling.resample_targets, dim=env.num_envs, device=env.sim.device, inputs=[
+            wp.from_torch(mask.contiguous(), dtype=wp.bool), f(self._rng_states, wp.uint32),
+            f(s.pos), f(s.quat), f(s.bin_start, wp.int32), f(s.bin_count, wp.int32), f(s.nonempty_bins, wp.int32),
+            f(self._offset_lo), f(self._offset_span), f(env.reset_base_pos_w), f(env.reset_base_quat_w),
+            wp.vec3(*fb_p), wp.quat(fb_q[1], fb_q[2], fb_q[3], fb_q[0]),
+            f(grid), int(hmap is not None), wp.vec2(*origin), float(spacing), float(self.min_height),
+            self.max_tries, f(self.keypoints_ee), f(self.target_pos_w), f(self.target_quat_w),
+            f(self.target_keypoints_w), f(self.fallbacks, wp.int32)])
         self.update_keypoints()
         masked_assign(self.best_dist, mask, self.keypoint_dist)
         self.progress = self.progress.masked_fill(mask, 0.0)
@@ -221,5 +208,5 @@ class KeypointPoseCommand:
             "Metrics/orientation_error_window_deg": masked_mean(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/position_error_final_m": masked_mean(self.last["pos_final"], done),
             "Metrics/orientation_error_final_deg": masked_mean(self.last["rot_final"], done) * (180.0 / math.pi),
-            "Metrics/fallback_targets_total": self.fallbacks.float(),
+            "Metrics/fallback_targets_total": self.fallbacks.float().sum(),
         }

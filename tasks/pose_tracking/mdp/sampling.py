@@ -1,0 +1,128 @@
+"""Target resampling as one Warp kernel: draw, transform, check the ground, pick, write.
+
+A step resamples the worlds whose command ended or that were reset, a few per step. Written
+with torch ops, drawing ``max_tries`` candidates for every world costs ~240 small kernels per
+step whatever the mask holds (the GPU profile in docs/benchmarks.md: the largest share of the
+env's own time). Here each world is one thread: it draws its candidates one by one, stops at
+the first that clears the ground, and writes its target, so a resample is one launch.
+
+Per candidate, exactly the rule of ``KeypointPoseCommand`` (tasks/pose_tracking/mdp/commands.py):
+a non-empty workspace ring uniformly, a pose of that ring uniformly (``WorkspaceSampler``), a
+body transform (x, y, z, roll, pitch, yaw uniform in their ranges, R = Rz Ry Rx) applied as
+``T_delta * pose``, then the heading frame of the episode's start; kept when its z is at least
+``min_height`` above the coarse height map at its xy (nearest grid point, 0 outside the grid),
+else the next; after ``tries`` misses the q_def EE pose in the same heading frame, counted.
+Quaternions are (w, x, y, z) in the arrays, Warp's (x, y, z, w) inside the kernel.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def _quat(a: wp.array2d(dtype=wp.float32), i: int) -> wp.quat:
+    return wp.quat(a[i, 1], a[i, 2], a[i, 3], a[i, 0])
+
+
+@wp.func
+def _vec(a: wp.array2d(dtype=wp.float32), i: int) -> wp.vec3:
+    return wp.vec3(a[i, 0], a[i, 1], a[i, 2])
+
+
+@wp.func
+def heading_of(q: wp.quat) -> wp.quat:
+    """Rotation about world z by q's yaw."""
+    yaw = wp.atan2(2.0 * (q[3] * q[2] + q[0] * q[1]), 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
+    return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), yaw)
+
+
+@wp.func
+def ground_height(hmap: wp.array2d(dtype=wp.float32), has_map: int, origin: wp.vec2, spacing: float,
+                  x: float, y: float) -> float:
+    """The height map's nearest grid point (round half up, as HeightMap.query); 0 outside."""
+    if has_map == 0:
+        return 0.0
+    ix = int(wp.floor((x - origin[0]) / spacing + 0.5))
+    iy = int(wp.floor((y - origin[1]) / spacing + 0.5))
+    if ix < 0 or iy < 0 or ix >= hmap.shape[0] or iy >= hmap.shape[1]:
+        return 0.0
+    return hmap[ix, iy]
+
+
+@wp.kernel
+def seed_states(seed: int, states: wp.array(dtype=wp.uint32)):
+    i = wp.tid()
+    states[i] = wp.rand_init(seed, i)
+
+
+@wp.kernel
+def resample_targets(
+    mask: wp.array(dtype=wp.bool),
+    states: wp.array(dtype=wp.uint32),
+    ws_pos: wp.array2d(dtype=wp.float32),
+    ws_quat: wp.array2d(dtype=wp.float32),
+    bin_start: wp.array(dtype=wp.int32),
+    bin_count: wp.array(dtype=wp.int32),
+    nonempty: wp.array(dtype=wp.int32),
+    offset_lo: wp.array(dtype=wp.float32),
+    offset_span: wp.array(dtype=wp.float32),
+    base_pos: wp.array2d(dtype=wp.float32),
+    base_quat: wp.array2d(dtype=wp.float32),
+    fallback_pos: wp.vec3,
+    fallback_quat: wp.quat,
+    hmap: wp.array2d(dtype=wp.float32),
+    has_map: int,
+    origin: wp.vec2,
+    spacing: float,
+    min_height: float,
+    tries: int,
+    keypoints: wp.array2d(dtype=wp.float32),
+    out_pos: wp.array2d(dtype=wp.float32),
+    out_quat: wp.array2d(dtype=wp.float32),
+    out_keypoints: wp.array3d(dtype=wp.float32),
+    fallbacks: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    if not mask[i]:
+        return
+    state = states[i]
+    start = _vec(base_pos, i)
+    heading = heading_of(_quat(base_quat, i))
+    pos = start + wp.quat_rotate(heading, fallback_pos)
+    quat = heading * fallback_quat
+    found = int(0)
+    for _t in range(tries):
+        if found == 0:
+            ring = nonempty[wp.randi(state, 0, nonempty.shape[0])]
+            k = bin_start[ring] + wp.randi(state, 0, bin_count[ring])
+            u0 = offset_lo[0] + offset_span[0] * wp.randf(state)
+            u1 = offset_lo[1] + offset_span[1] * wp.randf(state)
+            u2 = offset_lo[2] + offset_span[2] * wp.randf(state)
+            roll = offset_lo[3] + offset_span[3] * wp.randf(state)
+            pitch = offset_lo[4] + offset_span[4] * wp.randf(state)
+            yaw = offset_lo[5] + offset_span[5] * wp.randf(state)
+            q_delta = (wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), yaw)
+                       * wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), pitch)
+                       * wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), roll))
+            rel_pos = wp.vec3(u0, u1, u2) + wp.quat_rotate(q_delta, _vec(ws_pos, k))
+            cand_pos = start + wp.quat_rotate(heading, rel_pos)
+            if cand_pos[2] >= ground_height(hmap, has_map, origin, spacing, cand_pos[0], cand_pos[1]) + min_height:
+                pos = cand_pos
+                quat = wp.normalize(heading * (q_delta * _quat(ws_quat, k)))
+                found = 1
+    if found == 0:
+        wp.atomic_add(fallbacks, 0, 1)
+    states[i] = state
+    for c in range(3):
+        out_pos[i, c] = pos[c]
+    out_quat[i, 0] = quat[3]
+    out_quat[i, 1] = quat[0]
+    out_quat[i, 2] = quat[1]
+    out_quat[i, 3] = quat[2]
+    for j in range(keypoints.shape[0]):
+        p = pos + wp.quat_rotate(quat, _vec(keypoints, j))
+        for c in range(3):
+            out_keypoints[i, j, c] = p[c]
