@@ -224,3 +224,26 @@ def test_the_state_kernel_matches_the_torch_formulas(pose_env):
     ee_q = quat_mul(sim.view("xquat")[:, sim.ee_body_id], site_q.expand(4, 4))
     torch.testing.assert_close(s.ee_quat_w, ee_q, atol=1e-6, rtol=1e-5)
     restart(pose_env)
+
+
+def test_the_command_update_kernel_matches_the_torch_formulas(pose_env):
+    """KeypointPoseCommand.update() (one Warp kernel): distances, progress and errors."""
+    from wbpose.utils.math import transform_points
+
+    restart(pose_env)
+    cmd, s = pose_env.command("ee_pose"), pose_env.state
+    best = cmd.best_dist.clone()
+    best[0] = 0.0  # world 0 was closer before: no progress there
+    cmd.best_dist.copy_(best)
+    pose_env.step(torch.rand(4, 18) * 2 - 1)  # the step's update ran on the new state
+    # recompute from the state the kernel saw: keypoints are the EE pose's, errors the targets'
+    kp = transform_points(s.ee_pos_w, s.ee_quat_w, cmd.keypoints_ee)
+    torch.testing.assert_close(cmd.keypoints_w, kp, atol=1e-5, rtol=1e-5)
+    d = (cmd.target_keypoints_w - kp).norm(dim=-1)
+    torch.testing.assert_close(cmd.keypoint_dist, d, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(cmd.progress, (best - d).clamp(min=0).sum(-1) / 3, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(cmd.best_dist, torch.minimum(best, d), atol=1e-5, rtol=1e-5)
+    assert cmd.progress[0] == 0.0
+    torch.testing.assert_close(cmd.pos_error, (s.ee_pos_w - cmd.target_pos_w).norm(dim=-1), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(cmd.rot_error, quat_error_angle(s.ee_quat_w, cmd.target_quat_w), atol=1e-4, rtol=1e-4)
+    restart(pose_env)

@@ -246,7 +246,7 @@ class WorkspaceSampler:
         self.num_bins = num_bins
         self.pos = torch.as_tensor(pos[order], device=self.device)
         self.quat = torch.as_tensor(quat[order], device=self.device)
-        # int32: the tables are read by the resampling kernel as well (mdp/sampling.py)
+        # int32: the tables are read by the resampling kernel as well (mdp/kernels.py)
         self.bin_count = torch.as_tensor(counts, dtype=torch.int32, device=self.device)
         self.bin_start = torch.as_tensor(np.cumsum(counts) - counts, dtype=torch.int32, device=self.device)
         self.nonempty_bins = torch.as_tensor(np.flatnonzero(counts), dtype=torch.int32, device=self.device)

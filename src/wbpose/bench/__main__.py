@@ -218,11 +218,13 @@ def bench_profile(task_name: str, num_envs: int, steps: int, device: str, top: i
     events = prof.key_averages()
     dev = lambda e: getattr(e, "device_time_total", 0.0) or getattr(e, "cuda_time_total", 0.0)  # noqa: E731
     cpu = lambda e: e.cpu_time_total  # noqa: E731
-    phases = [e for e in events if e.key in {f"{o}.{m}" for o, ms in PROFILED_PHASES.items() for m in ms}]
-    kernels = sorted((e for e in events if e.device_type is not None and "cuda" in str(e.device_type).lower()),
-                     key=dev, reverse=True)
+    names = {f"{o}.{m}" for o, ms in PROFILED_PHASES.items() for m in ms}
+    phases = [e for e in events if e.key in names]
+    kernels = sorted((e for e in events if e.key not in names and e.device_type is not None
+                      and "cuda" in str(e.device_type).lower()), key=dev, reverse=True)
     lines = [f"# profile: {task_name}, {num_envs} envs, {steps} eager steps, {_device_name(device)}; "
              f"wall {wall * 1e3:.2f} ms per eager step (profiler on)",
+             "device ms of a phase: its span on the GPU, launch gaps included (eager); host ms: Python + launches",
              f"{'phase':<36}{'calls/step':>11}{'device ms/step':>16}{'host ms/step':>14}"]
     for e in sorted(phases, key=dev, reverse=True):
         lines.append(f"{e.key:<36}{e.count / steps:>11.1f}{dev(e) / 1e3 / steps:>16.3f}{cpu(e) / 1e3 / steps:>14.3f}")

@@ -19,10 +19,9 @@ import torch
 import warp as wp
 
 from wbpose.managers.base import masked_assign, masked_mean
-from wbpose.tasks.pose_tracking.mdp import sampling
+from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
     quat_apply_inverse,
-    quat_error_angle,
     quat_mul,
     transform_points,
 )
@@ -91,18 +90,21 @@ class KeypointPoseCommand:
         """Commands that completed in the last step (their figures are in ``last``)."""
         self.pos_error = torch.zeros(n, device=dev)
         self.rot_error = torch.zeros(n, device=dev)
-        self._win_pos, self._win_rot, self._win_n = (torch.zeros(n, device=dev) for _ in range(3))
-        # metrics of each world's last completed command (window means and final values)
-        self.last = {k: torch.zeros(n, device=dev) for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
+        self._win = torch.zeros(n, 3, device=dev)
+        """This command's reward window: sums of position and orientation errors, and steps."""
+        # metrics of each world's last completed command (window means and final values): columns of one buffer
+        self._last = torch.zeros(n, 4, device=dev)
+        self.last = {k: self._last[:, j] for j, k in enumerate(("pos_window", "rot_window", "pos_final", "rot_final"))}
         self.has_completed = torch.zeros(n, dtype=torch.bool, device=dev)
         # the episode's commands, for the curriculum: sums of window means and their count
-        self.episode_pos, self.episode_rot, self.episode_commands = (torch.zeros(n, device=dev) for _ in range(3))
+        self._episode = torch.zeros(n, 3, device=dev)
+        self.episode_pos, self.episode_rot, self.episode_commands = self._episode.unbind(1)
         self.fallbacks = torch.zeros(1, dtype=torch.int32, device=dev)
         """Resamples that found no target above the ground and took the q_def EE pose."""
         # the resampling kernel's random states, one per world, seeded from torch's generator
         self._rng_states = torch.zeros(n, dtype=torch.int32, device=dev)
         seed = int(torch.randint(0, 2**31 - 1, (1,)).item())
-        wp.launch(sampling.seed_states, dim=n, inputs=[seed, wp.from_torch(self._rng_states, dtype=wp.uint32)],
+        wp.launch(kernels.seed_states, dim=n, inputs=[seed, wp.from_torch(self._rng_states, dtype=wp.uint32)],
                   device=env.sim.device)
         self._no_map = torch.zeros(1, 1, device=dev)
         self.update_keypoints()
@@ -126,8 +128,8 @@ class KeypointPoseCommand:
 
     def update_keypoints(self) -> None:
         s = self.env.state
-        self.keypoints_w = transform_points(s.ee_pos_w, s.ee_quat_w, self.keypoints_ee)
-        self.keypoint_dist = (self.target_keypoints_w - self.keypoints_w).norm(dim=-1)
+        self.keypoints_w.copy_(transform_points(s.ee_pos_w, s.ee_quat_w, self.keypoints_ee))
+        torch.linalg.vector_norm(self.target_keypoints_w - self.keypoints_w, dim=-1, out=self.keypoint_dist)
 
     @property
     def keypoint_error_b(self) -> torch.Tensor:
@@ -137,35 +139,20 @@ class KeypointPoseCommand:
 
     # --------------------------------------------------------------- per step
     def update(self, dt: float) -> None:
-        self.time_in_command += dt
-        self.update_keypoints()
-        d = self.keypoint_dist
-        self.progress = (self.best_dist - d).clamp(min=0.0).sum(-1) / 3.0
-        torch.minimum(self.best_dist, d, out=self.best_dist)
-        s = self.env.state
-        self.pos_error = (s.ee_pos_w - self.target_pos_w).norm(dim=-1)
-        self.rot_error = quat_error_angle(s.ee_quat_w, self.target_quat_w)
-        eps = 1e-4
-        self.in_window = self.time_in_command > self.resampling_time_s - self.reward_window_s + eps
-        w = self.in_window.float()
-        self._win_pos += w * self.pos_error
-        self._win_rot += w * self.rot_error
-        self._win_n += w
-        self.ended = self.time_in_command >= self.resampling_time_s - eps
-        win_n = self._win_n.clamp(min=1.0)
-        done = self.ended
-        for key, value in (("pos_window", self._win_pos / win_n), ("rot_window", self._win_rot / win_n),
-                           ("pos_final", self.pos_error), ("rot_final", self.rot_error)):
-            masked_assign(self.last[key], done, value)
-        self.has_completed |= done
-        self.just_completed.copy_(done)
-        self.episode_pos += done.float() * self.last["pos_window"]
-        self.episode_rot += done.float() * self.last["rot_window"]
-        self.episode_commands += done.float()
+        """The step's keypoints, distances, progress, errors, window sums and the metrics of
+        commands that end now: one kernel (mdp/kernels.py)."""
+        s, f = self.env.state, wp.from_torch
+        wp.launch(kernels.command_update, dim=self.env.num_envs, device=self.env.sim.device, inputs=[
+            float(dt), self.resampling_time_s - self.reward_window_s, self.resampling_time_s,
+            f(s.ee_pos_w), f(s.ee_quat_w), f(self.target_pos_w), f(self.target_quat_w), f(self.target_keypoints_w),
+            f(self.keypoints_ee), f(self.time_in_command), f(self.keypoints_w), f(self.keypoint_dist),
+            f(self.best_dist), f(self.progress), f(self.pos_error), f(self.rot_error), f(self.in_window),
+            f(self.ended), f(self._win), f(self._last), f(self.has_completed), f(self.just_completed),
+            f(self._episode)])
 
     # --------------------------------------------------------------- sampling
     def resample(self, mask: torch.Tensor) -> None:
-        """New targets for the worlds in ``mask``: one Warp kernel (mdp/sampling.py) draws up to
+        """New targets for the worlds in ``mask``: one Warp kernel (mdp/kernels.py) draws up to
         ``max_tries`` candidates per world and writes target pose and keypoints in place."""
         env = self.env
         hmap = getattr(env, "height_map", None)
@@ -174,7 +161,7 @@ class KeypointPoseCommand:
         spacing = hmap.spacing if hmap is not None else 1.0
         s, f = self.sampler, lambda t, dtype=wp.float32: wp.from_torch(t, dtype=dtype)  # noqa: E731
         fb_p, fb_q = self._fallback_host
-        wp.launch(sampling.resample_targets, dim=env.num_envs, device=env.sim.device, inputs=[
+        wp.launch(kernels.resample_targets, dim=env.num_envs, device=env.sim.device, inputs=[
             wp.from_torch(mask.contiguous(), dtype=wp.bool), f(self._rng_states, wp.uint32),
             f(s.pos), f(s.quat), f(s.bin_start, wp.int32), f(s.bin_count, wp.int32), f(s.nonempty_bins, wp.int32),
             f(self._offset_lo), f(self._offset_span), f(env.reset_base_pos_w), f(env.reset_base_quat_w),
@@ -184,15 +171,14 @@ class KeypointPoseCommand:
             f(self.target_keypoints_w), f(self.fallbacks, wp.int32)])
         self.update_keypoints()
         masked_assign(self.best_dist, mask, self.keypoint_dist)
-        self.progress = self.progress.masked_fill(mask, 0.0)
-        for buf in (self.time_in_command, self._win_pos, self._win_rot, self._win_n):
-            buf.masked_fill_(mask, 0.0)
-        self.ended = self.ended & ~mask
-        self.in_window = self.in_window & ~mask
+        self.progress.masked_fill_(mask, 0.0)
+        self.time_in_command.masked_fill_(mask, 0.0)
+        self._win.masked_fill_(mask[:, None], 0.0)
+        self.ended.logical_and_(~mask)
+        self.in_window.logical_and_(~mask)
 
     def reset(self, mask: torch.Tensor) -> None:
-        for buf in (self.episode_pos, self.episode_rot, self.episode_commands):
-            buf.masked_fill_(mask, 0.0)
+        self._episode.masked_fill_(mask[:, None], 0.0)
 
     # --------------------------------------------------------------- metrics
     def episode_errors(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -1,4 +1,10 @@
-"""Target resampling as one Warp kernel: draw, transform, check the ground, pick, write.
+"""The keypoint command's per-world work as Warp kernels: one launch each instead of
+dozens (resp. hundreds) of small torch kernels per step.
+
+``command_update``: per step, the keypoints, their distances and the progress, position and
+orientation errors, the reward window's sums, and the metrics of commands that end.
+
+``resample_targets``: target resampling: draw, transform, check the ground, pick, write.
 
 A step resamples the worlds whose command ended or that were reset, a few per step. Written
 with torch ops, drawing ``max_tries`` candidates for every world costs ~240 small kernels per
@@ -126,3 +132,79 @@ def resample_targets(
         p = pos + wp.quat_rotate(quat, _vec(keypoints, j))
         for c in range(3):
             out_keypoints[i, j, c] = p[c]
+
+
+@wp.kernel
+def command_update(
+    dt: float,
+    window_start: float,
+    command_end: float,
+    ee_pos: wp.array2d(dtype=wp.float32),
+    ee_quat: wp.array2d(dtype=wp.float32),
+    target_pos: wp.array2d(dtype=wp.float32),
+    target_quat: wp.array2d(dtype=wp.float32),
+    target_keypoints: wp.array3d(dtype=wp.float32),
+    keypoints_ee: wp.array2d(dtype=wp.float32),
+    time_in_command: wp.array(dtype=wp.float32),
+    keypoints_w: wp.array3d(dtype=wp.float32),
+    keypoint_dist: wp.array2d(dtype=wp.float32),
+    best_dist: wp.array2d(dtype=wp.float32),
+    progress: wp.array(dtype=wp.float32),
+    pos_error: wp.array(dtype=wp.float32),
+    rot_error: wp.array(dtype=wp.float32),
+    in_window: wp.array(dtype=wp.bool),
+    ended: wp.array(dtype=wp.bool),
+    win_sums: wp.array2d(dtype=wp.float32),
+    last: wp.array2d(dtype=wp.float32),
+    has_completed: wp.array(dtype=wp.bool),
+    just_completed: wp.array(dtype=wp.bool),
+    episode_sums: wp.array2d(dtype=wp.float32),
+):
+    """One world's command bookkeeping for one step (KeypointPoseCommand.update).
+
+    win_sums: (window position sum, window orientation sum, window steps); last: (window
+    position mean, window orientation mean, final position, final orientation) of the last
+    completed command; episode_sums: (position means, orientation means, commands) of the episode.
+    """
+    i = wp.tid()
+    t = time_in_command[i] + dt
+    time_in_command[i] = t
+    p = _vec(ee_pos, i)
+    q = _quat(ee_quat, i)
+    gain = float(0.0)
+    for k in range(keypoints_ee.shape[0]):
+        kp = p + wp.quat_rotate(q, _vec(keypoints_ee, k))
+        d = wp.length(wp.vec3(target_keypoints[i, k, 0], target_keypoints[i, k, 1], target_keypoints[i, k, 2]) - kp)
+        for c in range(3):
+            keypoints_w[i, k, c] = kp[c]
+        keypoint_dist[i, k] = d
+        best = best_dist[i, k]
+        if d < best:
+            gain += best - d
+            best_dist[i, k] = d
+    progress[i] = gain / 3.0
+    pe = wp.length(p - _vec(target_pos, i))
+    dq = q * wp.quat_inverse(_quat(target_quat, i))
+    re = 2.0 * wp.atan2(wp.length(wp.vec3(dq[0], dq[1], dq[2])), wp.abs(dq[3]))
+    pos_error[i] = pe
+    rot_error[i] = re
+    eps = 1e-4
+    w = t > window_start + eps
+    in_window[i] = w
+    if w:
+        win_sums[i, 0] += pe
+        win_sums[i, 1] += re
+        win_sums[i, 2] += 1.0
+    done = t >= command_end - eps
+    ended[i] = done
+    just_completed[i] = done
+    if done:
+        n = wp.max(win_sums[i, 2], 1.0)
+        last[i, 0] = win_sums[i, 0] / n
+        last[i, 1] = win_sums[i, 1] / n
+        last[i, 2] = pe
+        last[i, 3] = re
+        has_completed[i] = True
+        episode_sums[i, 0] += last[i, 0]
+        episode_sums[i, 1] += last[i, 1]
+        episode_sums[i, 2] += 1.0
