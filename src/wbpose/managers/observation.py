@@ -22,6 +22,8 @@ class ObservationManager:
         # a tensor, not a Python flag: a captured CUDA graph reads it at every replay
         self._noise_gain = torch.ones((), device=env.device)
         self.dims: dict[str, dict[str, int]] = {}
+        self._noise_width: dict[str, torch.Tensor] = {}
+        self._noisy: dict[str, bool] = {}
 
     @property
     def enable_noise(self) -> bool:
@@ -31,25 +33,48 @@ class ObservationManager:
     def enable_noise(self, on: bool) -> None:
         self._noise_gain.fill_(1.0 if on else 0.0)
 
-    def compute_group(self, group: str) -> torch.Tensor:
+    @staticmethod
+    def _key(term: Term):
+        """Function terms with equal function and parameters give equal values within a step."""
+        if term._instance is not None:
+            return None
+        try:
+            return term.cfg.func, tuple(sorted((k, repr(v)) for k, v in term.cfg.params.items()))
+        except TypeError:
+            return None
+
+    def compute_group(self, group: str, cache: dict | None = None) -> torch.Tensor:
+        """The group's terms, clipped and scaled, concatenated; then the group's noise in one op
+        (a per-column half-width vector, built on the first call)."""
         parts = []
-        noisy = self.group_noise[group]
+        cache = {} if cache is None else cache
         for term in self.groups[group].values():
-            value = term(self.env)
+            key = self._key(term)
+            value = cache.get(key) if key is not None else None
+            if value is None:
+                value = term(self.env)
+                if key is not None:
+                    cache[key] = value
             cfg = term.cfg
             if cfg.clip is not None:
                 value = value.clamp(*cfg.clip)
             if cfg.scale != 1.0:
                 value = value * cfg.scale
-            if noisy and cfg.noise > 0.0:
-                value = value + (2.0 * torch.rand_like(value) - 1.0) * (cfg.noise * self._noise_gain)
             parts.append(value)
         if group not in self.dims:
             self.dims[group] = {n: int(p.shape[-1]) for n, p in zip(self.groups[group], parts)}
-        return torch.cat(parts, dim=-1)
+            widths = [torch.full((d,), float(t.cfg.noise)) for t, d in zip(self.groups[group].values(),
+                                                                          self.dims[group].values())]
+            self._noise_width[group] = torch.cat(widths).to(self.env.device) if widths else torch.zeros(0)
+            self._noisy[group] = self.group_noise[group] and any(t.cfg.noise > 0 for t in self.groups[group].values())
+        out = torch.cat(parts, dim=-1)
+        if self._noisy[group]:  # a host flag: no sync
+            out = out + (2.0 * torch.rand_like(out) - 1.0) * (self._noise_width[group] * self._noise_gain)
+        return out
 
     def compute(self) -> dict[str, torch.Tensor]:
-        return {g: self.compute_group(g) for g in self.groups}
+        cache: dict = {}  # terms shared by groups (the critic's copy of the policy terms) run once
+        return {g: self.compute_group(g, cache) for g in self.groups}
 
     def layout(self, group: str) -> list[dict]:
         """name, slice, frame, units and noise of each term of a group, in order."""

@@ -14,40 +14,54 @@ from wbpose.managers.terms import RewardTermCfg
 
 
 class RewardManager(Manager):
+    """Term values go into one (N, terms) buffer: weighting, the sum and the episode sums are
+    then one op each, whatever the number of terms (the step is replayed as a CUDA graph where
+    every small kernel costs about the same). The dicts are column views of the buffers."""
+
     def __init__(self, cfg: dict[str, RewardTermCfg], env):
         super().__init__(cfg, env)
         n, dev = env.num_envs, env.device
         self.weights = {name: float(t.cfg.weight) for name, t in self.terms.items()}
         self.dt_scaled = {name: bool(t.cfg.scale_by_dt) for name, t in self.terms.items()}
-        self.episode_sums = {name: torch.zeros(n, device=dev) for name in self.terms}
-        self.last_episode = {name: torch.zeros(n, device=dev) for name in self.terms}
+        self.active = [name for name in self.terms if self.weights[name] != 0.0]
+        cols = {name: j for j, name in enumerate(self.terms)}
+        self._active_cols = torch.tensor([cols[name] for name in self.active], dtype=torch.long, device=dev)
+        dt = env.step_dt
+        self._scales = torch.tensor([self.weights[k] * (dt if self.dt_scaled[k] else 1.0) for k in self.active],
+                                    device=dev)
+        self._values = torch.zeros(n, len(self.terms), device=dev)
+        self._sums = torch.zeros(n, len(self.terms), device=dev)
+        self._last = torch.zeros(n, len(self.terms), device=dev)
+        self.step_values = {name: self._values[:, j] for name, j in cols.items()}
+        self.episode_sums = {name: self._sums[:, j] for name, j in cols.items()}
+        self.last_episode = {name: self._last[:, j] for name, j in cols.items()}
         self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
         self.reward_buf = torch.zeros(n, device=dev)
-        self.step_values = {name: torch.zeros(n, device=dev) for name in self.terms}
 
     def compute(self, dt: float) -> torch.Tensor:
-        self.reward_buf.zero_()
-        for name, term in self.terms.items():
-            weight = self.weights[name]
-            if weight == 0.0:
-                continue
-            value = term(self.env) * (weight * dt if self.dt_scaled[name] else weight)
-            self.step_values[name] = value
-            self.reward_buf += value
-            self.episode_sums[name] += value
+        """sum over terms of value x weight (x dt unless the term opts out); ``dt`` must be the
+        env's step dt, which the scales were built with."""
+        if dt != self.env.step_dt:
+            raise ValueError(f"RewardManager built for dt {self.env.step_dt}, called with {dt}")
+        if not self.active:
+            return self.reward_buf
+        raw = torch.stack([self.terms[name](self.env) for name in self.active], dim=-1)
+        weighted = raw * self._scales
+        self._values[:, self._active_cols] = weighted
+        torch.sum(weighted, dim=-1, out=self.reward_buf)
+        self._sums += self._values
         return self.reward_buf
 
     def reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
         """Clear the sums of the worlds in ``mask``; unless this is the start-up reset (no
         episode ended), their sums first become the worlds' last finished episode."""
         super().reset(mask)
+        m = mask[:, None]
         if episode_ended:
             seconds = (self.env.episode_length_buf * self.env.step_dt).clamp(min=self.env.step_dt)
             self.finished_once |= mask
-            for name in self.terms:
-                masked_assign(self.last_episode[name], mask, self.episode_sums[name] / seconds)
-        for name in self.terms:
-            self.episode_sums[name].masked_fill_(mask, 0.0)
+            masked_assign(self._last, m, self._sums / seconds[:, None])
+        self._sums.masked_fill_(m, 0.0)
         return {}
 
     def log(self) -> dict[str, torch.Tensor]:
