@@ -1,18 +1,27 @@
 #!/usr/bin/env bash
-# On the GPU machine, after the devkit prefix: GPU-only tests, then the benchmarks, figures into $OUT.
-#   . scripts/gpu_check.sh [tests|sim|env|all]
+# On the GPU machine, after the devkit prefix: GPU-only tests, then benchmarks, figures into $OUT.
+#   bash scripts/gpu_check.sh [tests|sim|env|ppo|profile|all ...]   (several modes: in that order)
+# `tests env` (~4 min) is the check to run first after any change to the step.
 set -o pipefail
 . scripts/device_env.sh
-F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache'
-what=${1:-all}
-L=${OUT:-/tmp}/log
-if [ "$what" = tests ] || [ "$what" = all ]; then
-  timeout 240 python -m pytest -q tests/test_gpu.py tests/test_sim.py -k "cuda or graph" 2>&1 | grep -vE "$F" | tail -25 | tee -a "$L"
+F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT|_warn_once|Profiler clears'
+O=${OUT:-/tmp}
+L=$O/log
+want() { for m in "${MODES[@]}"; do [ "$m" = "$1" ] || [ "$m" = all ] && return 0; done; return 1; }
+MODES=("${@:-all}")
+if want tests; then
+  timeout 240 python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" 2>&1 | grep -vE "$F" | tail -25 | tee -a "$L"
 fi
-if [ "$what" = sim ] || [ "$what" = all ]; then
-  python -m wbpose.bench sim --markdown "${OUT:-/tmp}/bench_sim.md" 2>&1 | grep -vE "$F" | tee -a "$L"
+if want sim; then
+  python -m wbpose.bench sim --markdown "$O/bench_sim.md" 2>&1 | grep -vE "$F" | tee -a "$L"
 fi
-if [ "$what" = env ] || [ "$what" = all ]; then
-  timeout 400 python -m wbpose.bench env --worlds 1024 4096 --markdown "${OUT:-/tmp}/bench_env.md" 2>&1 | grep -vE "$F" | tail -12 | tee -a "$L"
+if want env; then
+  timeout 300 python -m wbpose.bench env --worlds 4096 --markdown "$O/bench_env.md" 2>&1 | grep -vE "$F" | tail -6 | tee -a "$L"
 fi
-tar -C ~/.cache/warp -cf - . | xz -6 -T8 > "${OUT:-/tmp}/warp-cache.tar.xz"
+if want ppo; then
+  timeout 200 python -m wbpose.bench ppo --task pose_tracking_flat --worlds 4096 8192 --markdown "$O/bench_ppo.md" 2>&1 | grep -vE "$F" | tail -5 | tee -a "$L"
+fi
+if want profile; then
+  timeout 90 python -m wbpose.bench profile --task pose_tracking_flat --worlds 4096 --steps 30 2>&1 | grep -vE "$F" | tee "$O/profile.txt" | head -30
+fi
+tar -C ~/.cache/warp -cf - . | xz -6 -T8 > "$O/warp-cache.tar.xz"
