@@ -57,12 +57,22 @@ def test_worlds_start_on_their_own_cell(rough_env):
 
 
 def test_targets_respect_the_terrain_margin(rough_env):
+    from wbpose.utils.math import quat_apply, yaw_quat
+
     cmd = rough_env.command("ee_pose")
+    heading = yaw_quat(rough_env.reset_base_quat_w)
+    fallback = rough_env.reset_base_pos_w + quat_apply(heading, cmd.fallback_pos_b.expand(12, 3))
+    checked = 0
     for _ in range(5):
+        before = int(cmd.fallbacks)
         cmd.resample(torch.ones(12, dtype=torch.bool))
         ground = rough_env.height_map.query(cmd.target_pos_w[:, :2])
         ok = cmd.target_pos_w[:, 2] >= ground + 0.08 - 1e-5
-        assert ok.all() or int(cmd.fallbacks) > 0
+        is_fallback = (cmd.target_pos_w - fallback).norm(dim=-1) < 1e-5
+        assert int(cmd.fallbacks) - before == int(is_fallback.sum())  # every fallback counted, no other
+        assert ok[~is_fallback].all()  # the kernel's ground lookup is the height map's
+        checked += int((~is_fallback).sum())
+    assert checked > 30
 
 
 def test_stepping_the_rough_env_is_stable(rough_env):
@@ -96,3 +106,27 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(tmp_pa
     bad = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking", "device=cpu", "log_root=logs",
                           "terrain=lava"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "available" in bad.stderr
+
+
+def test_the_resampling_kernels_ground_lookup_is_the_height_maps(rough_env):
+    import warp as wp
+
+    from wbpose.tasks.pose_tracking.mdp import kernels
+
+    @wp.kernel
+    def lookup(hmap: wp.array2d(dtype=wp.float32), origin: wp.vec2, spacing: float,
+               xy: wp.array2d(dtype=wp.float32), out: wp.array(dtype=wp.float32)):
+        i = wp.tid()
+        out[i] = kernels.ground_height(hmap, 1, origin, spacing, xy[i, 0], xy[i, 1])
+
+    hm = rough_env.height_map
+    gx, gy = hm.shape
+    lo = torch.tensor(hm.origin) - 1.0  # a margin outside the grid, where both read 0
+    span = torch.tensor([gx * hm.spacing, gy * hm.spacing]) + 2.0
+    xy = lo + span * torch.rand(4000, 2)
+    out = torch.zeros(4000)
+    wp.launch(lookup, dim=4000, device="cpu", inputs=[wp.from_torch(hm.values), wp.vec2(*hm.origin), hm.spacing,
+                                                      wp.from_torch(xy), wp.from_torch(out)])
+    expect = hm.query(xy)
+    assert (expect != 0).float().mean() > 0.1  # the points hit the terrain, not only flat cells and the border
+    torch.testing.assert_close(out, expect)
