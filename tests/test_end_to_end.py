@@ -13,8 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(script, *args, cwd):
-    out = subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True, text=True,
-                         timeout=600)
+    head = ["-m"] if script == "-m" else [str(ROOT / script)]  # a script of the repo, or -m <module>
+    out = subprocess.run([sys.executable, *head, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
     return out
 
@@ -155,3 +155,26 @@ def test_an_interrupted_training_saves_its_last_iteration(tmp_path):
     saved = sorted(int(p.stem.split("_")[1]) for p in run_dir.glob("model_*.pt"))
     assert saved[0] == 0 and saved[-1] >= 2  # rsl_rl saved iteration 0; the interrupt saved the last one
     assert "interrupted: saved" in rest
+
+
+def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
+    import shutil
+
+    work, run_dir = trained
+    evals = tmp_path / "eval"
+    evals.mkdir()
+    run("play.py", f"checkpoint={run_dir}", "num_envs=4", "max_steps=205", "export=true", "device=cpu",
+        f"report={evals / 'flat.json'}", cwd=work)
+    shutil.copy(evals / "flat.json", evals / "mass_2.5.json")  # the sweep's files are read the same way
+    out = run("-m", "wbpose.apps.ship", f"exported={run_dir / 'exported'}", f"eval={evals}",
+              f"out={tmp_path / 'policies'}", "iterations=2", "gpu_minutes=0", "card=CPU", cwd=work)
+    meta = json.loads((tmp_path / "policies" / "pose_tracking_alma.json").read_text())
+    report = json.loads((evals / "flat.json").read_text())
+    assert report["commands"] == 4  # 4 worlds, one command each completed at step 200
+    assert meta["evaluation"]["flat"]["commands"] == 4 and "per_command" not in meta["evaluation"]["flat"]
+    assert meta["evaluation"]["flat"]["position_error_window_cm"] == report["position_error_window_cm"]
+    assert list(meta["evaluation"]["mass_sweep"]) == ["2.5"]
+    assert meta["training"] == {"iterations": 2, "gpu_minutes": 0.0, "card": "CPU", "recipe": ""}
+    assert meta["joint_names"][0] == "LF_HAA" and meta["observation"]["dim"] == 54
+    assert (tmp_path / "policies" / "pose_tracking_alma.pt").read_bytes() == (run_dir / "exported" / "policy.pt").read_bytes()
+    assert "| flat, EE mass U[0, 2] kg | 4 |" in out.stdout

@@ -1,0 +1,155 @@
+"""Ship an exported policy with its evaluation: ``python -m wbpose.apps.ship [key=value ...]``.
+
+    exported=<run>/exported     what ``play.py export=true`` wrote (policy.pt + policy.json)
+    eval=<folder>               play.py JSON reports (scripts/evaluate.sh): flat.json, mass_<kg>.json,
+                                terrains_level<k>.json; any may be missing
+    name=pose_tracking_alma     out=policies   plot=true (histograms of flat.json, needs matplotlib)
+    iterations=<N> gpu_minutes=<M> card=<GPU name> recipe=<one line: task, overrides, chunks>
+
+Writes ``<out>/<name>.pt`` (the TorchScript, unchanged) and ``<out>/<name>.json``: the export's
+metadata plus ``evaluation`` (flat ground with the EE mass in [0, 2] kg, the added-mass sweep,
+each terrain type; mean / median / p90 of the window errors, commands, failures) and
+``training``. Both files are written atomically; play.py with no arguments then evaluates it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from wbpose.cli import CliError, parse_overrides, resolve
+from wbpose.config import atomic_write_text
+
+EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
+         "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": ""}
+FIGURES = ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
+           "orientation_error_final_deg")
+
+
+def _read_report(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CliError(f"cannot read evaluation report {path}: {exc}") from None
+    if not isinstance(data, dict) or "commands" not in data:
+        raise CliError(f"{path} is not a play.py report (no 'commands')")
+    return data
+
+
+def summarise(report: dict[str, Any]) -> dict[str, Any]:
+    """A report without its per-command lists: counts and the statistics of each figure."""
+    out = {k: report[k] for k in ("task", "commands", "episodes", "failures", "num_envs", "device") if k in report}
+    out.update({k: report[k] for k in FIGURES if k in report})
+    return out
+
+
+def collect_evaluation(folder: Path) -> dict[str, Any]:
+    """flat, mass_sweep (kg -> figures) and terrains (level -> type -> figures) from play.py reports."""
+    if not folder.is_dir():
+        raise CliError(f"evaluation folder not found: {folder}")
+    evaluation: dict[str, Any] = {}
+    flat = folder / "flat.json"
+    if flat.is_file():
+        evaluation["flat"] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(flat))}
+    sweep = {}
+    for path in sorted(folder.glob("mass_*.json")):
+        m = re.fullmatch(r"mass_([0-9.]+)\.json", path.name)
+        if m:
+            sweep[m.group(1)] = summarise(_read_report(path))
+    if sweep:
+        evaluation["mass_sweep"] = dict(sorted(sweep.items(), key=lambda kv: float(kv[0])))
+    terrains = {}
+    for path in sorted(folder.glob("terrains_level*.json")):
+        m = re.fullmatch(r"terrains_level(\d+)\.json", path.name)
+        if m:
+            report = _read_report(path)
+            terrains[f"level_{m.group(1)}"] = {
+                name: {"commands": r["commands"], "position_error_window_cm": r["position_error_window_cm"],
+                       "orientation_error_window_deg": r["orientation_error_window_deg"]}
+                for name, r in report.get("per_terrain", {}).items()}
+    if terrains:
+        evaluation["terrains"] = terrains
+    if not evaluation:
+        raise CliError(f"no play.py reports (flat.json, mass_<kg>.json, terrains_level<k>.json) in {folder}")
+    return evaluation
+
+
+def markdown_table(evaluation: dict[str, Any]) -> str:
+    """The evaluation as the README's table (window means, paper figures beside)."""
+    from wbpose.apps.play import PAPER_FLAT_MEAN
+
+    paper_sweep = {"2.5": (1.18, 6.99), "3.0": (1.89, 10.87), "3.5": (4.77, 22.54), "4.0": (10.69, 36.31),
+                   "4.5": (15.33, 45.02)}
+    rows = ["| evaluation | commands | position mean / median / p90 (cm) | orientation mean / median / p90 (deg) "
+            "| paper mean |", "|---|---|---|---|---|"]
+
+    def fmt(r, key):
+        s = r[key]
+        return f"{s['mean']:.2f} / {s['median']:.2f} / {s['p90']:.2f}"
+
+    if "flat" in evaluation:
+        r = evaluation["flat"]
+        rows.append(f"| flat, EE mass U[0, 2] kg | {r['commands']} | {fmt(r, 'position_error_window_cm')} | "
+                    f"{fmt(r, 'orientation_error_window_deg')} | {PAPER_FLAT_MEAN['position_error_window_cm']} cm / "
+                    f"{PAPER_FLAT_MEAN['orientation_error_window_deg']} deg |")
+    for kg, r in evaluation.get("mass_sweep", {}).items():
+        p = paper_sweep.get(kg)
+        ref = f"{p[0]} cm / {p[1]} deg" if p else ""
+        rows.append(f"| flat, EE mass {kg} kg | {r['commands']} | {fmt(r, 'position_error_window_cm')} | "
+                    f"{fmt(r, 'orientation_error_window_deg')} | {ref} |")
+    for level, per_type in evaluation.get("terrains", {}).items():
+        for name, r in per_type.items():
+            rows.append(f"| {name}, {level.replace('_', ' ')} | {r['commands']} | {fmt(r, 'position_error_window_cm')} | "
+                        f"{fmt(r, 'orientation_error_window_deg')} | |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str]) -> int:
+    args = resolve(parse_overrides(argv), EXTRA)
+    exported = Path(str(args["exported"]))
+    policy, meta_path = exported / "policy.pt", exported / "policy.json"
+    if not args["exported"] or not policy.is_file() or not meta_path.is_file():
+        raise CliError(f"exported=<folder with policy.pt and policy.json> is required (play.py export=true "
+                       f"writes <run>/exported); got {exported}")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
+    if not args["eval"]:
+        raise CliError("eval=<folder of play.py reports> is required (scripts/evaluate.sh writes one)")
+    meta["evaluation"] = collect_evaluation(Path(str(args["eval"])))
+    meta["training"] = {"iterations": int(args["iterations"]), "gpu_minutes": float(args["gpu_minutes"]),
+                        "card": str(args["card"]), "recipe": str(args["recipe"])}
+    out = Path(str(args["out"]))
+    out.mkdir(parents=True, exist_ok=True)
+    name = str(args["name"])
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{name}.pt.")
+    try:
+        with open(fd, "wb") as dst, open(policy, "rb") as src:
+            shutil.copyfileobj(src, dst)
+        Path(tmp).replace(out / f"{name}.pt")
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    atomic_write_text(out / f"{name}.json", json.dumps(meta, indent=2) + "\n")
+    print(f"shipped {out / (name + '.pt')} and {out / (name + '.json')}")
+    print(markdown_table(meta["evaluation"]))
+    flat = Path(str(args["eval"])) / "flat.json"
+    if args["plot"] and flat.is_file():
+        from wbpose.apps.media import save_histograms
+
+        report = _read_report(flat)
+        png = save_histograms(report, report["per_command"], out / f"{name}_errors.png")
+        print(f"histograms written to {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    from wbpose.cli import run
+
+    sys.exit(run(main))
