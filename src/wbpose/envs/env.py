@@ -127,6 +127,8 @@ class ManagerBasedRLEnv:
             obs = {k: v.clone() for k, v in obs.items()}
             rewards, dones, time_outs, terminated = rewards.clone(), dones.clone(), time_outs.clone(), terminated.clone()
             log = {k: v.clone() for k, v in log.items()} if log_now else {}
+            if log_now:  # read from persistent buffers after the replay: not worth a place in every step's graph
+                log.update(self._episode_logs())
         else:
             self._step_impl(action.to(self.device), full_log=log_now)
             obs, rewards, dones, time_outs, terminated, log = self._out
@@ -140,7 +142,7 @@ class ManagerBasedRLEnv:
         self._action_in = self.action_manager.action.clone()
         graph = torch.cuda.CUDAGraph()
         with torch.cuda.graph(graph, stream=torch.cuda.current_stream(self.device)), self.sim.outer_capture():
-            self._step_impl(self._action_in, full_log=True)
+            self._step_impl(self._action_in, full_log=False)
         self._graph = graph
 
     def _step_impl(self, action: torch.Tensor, full_log: bool) -> None:
@@ -166,12 +168,18 @@ class ManagerBasedRLEnv:
         self.event_manager.apply("interval", torch.ones_like(self.reset_buf), self.step_dt)
         obs = self.observation_manager.compute()
         if full_log:
-            # running means over worlds: sampling them every few steps loses nothing
-            log.update(self.reward_manager.log())
-            log.update(self.termination_manager.log())
-            log.update(self.command_manager.log())
-            log["Episode/unstable_worlds_total"] = self.unstable_count.float()
+            log.update(self._episode_logs())
         self._out = (obs, rewards, self.reset_buf, time_outs, terminated, log)
+
+    def _episode_logs(self) -> dict[str, torch.Tensor]:
+        """Running means over worlds of their last finished episode / command (persistent
+        buffers only): sampling them every ``log_interval`` steps loses nothing."""
+        log = {}
+        log.update(self.reward_manager.log())
+        log.update(self.termination_manager.log())
+        log.update(self.command_manager.log())
+        log["Episode/unstable_worlds_total"] = self.unstable_count.float()
+        return log
 
     def _reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
         """Reset the worlds in ``mask``: curriculum first (it reads the finished episode).

@@ -48,8 +48,9 @@ class EnvCfg:
     seed: int = 42
     device: str = ""
     """cuda, cuda:<i> or cpu; empty: CUDA when available."""
-    log_interval: int = 4
-    """Policy steps between two log samples (episode sums, terminations, command metrics)."""
+    log_interval: int = 24
+    """Policy steps between two log samples (episode sums, terminations, command metrics):
+    one per rsl_rl iteration of 24 steps. On CUDA they are computed outside the step's graph."""
     actions: dict[str, JointPositionActionCfg] = dataclasses.field(default_factory=dict)
     observations: dict[str, ObservationGroupCfg] = dataclasses.field(default_factory=dict)
     commands: dict[str, CommandTermCfg] = dataclasses.field(default_factory=dict)
