@@ -4,8 +4,9 @@
 . scripts/device_env.sh
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
 secs=${1:-400}
+# a: the task's defaults (progress without dt, init std 0.5, entropy 0.005); b: progress x dt (the paper as the spec reads it)
 bash scripts/train_chunk.sh .runs/a pose_tracking_flat "$secs" &
-bash scripts/train_chunk.sh .runs/b pose_tracking_flat "$secs" agent.actor.init_std=0.5 agent.algorithm.entropy_coef=0.005 &
+bash scripts/train_chunk.sh .runs/b pose_tracking_flat "$secs" env.rewards.keypoint_progress.scale_by_dt=true &
 wait
 F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT'
 timeout 80 python -m wbpose.bench profile --task pose_tracking_flat --worlds 4096 --steps 30 2>&1 | grep -vE "$F" | tee "$OUT/profile.txt" | head -40

@@ -15,7 +15,7 @@ mkdir -p "$out/run/params"
 resume=""
 ls "$root/$task"/*/model_*.pt >/dev/null 2>&1 && resume="resume=true"
 echo "[$name] $task for ${seconds}s ${resume:-new run} $*"
-timeout --signal=INT --kill-after=20 "$seconds" python train.py task="$task" log_root="$root" $resume \
+timeout --signal=TERM --kill-after=30 "$seconds" python train.py task="$task" log_root="$root" $resume \
   agent.save_interval=25 "$@" > "$out/train_full.log" 2>&1
 grep -E "Learning iteration|Steps per second|Mean reward|Mean episode length|error_window|terrain_levels|resuming|Error|Traceback" \
   "$out/train_full.log" > "$out/train.log"

@@ -135,18 +135,22 @@ def test_play_of_a_checkpoint_alone_plays_the_task_it_was_trained_on(trained):
     assert json.loads(report.read_text())["task"] == "pose_tracking_flat"
 
 
-def test_an_interrupted_training_saves_its_last_iteration(tmp_path):
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_training_saves_its_last_iteration(tmp_path, sig):
     import signal
 
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # as in a background job of a script: SIGINT ignored on entry (train.py installs its own handler)
+    ignore_int = lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)  # noqa: E731
     proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=4",
                              "max_iterations=1000", "device=cpu", "log_root=logs", "agent.save_interval=1000"],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            preexec_fn=ignore_int)
     try:
         for line in proc.stdout:
             if "Learning iteration 2/" in line:
                 break
-        proc.send_signal(signal.SIGINT)  # what `timeout --signal=INT` sends at the end of a chunk
+        proc.send_signal(getattr(signal, sig))  # Ctrl-C, or what `timeout` sends at the end of a chunk
         rest, _ = proc.communicate(timeout=120)
     finally:
         proc.kill()

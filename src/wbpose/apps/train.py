@@ -87,11 +87,19 @@ def main(argv: list[str]) -> int:
         if lead:
             print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
     iterations = int(agent_cfg.max_iterations)
+    import signal
+
+    def _stop(signum, frame):
+        raise KeyboardInterrupt
+    # Ctrl-C and `timeout` (TERM, or INT: ignored by default in background jobs of a script)
+    # both end training through the KeyboardInterrupt handler below, which saves.
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
     if iterations < 1:
         raise CliError("max_iterations must be >= 1")
     try:
         runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
-    except KeyboardInterrupt:  # Ctrl-C or `timeout --signal=INT`: keep what was learned since the last save
+    except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save
         if lead:
             last = run_dir / f"model_{runner.current_learning_iteration}.pt"
             runner.save(str(last))
