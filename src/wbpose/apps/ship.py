@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_text
+from wbpose.config import atomic_write_bytes, atomic_write_text
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
          "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": ""}
@@ -126,16 +124,8 @@ def main(argv: list[str]) -> int:
     meta["training"] = {"iterations": int(args["iterations"]), "gpu_minutes": float(args["gpu_minutes"]),
                         "card": str(args["card"]), "recipe": str(args["recipe"])}
     out = Path(str(args["out"]))
-    out.mkdir(parents=True, exist_ok=True)
     name = str(args["name"])
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{name}.pt.")
-    try:
-        with open(fd, "wb") as dst, open(policy, "rb") as src:
-            shutil.copyfileobj(src, dst)
-        Path(tmp).replace(out / f"{name}.pt")
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(out / f"{name}.pt", policy.read_bytes())
     atomic_write_text(out / f"{name}.json", json.dumps(meta, indent=2) + "\n")
     print(f"shipped {out / (name + '.pt')} and {out / (name + '.json')}")
     print(markdown_table(meta["evaluation"]))

@@ -18,6 +18,8 @@ class ObservationManager:
         self.env = env
         self.groups = {g: {n: Term(n, t, env) for n, t in group.terms.items() if t is not None}
                        for g, group in cfg.items()}
+        # terms with equal keys give equal values within a step: computed once for all groups
+        self._keys = {(g, n): self._key(t) for g, terms in self.groups.items() for n, t in terms.items()}
         self.group_noise = {g: group.enable_noise for g, group in cfg.items()}
         # a tensor, not a Python flag: a captured CUDA graph reads it at every replay
         self._noise_gain = torch.ones((), device=env.device)
@@ -48,8 +50,8 @@ class ObservationManager:
         (a per-column half-width vector, built on the first call)."""
         parts = []
         cache = {} if cache is None else cache
-        for term in self.groups[group].values():
-            key = self._key(term)
+        for name, term in self.groups[group].items():
+            key = self._keys[(group, name)]
             value = cache.get(key) if key is not None else None
             if value is None:
                 value = term(self.env)

@@ -18,7 +18,7 @@ import mujoco
 import torch
 import warp as wp
 
-from wbpose.managers.base import masked_assign, masked_mean
+from wbpose.managers.base import masked_mean
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
     quat_apply_inverse,
@@ -127,6 +127,8 @@ class KeypointPoseCommand:
         return pos_b.to(env.device), quat_b.to(env.device)
 
     def update_keypoints(self) -> None:
+        """Keypoints and distances from the current state and targets, for targets set from outside
+        (the step's kernels keep them up to date themselves)."""
         s = self.env.state
         self.keypoints_w.copy_(transform_points(s.ee_pos_w, s.ee_quat_w, self.keypoints_ee))
         torch.linalg.vector_norm(self.target_keypoints_w - self.keypoints_w, dim=-1, out=self.keypoint_dist)
@@ -153,7 +155,7 @@ class KeypointPoseCommand:
     # --------------------------------------------------------------- sampling
     def resample(self, mask: torch.Tensor) -> None:
         """New targets for the worlds in ``mask``: one Warp kernel (mdp/kernels.py) draws up to
-        ``max_tries`` candidates per world and writes target pose and keypoints in place."""
+        ``max_tries`` candidates per world and writes target pose, keypoints and distances in place."""
         env = self.env
         hmap = getattr(env, "height_map", None)
         grid = hmap.values if hmap is not None else self._no_map
@@ -167,10 +169,9 @@ class KeypointPoseCommand:
             f(self._offset_lo), f(self._offset_span), f(env.reset_base_pos_w), f(env.reset_base_quat_w),
             wp.vec3(*fb_p), wp.quat(fb_q[1], fb_q[2], fb_q[3], fb_q[0]),
             f(grid), int(hmap is not None), wp.vec2(*origin), float(spacing), float(self.min_height),
-            self.max_tries, f(self.keypoints_ee), f(self.target_pos_w), f(self.target_quat_w),
-            f(self.target_keypoints_w), f(self.fallbacks, wp.int32)])
-        self.update_keypoints()
-        masked_assign(self.best_dist, mask, self.keypoint_dist)
+            self.max_tries, f(self.keypoints_ee), f(env.state.ee_pos_w), f(env.state.ee_quat_w),
+            f(self.target_pos_w), f(self.target_quat_w), f(self.target_keypoints_w), f(self.keypoints_w),
+            f(self.keypoint_dist), f(self.best_dist), f(self.fallbacks, wp.int32)])
         self.progress.masked_fill_(mask, 0.0)
         self.time_in_command.masked_fill_(mask, 0.0)
         self._win.masked_fill_(mask[:, None], 0.0)

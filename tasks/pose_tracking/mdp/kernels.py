@@ -4,7 +4,8 @@ dozens (resp. hundreds) of small torch kernels per step.
 ``command_update``: per step, the keypoints, their distances and the progress, position and
 orientation errors, the reward window's sums, and the metrics of commands that end.
 
-``resample_targets``: target resampling: draw, transform, check the ground, pick, write.
+``resample_targets``: target resampling: draw, transform, check the ground, pick, write the
+target, its keypoints, the EE's keypoints and their distances.
 
 A step resamples the worlds whose command ended or that were reset, a few per step. Written
 with torch ops, drawing ``max_tries`` candidates for every world costs ~240 small kernels per
@@ -86,9 +87,14 @@ def resample_targets(
     min_height: float,
     tries: int,
     keypoints: wp.array2d(dtype=wp.float32),
+    ee_pos: wp.array2d(dtype=wp.float32),
+    ee_quat: wp.array2d(dtype=wp.float32),
     out_pos: wp.array2d(dtype=wp.float32),
     out_quat: wp.array2d(dtype=wp.float32),
     out_keypoints: wp.array3d(dtype=wp.float32),
+    keypoints_w: wp.array3d(dtype=wp.float32),
+    keypoint_dist: wp.array2d(dtype=wp.float32),
+    best_dist: wp.array2d(dtype=wp.float32),
     fallbacks: wp.array(dtype=wp.int32),
 ):
     i = wp.tid()
@@ -128,10 +134,19 @@ def resample_targets(
     out_quat[i, 1] = quat[0]
     out_quat[i, 2] = quat[1]
     out_quat[i, 3] = quat[2]
+    # the new command's keypoints, the EE's (this world's state may have been reset), and the
+    # distances the progress reward starts from
+    ep = _vec(ee_pos, i)
+    eq = _quat(ee_quat, i)
     for j in range(keypoints.shape[0]):
         p = pos + wp.quat_rotate(quat, _vec(keypoints, j))
+        cur = ep + wp.quat_rotate(eq, _vec(keypoints, j))
         for c in range(3):
             out_keypoints[i, j, c] = p[c]
+            keypoints_w[i, j, c] = cur[c]
+        d = wp.length(p - cur)
+        keypoint_dist[i, j] = d
+        best_dist[i, j] = d
 
 
 @wp.kernel
