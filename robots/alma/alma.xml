@@ -14,8 +14,12 @@
     8 arm       collides with ground, trunk, legs and its own non-adjacent links
   The ground is no part of this file: wbpose.sim adds it (and terrains) through MjSpec.
   impratio 100 (with the pyramidal cone) stops the soft-contact creep of loaded sphere feet.
-  Inertial figures, armature and joint damping are our choices where the facts give none;
-  robots/alma/config.py records gains and limits in one place.
+  Arm masses, centres of mass and inertias: Duatic's public DynaArm URDF (dynaarm_description,
+  dynaarm_parameters.urdf.xacro), moved onto this file's link frames; its fixed 1.894 kg base is
+  folded into dynaarm_SHOULDER (on the SH_ROT axis). Most of the arm's mass sits at the shoulder
+  and the wrist: holding the sampled workspace configurations needs at most 25.4 Nm of SH_FLE
+  (limit 27) with no added EE mass. Other inertial figures, armature and joint damping are our
+  choices where the facts give none; robots/alma/config.py records gains and limits in one place.
 -->
 <mujoco model="alma">
   <compiler angle="radian" autolimits="true"/>
@@ -140,27 +144,27 @@
       <!-- DynaArm on top of the trunk, towards the front -->
       <body name="dynaarm_SHOULDER" pos="0.25 0 0.128" childclass="arm">
         <joint name="SH_ROT" axis="0 0 1" range="-4.31 4.31"/>
-        <inertial pos="0 0 0.08" mass="2.0" diaginertia="0.006 0.006 0.004"/>
+        <inertial pos="0 0 0.1105" mass="4.538" diaginertia="0.0271 0.0199 0.0132"/>
         <geom name="arm_shoulder" size="0.055" fromto="0 0 0.03 0 0 0.11"/>
         <body name="dynaarm_UPPERARM" pos="0 0 0.1575">
           <joint name="SH_FLE" axis="0 1 0" range="-1.72 1.72"/>
-          <inertial pos="0.01 -0.02 0.2" mass="2.6" diaginertia="0.04 0.04 0.004"/>
+          <inertial pos="0 0 0.211" mass="1.394" diaginertia="0.0461 0.0463 0.00116"/>
           <geom name="arm_upperarm" size="0.045" fromto="0 0 0.07 0.02 0 0.36"/>
           <body name="dynaarm_ELBOW" pos="0.0262 -0.0855 0.4127">
             <joint name="EL_FLE" axis="0 1 0" range="0 3.09"/>
-            <inertial pos="0 0.01 0.03" mass="1.8" diaginertia="0.004 0.004 0.003"/>
+            <inertial pos="0 0 0.02" mass="1.1" diaginertia="0.0014 0.0011 0.0007"/>
             <geom name="arm_elbow" size="0.05" fromto="0 -0.02 0 0 0.04 0"/>
             <body name="dynaarm_FOREARM" pos="0 0 0.08">
               <joint name="FA_ROT" class="wrist" axis="0 0 1" range="-4.71 4.71"/>
-              <inertial pos="0 0 0.17" mass="1.0" diaginertia="0.01 0.01 0.001"/>
+              <inertial pos="0 0 0.18" mass="0.342" diaginertia="0.007 0.007 0.0064"/>
               <geom name="arm_forearm" size="0.035" fromto="0 0 0.02 0 0 0.29"/>
               <body name="dynaarm_WRIST_1" pos="0 0 0.3407">
                 <joint name="WRIST_1" class="wrist" axis="0 1 0" range="-1.82 1.82"/>
-                <inertial pos="0 0 0.05" mass="1.0" diaginertia="0.002 0.002 0.001"/>
+                <inertial pos="0 0 0.047" mass="1.69" diaginertia="0.0050 0.0052 0.0017"/>
                 <geom name="arm_wrist1" size="0.035" fromto="0 0 0 0 0 0.08"/>
                 <body name="dynaarm_WRIST_2" pos="0 0 0.117">
                   <joint name="WRIST_2" class="wrist" axis="0 0 1" range="-4.71 4.71"/>
-                  <inertial pos="0 0 0.02" mass="0.8" diaginertia="0.001 0.001 0.0008"/>
+                  <inertial pos="0 0 0.0064" mass="0.1" diaginertia="0.000115 0.000115 0.000115"/>
                   <geom name="arm_flange" type="cylinder" size="0.04 0.019" pos="0 0 0.0195"/>
                   <site name="ee" pos="0 0 0.0385" size="0.01"/>
                 </body>
