@@ -214,3 +214,24 @@ def test_command_line_writes_a_file(tmp_path):
     assert "occupancy" in res.stdout
     data, meta = ws.load_workspace(out)
     assert len(data["pos"]) == 40 and meta["seed"] == 3 and meta["robot"] == "alma"
+
+
+def test_the_arm_can_hold_every_shipped_workspace_configuration_with_no_added_mass(model, robot):
+    """Static gravity torque of each shipped configuration within the arm's actuator limits.
+
+    Guards the model's arm mass distribution: with mass placed far out on the arm, targets the
+    drives cannot hold would be sampled and no policy could track them.
+    """
+    joint_pos = ws.load_workspace(ws.default_path(robot.name))[0]["joint_pos"]
+    d = _fixed_base_data(model, robot)
+    arm = [model.joint(j).id for j in robot.arm_joint_names]
+    qadr, vadr = [model.jnt_qposadr[j] for j in arm], [model.jnt_dofadr[j] for j in arm]
+    limits = np.array([model.actuator_forcerange[model.actuator(j).id][1] for j in robot.arm_joint_names])
+    worst = np.zeros(len(arm))
+    for q in joint_pos:
+        d.qpos[qadr] = q
+        mujoco.mj_forward(model, d)
+        worst = np.maximum(worst, np.abs(d.qfrc_bias[vadr]))
+    assert np.all(worst < limits), dict(zip(robot.arm_joint_names, worst.round(1)))
+    # and the shoulder is the joint near its limit: the test would see a misplaced mass
+    assert worst[1] > 0.5 * limits[1]
