@@ -105,3 +105,58 @@ def test_base_push_changes_only_firing_worlds_velocity(pose_env):
     assert delta[[0, 2, 3]].abs().sum() == 0
     assert 0 < delta[1, :2].abs().max() <= 0.5 and delta[1, 2:].abs().sum() == 0
     pose_env.sim.qvel.copy_(before)
+
+
+def test_the_tracking_kernel_follows_the_errors_of_finished_episodes_within_its_bounds(pose_env):
+    from wbpose.tasks.pose_tracking.mdp.curriculum import TrackingStd
+
+    cmd = pose_env.command("ee_pose")
+    term = pose_env.reward_manager.terms["keypoint_tracking"]
+    saved = (cmd.episode_pos.clone(), cmd.episode_commands.clone(), pose_env.curriculum_mask)
+    try:
+        curr = TrackingStd(pose_env, start=0.25, final=0.05, ratio=0.5, rate=0.5)
+        # the reward reads the curriculum's tensor: the same distances pay more with a wider kernel
+        cmd.keypoint_dist[:] = 0.2
+        cmd.in_window[:] = True
+        wide = term(pose_env).clone()
+        curr.std.fill_(0.05)
+        assert torch.all(term(pose_env) < 0.1 * wide)
+        curr.std.fill_(0.25)
+        # 2 of 4 worlds end with errors 0.2 m and 0.4 m (mean 0.3 -> target 0.15); the other two,
+        # not being reset, and a world with no completed command do not count
+        cmd.episode_pos[:] = torch.tensor([0.2, 0.4, 9.0, 9.0])
+        cmd.episode_commands[:] = torch.tensor([1.0, 1.0, 1.0, 0.0])
+        pose_env.curriculum_mask = torch.tensor([True, True, False, True])
+        curr(pose_env)
+        assert curr.std.item() == pytest.approx(0.25 + 0.5 * (0.15 - 0.25))
+        for _ in range(30):
+            curr(pose_env)
+        assert curr.std.item() == pytest.approx(0.15, abs=1e-4)
+        # tiny errors: it stops at the paper's width; no finished episode: it does not move
+        cmd.episode_pos[:] = 0.01
+        for _ in range(30):
+            curr(pose_env)
+        assert curr.std.item() == pytest.approx(0.05)
+        pose_env.curriculum_mask = torch.zeros(4, dtype=torch.bool)
+        cmd.episode_pos[:] = 5.0
+        curr(pose_env)
+        assert curr.std.item() == pytest.approx(0.05)
+        restored = TrackingStd(pose_env)
+        restored.load_state_dict(curr.state_dict())
+        assert restored.std.item() == pytest.approx(0.05)
+    finally:
+        cmd.episode_pos.copy_(saved[0])
+        cmd.episode_commands.copy_(saved[1])
+        pose_env.curriculum_mask = saved[2]
+        term.set_param("std", pose_env.curriculum_manager.terms["tracking_std"].instance.std)
+
+
+def test_tracking_std_rejects_a_bad_range_and_an_unknown_reward(pose_env):
+    from wbpose.tasks.pose_tracking.mdp.curriculum import TrackingStd
+
+    with pytest.raises(ValueError, match="final"):
+        TrackingStd(pose_env, start=0.05, final=0.25)
+    with pytest.raises(KeyError, match="keypoint_trackin"):
+        TrackingStd(pose_env, reward="keypoint_trackin")
+    with pytest.raises(KeyError, match="no parameter 'sigma'"):
+        pose_env.reward_manager.terms["keypoint_tracking"].set_param("sigma", 1.0)

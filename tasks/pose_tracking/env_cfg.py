@@ -94,7 +94,11 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "push_base": EventTermCfg(events.push_base, mode="interval", interval_range_s=(6.0, 10.0),
                                       params={"velocity": 0.5}),
         }
-        self.curriculum = {}
+        # the tracking kernel starts wide and narrows to the paper's 0.05 m as the errors fall
+        # (mdp/curriculum.py; start=0.05 is the paper's fixed kernel)
+        self.curriculum = {"tracking_std": CurriculumTermCfg(curriculum.TrackingStd, params={
+            "reward": "keypoint_tracking", "command": COMMAND, "start": 0.25, "final": 0.05,
+            "ratio": 0.5, "rate": 0.05})}
 
 
 @dataclasses.dataclass
@@ -106,6 +110,6 @@ class PoseTrackingEnvCfg(PoseTrackingFlatEnvCfg):
         self.scene.terrain = TerrainCfg()
         self.events["reset_robot"] = EventTermCfg(events.ResetFromDataset, mode="reset", params={
             "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0})
-        self.curriculum = {"terrain_levels": CurriculumTermCfg(curriculum.TerrainLevels, params={
+        self.curriculum["terrain_levels"] = CurriculumTermCfg(curriculum.TerrainLevels, params={
             "command": COMMAND, "up_position_m": 0.20, "up_orientation_deg": 20.0,
-            "down_position_m": 0.80, "down_orientation_deg": 120.0, "max_init_level": 4})}
+            "down_position_m": 0.80, "down_orientation_deg": 120.0, "max_init_level": 4})

@@ -21,12 +21,26 @@ class Term:
             self._call: Callable[[Any], torch.Tensor] = self._instance
         else:
             self._instance = None
-            params = dict(cfg.params)
+            self._params = params = dict(cfg.params)
             func = cfg.func
             self._call = lambda env: func(env, **params)
 
     def __call__(self, env: Any) -> torch.Tensor:
         return self._call(env)
+
+    @property
+    def instance(self) -> Any:
+        """The object of a class term (None for a function term)."""
+        return self._instance
+
+    def set_param(self, key: str, value: Any) -> None:
+        """Replace one keyword of a function term, e.g. with a device tensor a curriculum then
+        updates in place (a captured CUDA graph keeps reading the same memory)."""
+        if self._instance is not None:
+            raise TypeError(f"term '{self.name}' is a class term: set its attributes instead")
+        if key not in self._params:
+            raise KeyError(f"term '{self.name}' has no parameter '{key}' (it has {sorted(self._params)})")
+        self._params[key] = value
 
     def reset(self, mask: torch.Tensor) -> None:
         reset = getattr(self._instance, "reset", None)

@@ -1,4 +1,4 @@
-"""The paper's game-based terrain curriculum."""
+"""The paper's game-based terrain curriculum, and a curriculum on the tracking reward's kernel width."""
 
 from __future__ import annotations
 
@@ -41,3 +41,43 @@ class TerrainLevels:
         levels = state["levels"].to(self.levels.device)
         if levels.shape == self.levels.shape:
             self.levels.copy_(levels)
+
+
+class TrackingStd:
+    """Narrows the tracking reward's kernel as the policy's own errors fall.
+
+    ``exp(-d / 0.05)`` is ~0 beyond ~0.2 m, so a policy that does not yet reach gets no gradient
+    from it. Here its std starts at ``start`` and follows ``ratio`` x the mean window position
+    error of the episodes that end (smoothed by ``rate`` per reset step with a finished episode),
+    clamped to [``final``, ``start``]: the kernel is as wide as the current errors and reaches
+    the paper's width once they are about ``final / ratio``. The std is one device tensor the
+    reward term reads, updated in place (no host sync; graph safe). ``start == final`` is the
+    paper's fixed kernel.
+    """
+
+    def __init__(self, env, reward: str = "keypoint_tracking", command: str = "ee_pose", start: float = 0.25,
+                 final: float = 0.05, ratio: float = 0.5, rate: float = 0.05):
+        if not 0.0 < final <= start:
+            raise ValueError(f"TrackingStd: need 0 < final <= start, got final={final}, start={start}")
+        if reward not in env.reward_manager.terms:
+            raise KeyError(f"TrackingStd: no reward term '{reward}' (terms: {sorted(env.reward_manager.terms)})")
+        self.command, self.final, self.start, self.ratio, self.rate = command, final, start, ratio, rate
+        self.std = torch.full((1,), float(start), device=env.device)
+        env.reward_manager.terms[reward].set_param("std", self.std)
+
+    def __call__(self, env) -> torch.Tensor:
+        pos, _, count = env.command(self.command).episode_errors()
+        done = (env.curriculum_mask & (count > 0)).float()
+        n = done.sum()
+        mean_error = (pos * done).sum() / n.clamp(min=1.0)
+        target = (self.ratio * mean_error).clamp(self.final, self.start)
+        step = self.rate * (n > 0).float()
+        self.std.copy_(self.std + step * (target - self.std))
+        return self.std[0]
+
+    def state_dict(self) -> dict:
+        return {"std": self.std.detach().cpu().clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if "std" in state:
+            self.std.copy_(state["std"].to(self.std.device))
