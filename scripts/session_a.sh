@@ -4,9 +4,9 @@
 . scripts/device_env.sh
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
 secs=${1:-400}
-# a: the task's defaults (progress without dt, init std 0.5, entropy 0.005); b: progress x dt (the paper as the spec reads it)
+# a: the task's defaults (every reward x dt, tracking kernel 0.25 -> 0.05 m with the errors); b: the paper's fixed 0.05 m kernel
 bash scripts/train_chunk.sh .runs/a pose_tracking_flat "$secs" &
-bash scripts/train_chunk.sh .runs/b pose_tracking_flat "$secs" env.rewards.keypoint_progress.scale_by_dt=true &
+bash scripts/train_chunk.sh .runs/b pose_tracking_flat "$secs" env.curriculum.tracking_std.params.start=0.05 &
 wait
 F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT'
 timeout 80 python -m wbpose.bench profile --task pose_tracking_flat --worlds 4096 --steps 30 2>&1 | grep -vE "$F" | tee "$OUT/profile.txt" | head -40

@@ -69,10 +69,10 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
         c = {"command": COMMAND}
         self.rewards = {
             "keypoint_tracking": RewardTermCfg(rewards.keypoint_tracking, weight=13.0, params={**c, "std": 0.05}),
-            # progress is a distance closed, not a rate: paid without the step dt, 80 per metre
-            # (~40 per command) sits beside tracking's at most 39 per window; x dt it paid ~1 and
-            # standing still won (docs/training.md)
-            "keypoint_progress": RewardTermCfg(rewards.keypoint_progress, weight=80.0, params=c, scale_by_dt=False),
+            # x dt like every term (the paper's weights as the spec reads them): without dt, 80 per
+            # metre closed outweighed what standing earns over gamma's ~2 s horizon, and robots
+            # lunged at the target and fell on a knee (docs/training.md, CPU runs)
+            "keypoint_progress": RewardTermCfg(rewards.keypoint_progress, weight=80.0, params=c),
             "feet_contact": RewardTermCfg(rewards.feet_contact_force, weight=0.015, params={"threshold": 1.0}),
             "initial_leg_joints": RewardTermCfg(rewards.initial_leg_joints, weight=0.4, params={"std": 0.05}),
             "joint_torque": RewardTermCfg(rewards.joint_torque_l2, weight=-3e-5),
