@@ -5,15 +5,14 @@
 #   bash scripts/session_b.sh <deadline seconds> [bench|nobench] [key=value ... for train.py]
 . scripts/device_env.sh
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
-deadline=${1:-560}; bench=${2:-bench}; shift 2
-F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT|_warn_once'
+deadline=${1:-560}; bench=${2:-bench}; shift $(($# < 2 ? $# : 2))
 if [ "$bench" = bench ]; then
-  timeout 240 python -m wbpose.bench env --worlds 4096 --markdown "$OUT/bench_env.md" 2>&1 | grep -vE "$F" | tail -6
+  bash scripts/gpu_check.sh env
   echo "bench done at ${SECONDS}s"
-  (timeout 240 python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" 2>&1 | grep -vE "$F" | tail -25 > "$OUT/tests.log") &
+  # not gpu_check.sh: it re-sources device_env.sh, which rebuilds the package the training imports
+  timeout 240 python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" > "$OUT/tests.log" 2>&1 &
 fi
-left=$((deadline - SECONDS - 25))
-bash scripts/train_chunk.sh .runs/a pose_tracking "$left" "$@"
+bash scripts/train_chunk.sh .runs/a pose_tracking "$((deadline - SECONDS - 25))" "$@"
 wait
 tar -C ~/.cache/warp -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
 echo "done at ${SECONDS}s"

@@ -20,25 +20,25 @@ class CommandManager(Manager):
         super().__init__(cfg, env)
 
     def term(self, name: str):
-        return self.terms[name]._instance
+        return self.terms[name].instance
 
     @property
     def primary(self):
         """The first command term (the task's command), or None when there is none."""
-        return next((t._instance for t in self.terms.values()), None)
+        return next((t.instance for t in self.terms.values()), None)
 
     def update(self, dt: float) -> None:
         for t in self.terms.values():
-            t._instance.update(dt)
+            t.instance.update(dt)
 
     def resample(self, reset_mask: torch.Tensor) -> None:
         """New commands where the world was reset or the current command's time is up."""
         for t in self.terms.values():
-            inst = t._instance
+            inst = t.instance
             inst.resample(reset_mask | inst.ended)
 
     def log(self) -> dict[str, torch.Tensor]:
         out = {}
         for t in self.terms.values():
-            out.update(t._instance.log())
+            out.update(t.instance.log())
         return out

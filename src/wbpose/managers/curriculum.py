@@ -23,10 +23,10 @@ class CurriculumManager(Manager):
         return log
 
     def state_dict(self) -> dict:
-        return {name: t._instance.state_dict() for name, t in self.terms.items()
-                if hasattr(t._instance, "state_dict")}
+        return {name: t.instance.state_dict() for name, t in self.terms.items()
+                if hasattr(t.instance, "state_dict")}
 
     def load_state_dict(self, state: dict) -> None:
         for name, value in state.items():
-            if name in self.terms and hasattr(self.terms[name]._instance, "load_state_dict"):
-                self.terms[name]._instance.load_state_dict(value)
+            if name in self.terms and hasattr(self.terms[name].instance, "load_state_dict"):
+                self.terms[name].instance.load_state_dict(value)

@@ -38,7 +38,7 @@ class ObservationManager:
     @staticmethod
     def _key(term: Term):
         """Function terms with equal function and parameters give equal values within a step."""
-        if term._instance is not None:
+        if term.instance is not None:
             return None
         try:
             return term.cfg.func, tuple(sorted((k, repr(v)) for k, v in term.cfg.params.items()))

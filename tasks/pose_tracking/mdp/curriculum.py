@@ -71,8 +71,7 @@ class TrackingStd:
         n = done.sum()
         mean_error = (pos * done).sum() / n.clamp(min=1.0)
         target = (self.ratio * mean_error).clamp(self.final, self.start)
-        step = self.rate * (n > 0).float()
-        self.std.copy_(self.std + step * (target - self.std))
+        self.std.lerp_(target, self.rate * (n > 0).float())
         return self.std[0]
 
     def state_dict(self) -> dict:
