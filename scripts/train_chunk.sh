@@ -5,13 +5,14 @@
 #   bash scripts/train_chunk.sh <runs> <task> <seconds> [key=value ...]
 # e.g. bash scripts/train_chunk.sh .runs/a pose_tracking_flat 480 agent.algorithm.entropy_coef=0.005
 # Several chunks may run at once (one GPU, separate <runs> folders). Brings back, under
-# $OUT/<name of runs>/, the log, the latest checkpoint and params/ (env.yaml, agent.yaml);
-# put them into <runs>/<task>/<run>/ here and carry <runs> in the next call (docs/training.md).
+# $OUT/<name of runs>/run/, the log, the latest checkpoint and the params (env.yaml, agent.yaml,
+# flat); put them into <runs>/<task>/<run>/ (yaml files in params/) here and carry <runs> in the
+# next call (docs/training.md).
 set -o pipefail
 root=$1; task=$2; seconds=$3; shift 3
 name=$(basename "$root")
 out="${OUT:-/tmp}/$name"
-mkdir -p "$out/run/params"
+mkdir -p "$out/run"
 resume=""
 ls "$root/$task"/*/model_*.pt >/dev/null 2>&1 && resume="resume=true"
 echo "[$name] $task for ${seconds}s ${resume:-new run} $*"
@@ -21,6 +22,6 @@ grep -E "Learning iteration|Steps per second|Mean reward|Mean episode length|err
   "$out/train_full.log" > "$out/train.log"
 run=$(ls -d "$root/$task"/*/ | tail -n 1)
 cp "$(ls -v "$run"/model_*.pt | tail -n 1)" "$out/run/"
-cp "$run"/params/*.yaml "$out/run/params/"
+cp "$run"/params/*.yaml "$out/run/"  # flat: the device brings back no sub-folder this deep
 echo "[$name] run $(basename "$run"): $(ls "$out/run" | tr '\n' ' ')"
 tail -n 40 "$out/train.log" | grep -E "Learning iteration|error_window|Mean reward" | tail -n 6 | sed "s/^/[$name] /"

@@ -86,6 +86,36 @@ def test_a_non_finite_world_is_reported_and_the_others_are_untouched(make_sim):
     assert not sim.unstable().any()
 
 
+def test_a_diverging_world_is_unstable_before_it_turns_non_finite(make_sim):
+    sim = make_sim(num_worlds=2)
+    sim.qvel[0, 9] = 2.0 * sim.cfg.max_speed  # finite, but no drive or fall moves a joint so fast
+    assert sim.unstable().tolist() == [True, False]
+    assert not sim.nonfinite().any()
+
+
+def test_leg_drives_follow_the_dc_motor_torque_speed_line(make_sim, alma):
+    """Each substep bounds a leg's torque by RobotCfg.torque_limits at the joint's speed; the arm
+    keeps its constant clamp."""
+    sim = make_sim(num_worlds=3, decimation=1)
+    legs = alma.dc_motor_joints
+    assert legs == tuple(range(12))
+    knee, elbow = alma.joint_names.index("LF_KFE"), alma.joint_names.index("EL_FLE")
+    speeds = [0.0, 6.0, 12.0]  # at rest, below and above the no-load speed of 7.5 rad/s
+    dofs = sim.joint_qvel_slice()
+    for w, v in enumerate(speeds):
+        sim.qvel[w, dofs.start + knee] = v
+        sim.ctrl[w, knee] += 3.0   # a target far ahead along +v: the drive pushes at its limit
+        sim.ctrl[w, elbow] += 1.0
+    sim.step()
+    force = sim.view("actuator_force")
+    low, high = alma.torque_limits(np.array([[v] * len(legs) for v in speeds]))
+    expected = high[:, knee]
+    assert expected.tolist() == pytest.approx([80.0, 24.0, 0.0])
+    np.testing.assert_allclose(force[:, knee].numpy(), expected, atol=1e-3)
+    assert low[2, knee] == pytest.approx(-80.0) and low[1, knee] == pytest.approx(-80.0)
+    np.testing.assert_allclose(force[:, elbow].numpy(), 27.0, atol=1e-3)
+
+
 def test_contact_overflow_is_reported_per_world(make_sim):
     sim = make_sim(num_worlds=2, nconmax=1)  # 4 feet on the ground need 4 contacts each
     sim.step()

@@ -35,6 +35,9 @@ ALMA = RobotCfg(
     damping=(2.0,) * 12 + (40.0,) * 6,
     effort_limit=(80.0,) * 12 + (27.0,) * 3 + (14.0,) * 3,
     velocity_limit=(7.5,) * 12 + (15.5,) * 3 + (40.0,) * 3,
+    # ANYdrive torque-speed line (Isaac Lab's ANYmal DC-motor figures): without it the legs
+    # spin at 100 rad/s in the air and scramble up stairs; the arm keeps its plain clamp
+    saturation_effort=(120.0,) * 12 + (0.0,) * 6,
     base_body="base",
     ee_body="dynaarm_WRIST_2",
     ee_site="ee",

@@ -94,10 +94,25 @@ class Robot:
         self.ee_site = m.site(meta.get("ee_site", "ee")).id
         self.sensor = {name: (int(m.sensor_adr[m.sensor(name).id]), int(m.sensor_dim[m.sensor(name).id]))
                        for name in ("imu_quat", "imu_gyro", "imu_linvel")}
+        sat = np.asarray(meta.get("motor_model", {}).get("saturation_effort") or [0.0] * len(self.actuators))
+        self.motors = np.nonzero(sat > 0)[0]  # joints (policy order) under the torque-speed line
+        self._motor = (sat[self.motors], np.asarray(meta.get("effort_limit", [0] * len(sat)), float)[self.motors],
+                       np.asarray(meta.get("velocity_limit", [1] * len(sat)), float)[self.motors])
+        self._motor_dofs = np.array([m.jnt_dofadr[m.joint(meta["joint_names"][i]).id] for i in self.motors], int)
         key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
         if key >= 0:
             mujoco.mj_resetDataKeyframe(m, self.data, key)
         mujoco.mj_forward(m, self.data)
+
+    def step(self) -> None:
+        """One physics substep, the DC-motor torque-speed line applied as the simulation does."""
+        if len(self.motors):
+            sat, effort, vmax = self._motor
+            ratio = self.data.qvel[self._motor_dofs] / vmax
+            fr = self.model.actuator_forcerange
+            fr[self.actuators[self.motors], 0] = np.clip(sat * (-1.0 - ratio), -effort, 0.0)
+            fr[self.actuators[self.motors], 1] = np.clip(sat * (1.0 - ratio), 0.0, effort)
+        mujoco.mj_step(self.model, self.data)
 
     def read(self, name: str) -> np.ndarray:
         adr, dim = self.sensor[name]
@@ -244,7 +259,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
 
     robot.data.ctrl[robot.actuators] = q_def
     for _ in range(int(round(settle_s / float(meta["sim_dt"])))):
-        mujoco.mj_step(robot.model, robot.data)
+        robot.step()
     start_pos, start_quat = robot.base_pose()
     frame = heading(start_quat)
     targets = targets if targets is not None else sample_targets(meta, num_targets, seed)
@@ -267,7 +282,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
             action = out[0].numpy().astype(float)
             robot.data.ctrl[robot.actuators] = scale * action + q_def
             for _ in range(decimation):
-                mujoco.mj_step(robot.model, robot.data)
+                robot.step()
             if handle is not None:
                 handle.sync()
             if step >= hold_steps - window_steps:

@@ -146,6 +146,12 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         "action_to_target": "q_target = action_scale * action + default_joint_pos",
         "pd_gains": {"stiffness": list(robot.stiffness), "damping": list(robot.damping)},
         "effort_limit": list(robot.effort_limit),
+        "velocity_limit": list(robot.velocity_limit),
+        "motor_model": {
+            "saturation_effort": list(robot.saturation_effort),
+            "rule": "per substep, joints with saturation > 0: torque clipped to "
+                    "[clip(sat*(-1 - v/velocity_limit), -effort, 0), clip(sat*(1 - v/velocity_limit), 0, effort)]",
+        },
         "control_dt": env.step_dt,
         "sim_dt": env.sim.cfg.timestep,
         "decimation": env.sim.cfg.decimation,

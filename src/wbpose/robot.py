@@ -39,6 +39,11 @@ class RobotCfg:
     """Base height at which the feet touch flat ground in the default pose."""
     total_mass: float
     """Documented mass (kg) the model is checked against."""
+    saturation_effort: tuple[float, ...] = ()
+    """DC-motor torque-speed model per joint (Isaac Lab's ``DCMotor``): at joint speed v the
+    drive gives at most ``clip(sat * (1 - v / velocity_limit), 0, effort_limit)`` along +v and
+    ``clip(sat * (-1 - v / velocity_limit), -effort_limit, 0)`` against it; 0 for a joint, or
+    an empty tuple, keeps the plain ``effort_limit`` clamp of the MJCF's forcerange."""
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
@@ -46,12 +51,31 @@ class RobotCfg:
             if len(getattr(self, field)) != n:
                 raise ValueError(f"RobotCfg {self.name!r}: {field} has {len(getattr(self, field))} values, "
                                  f"expected one per joint ({n})")
+        if self.saturation_effort and len(self.saturation_effort) != n:
+            raise ValueError(f"RobotCfg {self.name!r}: saturation_effort has {len(self.saturation_effort)} "
+                             f"values, expected none or one per joint ({n})")
         if tuple(self.leg_joint_names) + tuple(self.arm_joint_names) != tuple(self.joint_names):
             raise ValueError(f"RobotCfg {self.name!r}: leg + arm joints must equal joint_names in order")
 
     @property
     def num_joints(self) -> int:
         return len(self.joint_names)
+
+    @property
+    def dc_motor_joints(self) -> tuple[int, ...]:
+        """Indices (policy order) of the joints under the DC-motor torque-speed model."""
+        return tuple(i for i, s in enumerate(self.saturation_effort) if s > 0)
+
+    def torque_limits(self, joint_vel):
+        """(low, high) torque bounds of the DC-motor joints at speeds ``joint_vel`` (numpy, in
+        ``dc_motor_joints`` order): the rule the simulation applies at every substep."""
+        import numpy as np
+
+        idx = list(self.dc_motor_joints)
+        sat, eff, vmax = (np.asarray(getattr(self, f), dtype=float)[idx]
+                          for f in ("saturation_effort", "effort_limit", "velocity_limit"))
+        ratio = np.asarray(joint_vel, dtype=float) / vmax
+        return np.clip(sat * (-1.0 - ratio), -eff, 0.0), np.clip(sat * (1.0 - ratio), 0.0, eff)
 
     @property
     def default_pose(self) -> dict[str, float]:

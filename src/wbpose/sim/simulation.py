@@ -64,6 +64,27 @@ class SimCfg:
     """Capture the step in a CUDA graph; None: on CUDA devices, not on CPU."""
     iterations: int = 10
     ls_iterations: int = 20
+    max_speed: float = 1000.0
+    """A world any of whose qvel entries (m/s, rad/s) exceeds this has diverged: unstable()."""
+
+
+@wp.kernel
+def _dc_motor_forcerange(
+    qvel: wp.array2d(dtype=float),
+    actuator: wp.array(dtype=int),
+    dof: wp.array(dtype=int),
+    saturation: wp.array(dtype=float),
+    effort: wp.array(dtype=float),
+    velocity: wp.array(dtype=float),
+    forcerange: wp.array2d(dtype=wp.vec2),
+):
+    """The torque-speed line of a DC motor as each world's actuator force range (RobotCfg's
+    ``saturation_effort``), from the joint speeds at the start of the substep."""
+    world, k = wp.tid()
+    ratio = qvel[world, dof[k]] / velocity[k]
+    low = wp.clamp(saturation[k] * (-1.0 - ratio), -effort[k], 0.0)
+    high = wp.clamp(saturation[k] * (1.0 - ratio), 0.0, effort[k])
+    forcerange[world, actuator[k]] = wp.vec2(low, high)
 
 
 def resolve_device(device: str | None) -> str:
@@ -94,7 +115,7 @@ class Simulation:
         self.use_graph = self.device.startswith("cuda") if cfg.cuda_graph is None else cfg.cuda_graph
 
         self.home_qpos, self.home_qvel, self.home_ctrl = home_state(mjm, robot)
-        batch = {}
+        batch = {"actuator_forcerange": n} if robot.dc_motor_joints else {}
         for name in cfg.per_world_fields:
             for field in (name, *_DERIVED_FIELDS.get(name, ())):
                 batch[field] = n
@@ -107,6 +128,7 @@ class Simulation:
             # every world starts at home through reset() below; capacity is checked per step
             self.data = mjw.make_data(mjm, nworld=n, nconmax=cfg.nconmax, njmax=cfg.njmax)
             self._reset_mask = wp.zeros(n, dtype=bool)
+            self._dc_motor = self._dc_motor_inputs(mjm, robot)
         if self.device.startswith("cuda"):
             # One stream for both: torch kernels and Warp graphs are then ordered with no sync.
             torch.cuda.set_device(self.torch_device)
@@ -224,9 +246,23 @@ class Simulation:
                 return
             wp.capture_launch(graph)
 
+    def _dc_motor_inputs(self, mjm: mujoco.MjModel, robot: RobotCfg) -> list | None:
+        idx = robot.dc_motor_joints
+        if not idx:
+            return None
+        names = [robot.joint_names[i] for i in idx]
+        actuators = [mjm.actuator(name).id for name in names]
+        dofs = [int(mjm.jnt_dofadr[mjm.joint(name).id]) for name in names]
+        floats = [[getattr(robot, f)[i] for i in idx] for f in ("saturation_effort", "effort_limit", "velocity_limit")]
+        return [wp.array(actuators, dtype=int), wp.array(dofs, dtype=int),
+                *(wp.array(x, dtype=float) for x in floats)]
+
     def _step_fn(self) -> None:
         self.data.overflow.zero_()
         for _ in range(self.cfg.decimation):
+            if self._dc_motor is not None:
+                wp.launch(_dc_motor_forcerange, dim=(self.num_worlds, self._dc_motor[0].shape[0]),
+                          inputs=[self.data.qvel, *self._dc_motor, self.model.actuator_forcerange])
             mjw.step(self.model, self.data)
         # step() leaves xpos & co at the pre-integration state: bring poses up to the new qpos.
         mjw.kinematics(self.model, self.data)
@@ -292,8 +328,9 @@ class Simulation:
         return (self._overflow & _FAILURE_OVERFLOW) != 0
 
     def unstable(self) -> torch.Tensor:
-        """Worlds to reset and count: non-finite state or capacity overflow."""
-        return self.nonfinite() | self.overflowed()
+        """Worlds to reset and count: non-finite or diverging state, or capacity overflow."""
+        diverged = (self.qvel.abs() > self.cfg.max_speed).any(1)
+        return self.nonfinite() | diverged | self.overflowed()
 
     # ---------------------------------------------------------------- helpers
     @property
