@@ -12,6 +12,7 @@ zeroed, and counted in the log; training goes on.
 
 from __future__ import annotations
 
+import gc
 import math
 
 import torch
@@ -141,8 +142,15 @@ class ManagerBasedRLEnv:
         """Record one whole step (actions to observations) as a CUDA graph."""
         self._action_in = self.action_manager.action.clone()
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph, stream=torch.cuda.current_stream(self.device)), self.sim.outer_capture():
-            self._step_impl(self._action_in, full_log=False)
+        # Garbage still in reference cycles (e.g. the settling Simulation of the initial states)
+        # must not be freed mid-capture: destroying its Warp graphs there aborts the capture.
+        gc.collect()
+        gc.disable()
+        try:
+            with torch.cuda.graph(graph, stream=torch.cuda.current_stream(self.device)), self.sim.outer_capture():
+                self._step_impl(self._action_in, full_log=False)
+        finally:
+            gc.enable()
         self._graph = graph
 
     def _step_impl(self, action: torch.Tensor, full_log: bool) -> None:

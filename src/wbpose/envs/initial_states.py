@@ -18,6 +18,7 @@ valid state of its cell with integer arithmetic only (it runs inside a captured 
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import math
@@ -70,6 +71,8 @@ def settle(robot, terrain, mjm, per_cell: int = 16, duration_s: float = 2.0, max
         sim.step()
     final = sim.qpos.detach().cpu()
     valid = (tilt_deg(final[:, 3:7]) < max_tilt_deg) & torch.isfinite(final).all(1) & ~sim.unstable().cpu()
+    del sim
+    gc.collect()  # its device graphs and arrays go now, not at some later (captured) moment
     return {"qpos": final.reshape(rows, cols, per_cell, -1).numpy().astype(np.float32),
             "valid": valid.reshape(rows, cols, per_cell).numpy()}
 
