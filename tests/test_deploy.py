@@ -45,6 +45,7 @@ def test_deploy_runs_the_exported_policy_without_the_training_stack(exported, tm
     assert "IMPORTED []" in out.stdout
     data = json.loads(report.read_text())
     assert data["targets"] == 2
+    assert data["anchor_every"] == 0  # a file's poses all refer to the start pose
     assert data["inference_latency_ms"]["mean"] > 0 and data["inference_latency_ms"]["p99"] >= data[
         "inference_latency_ms"]["mean"] * 0.5
     assert np.isfinite(data["position_error_window_cm"]["mean"])
@@ -56,7 +57,9 @@ def test_sampled_targets_and_bad_input(exported, tmp_path):
     out = sh(ROOT / "deploy.py", f"policy={policy}", "num_targets=2", "hold_s=0.5", f"report={tmp_path / 'r.json'}",
              cwd=work)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert json.loads((tmp_path / "r.json").read_text())["targets"] == 2
+    data = json.loads((tmp_path / "r.json").read_text())
+    # sampled targets are re-anchored like training's episodes: 12 s / 4 s per command
+    assert data["targets"] == 2 and data["anchor_every"] == 3
     bad = tmp_path / "bad.yaml"
     bad.write_text("- {pos: [1, 2], quat: [1, 0, 0, 0]}\n")
     for args, message in ((["policy=nope.pt"], "policy file not found"),
@@ -67,6 +70,25 @@ def test_sampled_targets_and_bad_input(exported, tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     out = sh(ROOT / "deploy.py", f"policy={policy}", "viewer=true", "num_targets=1", cwd=work, env=env)
     assert out.returncode == 2 and "display" in out.stderr
+
+
+def test_the_deploy_robot_applies_the_leg_motor_model_of_policy_json(exported, alma):
+    from wbpose.deploy import Robot
+
+    _, policy = exported
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    robot = Robot(Path(alma.mjcf), meta)
+    knee, elbow = alma.joint_names.index("RH_KFE"), alma.joint_names.index("SH_FLE")
+    m, d = robot.model, robot.data
+    d.qvel[m.jnt_dofadr[m.joint("RH_KFE").id]] = -6.0  # against a target far below: the drive is near its limit
+    d.ctrl[robot.actuators] = d.qpos[robot.joint_qpos]
+    d.ctrl[robot.actuators[knee]] -= 3.0
+    d.ctrl[robot.actuators[elbow]] += 1.0
+    robot.step()
+    low, _ = alma.torque_limits(np.full(len(alma.dc_motor_joints), -6.0))
+    assert d.actuator_force[robot.actuators[knee]] == pytest.approx(low[knee], abs=1e-3)
+    assert low[knee] == pytest.approx(-24.0)
+    assert d.actuator_force[robot.actuators[elbow]] == pytest.approx(27.0, abs=1e-3)
 
 
 def test_the_sensor_observation_equals_the_env_observation(pose_env, exported):

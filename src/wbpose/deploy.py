@@ -15,11 +15,15 @@ observation from what the robot has:
   base frame; current keypoints come from forward kinematics of the encoders placed at the
   estimated base pose (here the simulator's; on the robot, the state estimator's),
 and writes PD targets q* = action_scale * a + q_def, which the MJCF's position actuators track
-at the simulation rate (``sim_dt``).
+at the simulation rate (``sim_dt``); the leg drives' torque follows policy.json's ``motor_model``
+(the DC-motor torque-speed line), applied before every substep as in training.
 
 Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
 the base at the start (yaw only, base position), as in training; or sampled from the task's
-arm workspace with the training body transform. Each is held ``hold_s`` seconds; errors are
+arm workspace with the training body transform. ``anchor_every=k`` takes that frame anew, at the
+base's pose of the moment, before every k-th target (no reset: the robot carries on); the
+default re-anchors sampled targets like training's episodes (episode length / command time,
+3 commands) and never a file's, whose poses all refer to the start. Each is held ``hold_s`` seconds; errors are
 averaged over the last ``reward_window_s`` (2 s), like play.py.
 """
 
@@ -40,7 +44,7 @@ from wbpose.config import atomic_write_text
 from wbpose.utils.stats import percentiles
 
 DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
-            "viewer": False, "report": "", "mjcf": ""}
+            "viewer": False, "report": "", "mjcf": "", "anchor_every": -1}
 
 
 # ----------------------------------------------------------------------------- small math (numpy)
@@ -225,7 +229,7 @@ def sample_targets(meta: dict, n: int, seed: int) -> list[tuple[np.ndarray, np.n
 
 # ----------------------------------------------------------------------------- the loop
 def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
-        viewer: bool, mjcf: str) -> dict[str, Any]:
+        viewer: bool, mjcf: str, anchor_every: int = -1) -> dict[str, Any]:
     import torch
 
     meta_path = policy_path.with_suffix(".json")
@@ -260,14 +264,19 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     robot.data.ctrl[robot.actuators] = q_def
     for _ in range(int(round(settle_s / float(meta["sim_dt"])))):
         robot.step()
-    start_pos, start_quat = robot.base_pose()
-    frame = heading(start_quat)
+    if anchor_every < 0:  # sampled targets: re-anchored like training's episodes; a file's: never
+        cmd = meta.get("command", {})
+        per_episode = float(cmd.get("episode_length_s", 0.0)) / float(cmd.get("resampling_time_s", 1.0))
+        anchor_every = 0 if targets is not None else max(int(round(per_episode)), 0)
     targets = targets if targets is not None else sample_targets(meta, num_targets, seed)
 
     handle = _open_viewer(robot) if viewer else None
     action = np.zeros(len(q_def))
     latencies, records = [], []
-    for pos_h, quat_h in targets:
+    for index, (pos_h, quat_h) in enumerate(targets):
+        if index == 0 or (anchor_every and index % anchor_every == 0):
+            start_pos, start_quat = robot.base_pose()
+            frame = heading(start_quat)
         target_pos = start_pos + rotate(frame, pos_h)
         target_quat = quat_mul(frame, quat_h)
         target_kp = build.keypoints_w(target_pos, target_quat)
@@ -296,6 +305,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     deg = 180.0 / math.pi
     return {
         "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)", "targets": len(records),
+        "anchor_every": anchor_every,
         "hold_s": hold_s, "window_s": window_s,
         "position_error_window_cm": percentiles([100 * r[0] for r in records]),
         "orientation_error_window_deg": percentiles([deg * r[1] for r in records]),
@@ -322,7 +332,7 @@ def main(argv: list[str]) -> int:
     if args["num_targets"] < 1 or args["hold_s"] <= 0:
         raise CliError("num_targets must be >= 1 and hold_s > 0")
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
-                 args["viewer"], args["mjcf"])
+                 args["viewer"], args["mjcf"], args["anchor_every"])
     print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}")
     print(f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}")
     for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",

@@ -165,6 +165,7 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
     if cmd is not None and hasattr(cmd, "resampling_time_s"):
         meta["command"] = {
             "resampling_time_s": cmd.resampling_time_s, "reward_window_s": cmd.reward_window_s,
+            "episode_length_s": env.cfg.episode_length_s,
             "body_offset_xy": cmd.body_offset_xy, "body_offset_z": list(cmd.body_offset_z),
             "body_offset_rpy": cmd.body_offset_rpy, "min_height": cmd.min_height,
             "target_frame": "heading frame of the base at the episode's start (yaw only, base position)",
