@@ -45,7 +45,7 @@ def test_deploy_runs_the_exported_policy_without_the_training_stack(exported, tm
     assert "IMPORTED []" in out.stdout
     data = json.loads(report.read_text())
     assert data["targets"] == 2
-    assert data["anchor_every"] == 0  # a file's poses all refer to the start pose
+    assert data["episode_targets"] == 0 and 0 <= data["fallen_targets"] <= 2  # a file: one run
     assert data["inference_latency_ms"]["mean"] > 0 and data["inference_latency_ms"]["p99"] >= data[
         "inference_latency_ms"]["mean"] * 0.5
     assert np.isfinite(data["position_error_window_cm"]["mean"])
@@ -58,8 +58,8 @@ def test_sampled_targets_and_bad_input(exported, tmp_path):
              cwd=work)
     assert out.returncode == 0, out.stderr[-2000:]
     data = json.loads((tmp_path / "r.json").read_text())
-    # sampled targets are re-anchored like training's episodes: 12 s / 4 s per command
-    assert data["targets"] == 2 and data["anchor_every"] == 3
+    # sampled targets come in episodes as in training: 12 s / 4 s per command
+    assert data["targets"] == 2 and data["episode_targets"] == 3
     bad = tmp_path / "bad.yaml"
     bad.write_text("- {pos: [1, 2], quat: [1, 0, 0, 0]}\n")
     for args, message in ((["policy=nope.pt"], "policy file not found"),

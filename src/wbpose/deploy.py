@@ -20,10 +20,12 @@ at the simulation rate (``sim_dt``); the leg drives' torque follows policy.json'
 
 Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
 the base at the start (yaw only, base position), as in training; or sampled from the task's
-arm workspace with the training body transform. ``anchor_every=k`` takes that frame anew, at the
-base's pose of the moment, before every k-th target (no reset: the robot carries on); the
-default re-anchors sampled targets like training's episodes (episode length / command time,
-3 commands) and never a file's, whose poses all refer to the start. Each is held ``hold_s`` seconds; errors are
+arm workspace with the training body transform. ``episode_targets=k`` splits the sequence into
+episodes of k targets, as in training and play.py: before each the robot is put back standing
+(``home`` keyframe, ``settle_s``) and the frame is taken anew. The default: episodes of
+episode length / command time (12 s / 4 s = 3) for sampled targets, one run (0) for a file's,
+whose poses all refer to the start. The report counts targets that end with the base tilted
+past 60 degrees (``fallen_targets``). Each is held ``hold_s`` seconds; errors are
 averaged over the last ``reward_window_s`` (2 s), like play.py.
 """
 
@@ -43,8 +45,11 @@ from wbpose.cli import CliError, parse_overrides, resolve
 from wbpose.config import atomic_write_text
 from wbpose.utils.stats import percentiles
 
+FALL_TILT_DEG = 60.0
+"""A target at whose end the base is tilted more than this counts as fallen (reported)."""
+
 DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
-            "viewer": False, "report": "", "mjcf": "", "anchor_every": -1}
+            "viewer": False, "report": "", "mjcf": "", "episode_targets": -1}
 
 
 # ----------------------------------------------------------------------------- small math (numpy)
@@ -103,10 +108,22 @@ class Robot:
         self._motor = (sat[self.motors], np.asarray(meta.get("effort_limit", [0] * len(sat)), float)[self.motors],
                        np.asarray(meta.get("velocity_limit", [1] * len(sat)), float)[self.motors])
         self._motor_dofs = np.array([m.jnt_dofadr[m.joint(meta["joint_names"][i]).id] for i in self.motors], int)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the MJCF's ``home`` keyframe (standing at q_def)."""
+        m = self.model
         key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
         if key >= 0:
             mujoco.mj_resetDataKeyframe(m, self.data, key)
+        else:
+            mujoco.mj_resetData(m, self.data)
         mujoco.mj_forward(m, self.data)
+
+    def tilt_deg(self) -> float:
+        """Angle between the base's z axis and the vertical."""
+        w, x, y, z = self.data.qpos[3:7]
+        return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
 
     def step(self) -> None:
         """One physics substep, the DC-motor torque-speed line applied as the simulation does."""
@@ -229,7 +246,7 @@ def sample_targets(meta: dict, n: int, seed: int) -> list[tuple[np.ndarray, np.n
 
 # ----------------------------------------------------------------------------- the loop
 def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
-        viewer: bool, mjcf: str, anchor_every: int = -1) -> dict[str, Any]:
+        viewer: bool, mjcf: str, episode_targets: int = -1) -> dict[str, Any]:
     import torch
 
     meta_path = policy_path.with_suffix(".json")
@@ -261,20 +278,23 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     hold_steps = int(round(hold_s / float(meta["control_dt"])))
     window_steps = int(round(window_s / float(meta["control_dt"])))
 
-    robot.data.ctrl[robot.actuators] = q_def
-    for _ in range(int(round(settle_s / float(meta["sim_dt"])))):
-        robot.step()
-    if anchor_every < 0:  # sampled targets: re-anchored like training's episodes; a file's: never
+    if episode_targets < 0:  # sampled targets: episodes as in training; a file's: one run
         cmd = meta.get("command", {})
         per_episode = float(cmd.get("episode_length_s", 0.0)) / float(cmd.get("resampling_time_s", 1.0))
-        anchor_every = 0 if targets is not None else max(int(round(per_episode)), 0)
+        episode_targets = 0 if targets is not None else max(int(round(per_episode)), 0)
     targets = targets if targets is not None else sample_targets(meta, num_targets, seed)
 
     handle = _open_viewer(robot) if viewer else None
     action = np.zeros(len(q_def))
-    latencies, records = [], []
+    latencies, records, falls = [], [], 0
     for index, (pos_h, quat_h) in enumerate(targets):
-        if index == 0 or (anchor_every and index % anchor_every == 0):
+        if index == 0 or (episode_targets and index % episode_targets == 0):
+            if index:
+                robot.reset()
+            action = np.zeros(len(q_def))
+            robot.data.ctrl[robot.actuators] = q_def
+            for _ in range(int(round(settle_s / float(meta["sim_dt"])))):
+                robot.step()
             start_pos, start_quat = robot.base_pose()
             frame = heading(start_quat)
         target_pos = start_pos + rotate(frame, pos_h)
@@ -299,13 +319,14 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
                 pos_err.append(float(np.linalg.norm(ee_pos - target_pos)))
                 rot_err.append(angle_between(ee_quat, target_quat))
         records.append((float(np.mean(pos_err)), float(np.mean(rot_err)), pos_err[-1], rot_err[-1]))
+        falls += int(robot.tilt_deg() > FALL_TILT_DEG)
     if handle is not None:
         handle.close()
     lat = np.asarray(latencies[5:] or latencies) * 1e3
     deg = 180.0 / math.pi
     return {
         "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)", "targets": len(records),
-        "anchor_every": anchor_every,
+        "episode_targets": episode_targets, "fallen_targets": falls, "fall_tilt_deg": FALL_TILT_DEG,
         "hold_s": hold_s, "window_s": window_s,
         "position_error_window_cm": percentiles([100 * r[0] for r in records]),
         "orientation_error_window_deg": percentiles([deg * r[1] for r in records]),
@@ -332,7 +353,7 @@ def main(argv: list[str]) -> int:
     if args["num_targets"] < 1 or args["hold_s"] <= 0:
         raise CliError("num_targets must be >= 1 and hold_s > 0")
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
-                 args["viewer"], args["mjcf"], args["anchor_every"])
+                 args["viewer"], args["mjcf"], args["episode_targets"])
     print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}")
     print(f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}")
     for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
