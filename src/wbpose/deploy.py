@@ -43,6 +43,7 @@ import numpy as np
 
 from wbpose.cli import CliError, parse_overrides, resolve
 from wbpose.config import atomic_write_text
+from wbpose.robot import dc_motor_limits
 from wbpose.utils.stats import percentiles
 
 FALL_TILT_DEG = 60.0
@@ -128,11 +129,8 @@ class Robot:
     def step(self) -> None:
         """One physics substep, the DC-motor torque-speed line applied as the simulation does."""
         if len(self.motors):
-            sat, effort, vmax = self._motor
-            ratio = self.data.qvel[self._motor_dofs] / vmax
-            fr = self.model.actuator_forcerange
-            fr[self.actuators[self.motors], 0] = np.clip(sat * (-1.0 - ratio), -effort, 0.0)
-            fr[self.actuators[self.motors], 1] = np.clip(sat * (1.0 - ratio), 0.0, effort)
+            low, high = dc_motor_limits(self.data.qvel[self._motor_dofs], *self._motor)
+            self.model.actuator_forcerange[self.actuators[self.motors]] = np.stack((low, high), -1)
         mujoco.mj_step(self.model, self.data)
 
     def read(self, name: str) -> np.ndarray:

@@ -12,6 +12,16 @@ import dataclasses
 from pathlib import Path
 
 
+def dc_motor_limits(joint_vel, saturation, effort, velocity_limit):
+    """(low, high) torque of DC motors at speeds ``joint_vel`` (numpy arrays): the torque-speed
+    line ``saturation * (+-1 - v / velocity_limit)``, within [-effort, effort] and never pushing
+    against its own sign. The simulation's Warp kernel applies the same rule."""
+    import numpy as np
+
+    ratio = np.asarray(joint_vel, dtype=float) / velocity_limit
+    return np.clip(saturation * (-1.0 - ratio), -effort, 0.0), np.clip(saturation * (1.0 - ratio), 0.0, effort)
+
+
 @dataclasses.dataclass(frozen=True)
 class RobotCfg:
     name: str
@@ -74,8 +84,7 @@ class RobotCfg:
         idx = list(self.dc_motor_joints)
         sat, eff, vmax = (np.asarray(getattr(self, f), dtype=float)[idx]
                           for f in ("saturation_effort", "effort_limit", "velocity_limit"))
-        ratio = np.asarray(joint_vel, dtype=float) / vmax
-        return np.clip(sat * (-1.0 - ratio), -eff, 0.0), np.clip(sat * (1.0 - ratio), 0.0, eff)
+        return dc_motor_limits(joint_vel, sat, eff, vmax)
 
     @property
     def default_pose(self) -> dict[str, float]:
