@@ -79,8 +79,11 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "play.py"), "checkpoint=nope/model_3.pt"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "checkpoint not found" in out.stderr
+    nothing_shipped = tmp_path / "no_policies"
+    nothing_shipped.mkdir()
     out = subprocess.run([sys.executable, str(ROOT / "play.py"), "log_root=empty"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "WBPOSE_POLICIES": str(nothing_shipped)})
     assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr
 
 
