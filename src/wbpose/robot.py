@@ -13,9 +13,10 @@ from pathlib import Path
 
 
 def dc_motor_limits(joint_vel, saturation, effort, velocity_limit):
-    """(low, high) torque of DC motors at speeds ``joint_vel`` (numpy arrays): the torque-speed
-    line ``saturation * (+-1 - v / velocity_limit)``, within [-effort, effort] and never pushing
-    against its own sign. The simulation's Warp kernel applies the same rule."""
+    """(low, high) torque bounds of DC motors at speeds ``joint_vel`` (numpy arrays): the
+    torque-speed lines ``saturation * (-1 - v / velocity_limit)`` and ``saturation * (1 - v /
+    velocity_limit)``, clipped to [-effort, 0] and [0, effort]. The simulation's Warp kernel
+    applies the same rule."""
     import numpy as np
 
     ratio = np.asarray(joint_vel, dtype=float) / velocity_limit
@@ -51,9 +52,10 @@ class RobotCfg:
     """Documented mass (kg) the model is checked against."""
     saturation_effort: tuple[float, ...] = ()
     """DC-motor torque-speed model per joint (Isaac Lab's ``DCMotor``): at joint speed v the
-    drive gives at most ``clip(sat * (1 - v / velocity_limit), 0, effort_limit)`` along +v and
-    ``clip(sat * (-1 - v / velocity_limit), -effort_limit, 0)`` against it; 0 for a joint, or
-    an empty tuple, keeps the plain ``effort_limit`` clamp of the MJCF's forcerange."""
+    drive's torque lies within ``[clip(sat * (-1 - v / velocity_limit), -effort_limit, 0),
+    clip(sat * (1 - v / velocity_limit), 0, effort_limit)]``, so it cannot drive the joint past
+    about ``velocity_limit``; 0 for a joint, or an empty tuple, keeps the plain ``effort_limit``
+    clamp of the MJCF's forcerange."""
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)

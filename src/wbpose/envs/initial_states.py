@@ -91,7 +91,8 @@ def _footprint_height(terrain, xy: torch.Tensor, yaw: torch.Tensor) -> torch.Ten
 
 def dataset_key(robot, terrain, params: dict) -> str:
     h = hashlib.sha256(json.dumps({"v": CACHE_VERSION, "robot": robot.name, "mjcf": Path(robot.mjcf).read_text(),
-                                   "q_def": list(robot.default_joint_pos), "motor": list(robot.saturation_effort), "terrain": terrain.key(),
+                                   "q_def": list(robot.default_joint_pos), "motor": list(robot.saturation_effort),
+                                   "terrain": terrain.key(),
                                    "params": params}, sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
 
