@@ -78,6 +78,13 @@ def test_the_benchmarks_run_and_print_their_tables(tmp_path):
                          timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "samples/s" in out.stdout and "| pose_tracking_flat | 4 |" in md.read_text()
+    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--task", "pose_tracking_flat", "--worlds", "4",
+                          "--iterations", "1", "--device", "cpu", "--agent", "algorithm.num_mini_batches=2"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert out.returncode == 0 and "algorithm.num_mini_batches=2" in out.stdout, out.stderr[-2000:]
+    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--device", "cpu", "--agent",
+                          "algorithm.num_mini_batch=2"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 2 and "did you mean 'num_mini_batches'" in out.stderr
     out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--worlds", "2", "--steps", "2", "--device", "cpu"],
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0 and "physics steps/s" in out.stdout

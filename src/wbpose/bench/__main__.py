@@ -8,8 +8,9 @@ A physics step is one world advanced by one substep.
 ``env``: env steps/s of a task (random actions) next to physics-only policy steps/s of the same
 model and substeps, measured in one process, and their ratio.
 
-``ppo``: PPO iterations of a task (rsl_rl, the task's agent config): collection and learning time
-per iteration, total samples/s, and the GPU memory the process holds at its peak.
+``ppo``: PPO iterations of a task (rsl_rl, the task's agent config, or a variant of it with
+``--agent algorithm.num_mini_batches=2 ...``): collection and learning time per iteration, total
+samples/s, and the GPU memory the process holds at its peak.
 
 ``all``: sim, env and ppo in one run; ``--markdown FILE`` writes every table to one file.
 
@@ -29,6 +30,7 @@ import mujoco_warp as mjw
 import torch
 import warp as wp
 
+from wbpose.cli import CliError, parse_overrides
 from wbpose.robots import get
 from wbpose.sim import SimCfg, make_simulation
 
@@ -260,17 +262,23 @@ def _gpu_used_gib(device: str) -> float:
     return (total - free) / 2**30
 
 
-def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str) -> list[dict]:
+def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
+              agent_overrides: dict | None = None) -> list[dict]:
+    """``agent_overrides``: dotted keys of the agent config (``algorithm.num_mini_batches``...)
+    to time a variant of the task's PPO settings."""
     from wbpose import tasks
+    from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
     from wbpose.rl import Runner
 
     task = tasks.get(task_name)
     rows = []
     for n in worlds:
+        agent = task.agent_cfg()
+        apply_overrides({"agent": agent}, {f"agent.{k.removeprefix('agent.')}": v
+                                           for k, v in (agent_overrides or {}).items()})
         env = _training_env(task, n, device)
         vec = RslRlVecEnv(env)
-        agent = task.agent_cfg()
         runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))
         runner.logger.writer = _NullWriter()
         alg, dev = runner.alg, env.sim.device
@@ -301,7 +309,8 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str) -
         rows.append({"task": task_name, "worlds": n, "device": _device_name(dev), "collect_s": c, "learn_s": l,
                      "samples_per_s": n * agent.num_steps_per_env / (c + l),
                      "gpu_used_gib": peak if dev.startswith("cuda") else None,
-                     "steps_per_env": agent.num_steps_per_env})
+                     "steps_per_env": agent.num_steps_per_env,
+                     "agent": " ".join(f"{k}={v}" for k, v in (agent_overrides or {}).items()) or "defaults"})
         del runner, vec, env
         if dev.startswith("cuda"):
             torch.cuda.empty_cache()
@@ -312,6 +321,10 @@ def format_ppo_table(rows: list[dict], markdown: bool = False) -> str:
     head = ["task", "worlds", "collection s/it", "learning s/it", "samples/s", "GPU memory used (GiB)", "device"]
     body = [[r["task"], f"{r['worlds']}", f"{r['collect_s']:.3f}", f"{r['learn_s']:.3f}", _si(r["samples_per_s"]),
              "-" if r["gpu_used_gib"] is None else f"{r['gpu_used_gib']:.1f}", r["device"]] for r in rows]
+    if any(r.get("agent", "defaults") != "defaults" for r in rows):  # a variant: say which
+        head.append("agent")
+        for row, r in zip(body, rows):
+            row.append(r.get("agent", "defaults"))
     return _table(head, body, markdown)
 
 
@@ -367,6 +380,8 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("--worlds", type=int, nargs="+", default=None,
                    help="world counts (default 1024 4096 8192 on CUDA, 64 on CPU)")
     q.add_argument("--iterations", type=int, default=None, help="timed iterations (after one warm-up)")
+    q.add_argument("--agent", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="agent config overrides, e.g. algorithm.num_mini_batches=2 (a variant to time)")
     q.add_argument("--device", default=None)
     q.add_argument("--markdown", metavar="FILE")
     a = sub.add_parser("all", help="sim, env and ppo in one run")
@@ -396,7 +411,11 @@ def main(argv: list[str] | None = None) -> int:
             sections += [("physics", format_table, sim_rows), ("env", format_env_table, env_rows)]
         tasks_ = getattr(args, "task", ["pose_tracking_flat", "pose_tracking"])
         iterations = getattr(args, "iterations", None) or (5 if cuda else 1)
-        ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device)]
+        try:
+            agent_overrides = parse_overrides(getattr(args, "agent", []))
+            ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device, agent_overrides)]
+        except CliError as exc:
+            parser.exit(2, f"error: {exc}\n")
         sections.append(("ppo", format_ppo_table, ppo_rows))
         for title, fmt, rows in sections:
             print(f"# {title}  (python -m wbpose.bench {args.command}, {_device_name(device)})")
