@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# Issue 5's whole benchmark on the GPU machine in one call, after the devkit prefix: GPU tests in
-# the background at first, then sim, env and ppo at 1024 / 4096 / 8192 worlds, each part with
+# Issue 5's whole benchmark on the GPU machine in one call, after the devkit prefix: the GPU tests
+# first, then sim, env and ppo at 1024 / 4096 / 8192 worlds, each part with
 # its own time limit and Markdown file under $OUT (a part that runs out leaves the others).
 #   bash scripts/bench_full.sh
 set -o pipefail
 . scripts/device_env.sh
 O=${OUT:-/tmp}
-F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT|_warn_once'
+F=$GPU_LOG_FILTER
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$O/gpu.txt"
-timeout 120 python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" > "$O/tests.log" 2>&1
+GPU_TESTS_TIMEOUT=120 gpu_tests "$O/tests.log"
 tail -2 "$O/tests.log"
 echo "tests done at ${SECONDS}s"
 timeout 60 python -m wbpose.bench sim --markdown "$O/bench_sim.md" 2>&1 | grep -vE "$F" | tee -a "$O/log"

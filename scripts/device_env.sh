@@ -7,3 +7,7 @@ cp -r src/wbpose /tmp/wbpkg/
 for d in robots tasks terrains; do cp -r "$d" "/tmp/wbpkg/wbpose/$d"; done
 export PYTHONPATH="/tmp/wbpkg:$PYTHONPATH" PYTHONUNBUFFERED=1
 python3 -c "import wbpose.robots, warp, mujoco_warp, torch; print('wbpose env ok, torch', torch.__version__, 'cuda', torch.cuda.is_available())"
+# What the scripts drop from logs (Warp's module loads, device banners), and the GPU-only tests
+# (CUDA graphs), for gpu_check.sh, bench_full.sh and the session scripts: gpu_tests <log file>.
+GPU_LOG_FILTER='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT|_warn_once|Profiler clears'
+gpu_tests() { timeout "${GPU_TESTS_TIMEOUT:-240}" python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" > "$1" 2>&1; }

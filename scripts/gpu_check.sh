@@ -4,13 +4,13 @@
 # `tests env` (~4 min) is the check to run first after any change to the step.
 set -o pipefail
 . scripts/device_env.sh
-F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT|_warn_once|Profiler clears'
+F=$GPU_LOG_FILTER
 O=${OUT:-/tmp}
 L=$O/log
 want() { for m in "${MODES[@]}"; do [ "$m" = "$1" ] || [ "$m" = all ] && return 0; done; return 1; }
 MODES=("${@:-all}")
 if want tests; then
-  timeout 240 python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" 2>&1 | grep -vE "$F" | tail -25 | tee -a "$L"
+  gpu_tests "$O/tests.log"; grep -vE "$F" "$O/tests.log" | tail -25 | tee -a "$L"
 fi
 if want sim; then
   python -m wbpose.bench sim --markdown "$O/bench_sim.md" 2>&1 | grep -vE "$F" | tee -a "$L"

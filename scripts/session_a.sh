@@ -8,7 +8,7 @@ secs=${1:-400}
 bash scripts/train_chunk.sh .runs/a pose_tracking_flat "$secs" &
 bash scripts/train_chunk.sh .runs/b pose_tracking_flat "$secs" env.curriculum.tracking_std.params.start=0.05 &
 wait
-F='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT'
+F=$GPU_LOG_FILTER
 timeout 80 python -m wbpose.bench profile --task pose_tracking_flat --worlds 4096 --steps 30 2>&1 | grep -vE "$F" | tee "$OUT/profile.txt" | head -40
 timeout 75 python -m wbpose.bench env --task pose_tracking_flat --worlds 4096 --markdown "$OUT/bench_env.md" 2>&1 | grep -vE "$F" | tail -6
 tar -C ~/.cache/warp -cf - . | xz -6 -T8 > "$OUT/warp-cache.tar.xz"

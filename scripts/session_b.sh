@@ -10,8 +10,9 @@ if [ "$bench" = bench ]; then
   bash scripts/gpu_check.sh env
   echo "bench done at ${SECONDS}s"
 fi
-# not gpu_check.sh: it re-sources device_env.sh, which rebuilds the package the training imports
-timeout 240 python -m pytest -q -x tests/test_gpu.py tests/test_sim.py -k "cuda or graph" > "$OUT/tests.log" 2>&1 &
+# gpu_tests (device_env.sh), not gpu_check.sh: that re-sources device_env.sh, which rebuilds the
+# package the training imports
+gpu_tests "$OUT/tests.log" &
 bash scripts/train_chunk.sh .runs/a pose_tracking "$((deadline - SECONDS - 25))" "$@"
 wait
 tar -C ~/.cache/warp -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"

@@ -104,10 +104,11 @@ class Robot:
         self.ee_site = m.site(meta.get("ee_site", "ee")).id
         self.sensor = {name: (int(m.sensor_adr[m.sensor(name).id]), int(m.sensor_dim[m.sensor(name).id]))
                        for name in ("imu_quat", "imu_gyro", "imu_linvel")}
-        sat = np.asarray(meta.get("motor_model", {}).get("saturation_effort") or [0.0] * len(self.actuators))
+        sat = np.asarray(meta.get("motor_model", {}).get("saturation_effort") or [0.0], dtype=float)
         self.motors = np.nonzero(sat > 0)[0]  # joints (policy order) under the torque-speed line
-        self._motor = (sat[self.motors], np.asarray(meta.get("effort_limit", [0] * len(sat)), float)[self.motors],
-                       np.asarray(meta.get("velocity_limit", [1] * len(sat)), float)[self.motors])
+        if len(self.motors):  # policy.json then also holds the joints' effort and velocity limits
+            self._motor = tuple(np.asarray(x, dtype=float)[self.motors]
+                                for x in (sat, meta["effort_limit"], meta["velocity_limit"]))
         self._motor_dofs = np.array([m.jnt_dofadr[m.joint(meta["joint_names"][i]).id] for i in self.motors], int)
         self.reset()
 

@@ -247,20 +247,20 @@ class Simulation:
             wp.capture_launch(graph)
 
     def _dc_motor_inputs(self, mjm: mujoco.MjModel, robot: RobotCfg) -> list | None:
-        idx = robot.dc_motor_joints
-        if not idx:
+        """_dc_motor_forcerange's per-motor inputs: actuator ids, dof addresses, saturation,
+        effort and velocity limits (None when no joint has the motor model)."""
+        names = [robot.joint_names[i] for i in robot.dc_motor_joints]
+        if not names:
             return None
-        names = [robot.joint_names[i] for i in idx]
-        actuators = [mjm.actuator(name).id for name in names]
-        dofs = [int(mjm.jnt_dofadr[mjm.joint(name).id]) for name in names]
-        floats = [[getattr(robot, f)[i] for i in idx] for f in ("saturation_effort", "effort_limit", "velocity_limit")]
-        return [wp.array(actuators, dtype=int), wp.array(dofs, dtype=int),
-                *(wp.array(x, dtype=float) for x in floats)]
+        ints = ([mjm.actuator(j).id for j in names], [int(mjm.jnt_dofadr[mjm.joint(j).id]) for j in names])
+        floats = ([getattr(robot, f)[i] for i in robot.dc_motor_joints]
+                  for f in ("saturation_effort", "effort_limit", "velocity_limit"))
+        return [*(wp.array(x, dtype=int) for x in ints), *(wp.array(x, dtype=float) for x in floats)]
 
     def _step_fn(self) -> None:
         self.data.overflow.zero_()
         for _ in range(self.cfg.decimation):
-            if self._dc_motor is not None:
+            if self._dc_motor is not None:  # dim: worlds x motors
                 wp.launch(_dc_motor_forcerange, dim=(self.num_worlds, self._dc_motor[0].shape[0]),
                           inputs=[self.data.qvel, *self._dc_motor, self.model.actuator_forcerange])
             mjw.step(self.model, self.data)
@@ -329,8 +329,10 @@ class Simulation:
 
     def unstable(self) -> torch.Tensor:
         """Worlds to reset and count: non-finite or diverging state, or capacity overflow."""
-        diverged = (self.qvel.abs() > self.cfg.max_speed).any(1)
-        return self.nonfinite() | diverged | self.overflowed()
+        # one pass over qvel: a NaN or inf speed fails the bound as a diverging one does
+        speeds_ok = (self.qvel.abs() <= self.cfg.max_speed).all(1)
+        finite = torch.isfinite(self.qpos).all(1) & torch.isfinite(self._views["qacc"]).all(1)
+        return ~(speeds_ok & finite) | self.overflowed()
 
     # ---------------------------------------------------------------- helpers
     @property
