@@ -13,7 +13,9 @@ from wbpose.config import to_dict
 
 @dataclasses.dataclass
 class PPOCfg:
-    class_name: str = "PPO"
+    class_name: str = "wbpose.ppo:SyncFreePPO"
+    """rsl_rl's PPO with an update that does not wait for the GPU per mini-batch (wbpose.ppo);
+    "PPO" selects rsl_rl's own class."""
     value_loss_coef: float = 1.0
     use_clipped_value_loss: bool = True
     clip_param: float = 0.2

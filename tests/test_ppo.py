@@ -1,0 +1,117 @@
+"""SyncFreePPO against rsl_rl's PPO: the same rollout in, the same parameters, learning rate and
+losses out; checkpoints interchangeable."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from rsl_rl.algorithms import PPO
+from rsl_rl.models import MLPModel
+from rsl_rl.storage import RolloutStorage
+from tensordict import TensorDict
+
+from wbpose.ppo import SyncFreePPO
+
+ENVS, STEPS, OBS, ACT = 64, 8, 10, 4
+GROUPS = {"actor": ["policy"], "critic": ["policy"]}
+
+
+def _obs(n=ENVS):
+    return TensorDict({"policy": torch.randn(n, OBS)}, batch_size=[n])
+
+
+def _models():
+    torch.manual_seed(0)
+    obs = _obs()
+    actor = MLPModel(obs, GROUPS, "actor", ACT, hidden_dims=[32, 32], obs_normalization=True,
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.5})
+    critic = MLPModel(obs, GROUPS, "critic", 1, hidden_dims=[32, 32], obs_normalization=True)
+    return actor, critic
+
+
+def _algorithm(cls, actor, critic, **kwargs):
+    storage = RolloutStorage("rl", ENVS, STEPS, _obs(), [ACT])
+    return cls(copy.deepcopy(actor), copy.deepcopy(critic), storage, num_mini_batches=2,
+               num_learning_epochs=3, **kwargs)
+
+
+def _rollout(alg, seed):
+    """A rollout with rewards that reward the first action component: a real policy gradient."""
+    gen = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    with torch.inference_mode():
+        for _ in range(STEPS):
+            obs = TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS])
+            actions = alg.act(obs)
+            rewards = actions[:, 0] + 0.1 * torch.randn(ENVS, generator=gen)
+            dones = torch.rand(ENVS, generator=gen) < 0.05
+            alg.process_env_step(obs, rewards, dones, {"time_outs": torch.zeros(ENVS)})
+        alg.compute_returns(TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS]))
+
+
+def _update(alg, seed):
+    _rollout(alg, seed)
+    torch.manual_seed(seed + 1000)  # the mini-batch shuffle
+    return alg.update()
+
+
+def _params(alg):
+    return torch.cat([p.detach().flatten() for p in chain_params(alg)])
+
+
+def chain_params(alg):
+    return list(alg.actor.parameters()) + list(alg.critic.parameters())
+
+
+@pytest.mark.parametrize("desired_kl", [1.0, 1e-4])
+def test_sync_free_update_matches_rsl_rl(desired_kl):
+    """desired_kl 1e-4: the KL exceeds twice the target, so the learning rate falls within the
+    update; 1.0: it rises to the 1e-2 cap. Both paths of the device-side schedule are compared."""
+    actor, critic = _models()
+    ref = _algorithm(PPO, actor, critic, desired_kl=desired_kl)
+    fast = _algorithm(SyncFreePPO, actor, critic, desired_kl=desired_kl)
+    assert isinstance(fast.optimizer.param_groups[0]["lr"], torch.Tensor)
+    before = _params(ref)
+    for it in range(3):
+        ref_losses = _update(ref, it)
+        fast_losses = _update(fast, it)
+        assert fast.learning_rate == pytest.approx(ref.learning_rate, rel=1e-6)
+        for key in ("value", "surrogate", "entropy"):
+            assert fast_losses[key] == pytest.approx(ref_losses[key], rel=1e-4, abs=1e-6)
+    assert ref.learning_rate != pytest.approx(1e-3)  # the schedule moved it
+    moved = (_params(ref) - before).abs().max()
+    assert moved > 1e-3
+    assert torch.allclose(_params(fast), _params(ref), atol=1e-5 * float(moved) + 1e-6, rtol=1e-4)
+
+
+def test_checkpoints_cross_load():
+    actor, critic = _models()
+    fast = _algorithm(SyncFreePPO, actor, critic, desired_kl=1e-4)
+    _update(fast, 0)
+    saved = fast.save()
+    group = saved["optimizer_state_dict"]["param_groups"][0]
+    assert isinstance(group["lr"], float) and group["lr"] == pytest.approx(fast.learning_rate)
+
+    ref = _algorithm(PPO, actor, critic, desired_kl=1e-4)
+    ref.load(copy.deepcopy(saved), None, True)  # rsl_rl's PPO reads ours
+    assert ref.learning_rate == pytest.approx(fast.learning_rate)
+    again = _algorithm(SyncFreePPO, actor, critic, desired_kl=1e-4)
+    again.load(copy.deepcopy(ref.save()), None, True)  # and ours reads rsl_rl's
+    assert float(again.optimizer.param_groups[0]["lr"]) == pytest.approx(fast.learning_rate)
+    assert again.optimizer.param_groups[0]["fused"] is True
+    # both continue identically from the same state
+    torch.testing.assert_close(_params(again), _params(ref))
+    _update(ref, 1)
+    _update(again, 1)
+    assert again.learning_rate == pytest.approx(ref.learning_rate, rel=1e-6)
+    torch.testing.assert_close(_params(again), _params(ref), atol=1e-5, rtol=1e-4)
+
+
+def test_recurrent_or_other_optimisers_take_rsl_rl_update():
+    actor, critic = _models()
+    alg = _algorithm(SyncFreePPO, actor, critic, optimizer="sgd")
+    assert not alg._fast and not isinstance(alg.optimizer, torch.optim.Adam)
+    losses = _update(alg, 0)
+    assert set(losses) >= {"value", "surrogate", "entropy"}
