@@ -266,6 +266,8 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
               agent_overrides: dict | None = None) -> list[dict]:
     """``agent_overrides``: dotted keys of the agent config (``algorithm.num_mini_batches``...)
     to time a variant of the task's PPO settings."""
+    from rsl_rl.utils import check_nan
+
     from wbpose import tasks
     from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
@@ -292,6 +294,8 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
                 for _ in range(agent.num_steps_per_env):
                     actions = alg.act(obs)
                     obs, rewards, dones, extras = vec.step(actions)
+                    if agent.check_for_nan:  # as the runner does (4 host reads per step)
+                        check_nan(obs, rewards, dones)
                     alg.process_env_step(obs, rewards, dones, extras)
                     runner.logger.process_env_step(rewards, dones, extras)
                 alg.compute_returns(obs)
