@@ -31,24 +31,25 @@ def _models():
     return actor, critic
 
 
-def _algorithm(cls, actor, critic, **kwargs):
-    storage = RolloutStorage("rl", ENVS, STEPS, _obs(), [ACT])
+def _algorithm(cls, actor, critic, device="cpu", **kwargs):
+    storage = RolloutStorage("rl", ENVS, STEPS, _obs().to(device), [ACT], device=device)
     return cls(copy.deepcopy(actor), copy.deepcopy(critic), storage, num_mini_batches=2,
-               num_learning_epochs=3, **kwargs)
+               num_learning_epochs=3, device=device, **kwargs)
 
 
 def _rollout(alg, seed):
     """A rollout with rewards that reward the first action component: a real policy gradient."""
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
+    dev = alg.device
     with torch.inference_mode():
         for _ in range(STEPS):
-            obs = TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS])
+            obs = TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS]).to(dev)
             actions = alg.act(obs)
-            rewards = actions[:, 0] + 0.1 * torch.randn(ENVS, generator=gen)
-            dones = torch.rand(ENVS, generator=gen) < 0.05
-            alg.process_env_step(obs, rewards, dones, {"time_outs": torch.zeros(ENVS)})
-        alg.compute_returns(TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS]))
+            rewards = actions[:, 0] + 0.1 * torch.randn(ENVS, generator=gen).to(dev)
+            dones = (torch.rand(ENVS, generator=gen) < 0.05).to(dev)
+            alg.process_env_step(obs, rewards, dones, {"time_outs": torch.zeros(ENVS, device=dev)})
+        alg.compute_returns(TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS]).to(dev))
 
 
 def _update(alg, seed):
@@ -65,13 +66,18 @@ def chain_params(alg):
     return list(alg.actor.parameters()) + list(alg.critic.parameters())
 
 
+CUDA = pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(),
+                                                     reason="the fused Adam on CUDA needs a GPU"))
+
+
+@pytest.mark.parametrize("device", ["cpu", CUDA])
 @pytest.mark.parametrize("desired_kl", [1.0, 1e-4])
-def test_sync_free_update_matches_rsl_rl(desired_kl):
+def test_sync_free_update_matches_rsl_rl(desired_kl, device):
     """desired_kl 1e-4: the KL exceeds twice the target, so the learning rate falls within the
     update; 1.0: it rises to the 1e-2 cap. Both paths of the device-side schedule are compared."""
     actor, critic = _models()
-    ref = _algorithm(PPO, actor, critic, desired_kl=desired_kl)
-    fast = _algorithm(SyncFreePPO, actor, critic, desired_kl=desired_kl)
+    ref = _algorithm(PPO, actor, critic, device, desired_kl=desired_kl)
+    fast = _algorithm(SyncFreePPO, actor, critic, device, desired_kl=desired_kl)
     assert isinstance(fast.optimizer.param_groups[0]["lr"], torch.Tensor)
     before = _params(ref)
     for it in range(3):
