@@ -121,3 +121,38 @@ def test_recurrent_or_other_optimisers_take_rsl_rl_update():
     assert not alg._fast and not isinstance(alg.optimizer, torch.optim.Adam)
     losses = _update(alg, 0)
     assert set(losses) >= {"value", "surrogate", "entropy"}
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a GPU")
+@pytest.mark.parametrize("desired_kl", [1.0, 1e-4])
+def test_cuda_graph_update_matches_eager(desired_kl):
+    """The captured mini-batch update (3 eager warm-ups, capture at the 4th of 6, then replays)
+    gives the eager update's parameters, learning rate and losses; a load captures again."""
+    actor, critic = _models()
+    eager = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=desired_kl)
+    graph = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=desired_kl, cuda_graph=True)
+    assert graph.cuda_graph and not eager.cuda_graph
+    for it in range(3):
+        eager_losses = _update(eager, it)
+        graph_losses = _update(graph, it)
+        assert graph._graph is not None
+        assert graph.learning_rate == pytest.approx(eager.learning_rate, rel=1e-6)
+        for key in ("value", "surrogate", "entropy"):
+            assert graph_losses[key] == pytest.approx(eager_losses[key], rel=1e-4, abs=1e-6)
+    torch.testing.assert_close(_params(graph), _params(eager), atol=1e-5, rtol=1e-4)
+    saved = graph.save()
+    assert saved["optimizer_state_dict"]["param_groups"][0]["capturable"] is False
+    graph.load(copy.deepcopy(saved), None, True)
+    assert graph._graph is None
+    eager.load(copy.deepcopy(saved), None, True)
+    _update(graph, 5)
+    _update(eager, 5)
+    torch.testing.assert_close(_params(graph), _params(eager), atol=1e-5, rtol=1e-4)
+
+
+def test_cuda_graph_is_off_on_the_cpu():
+    actor, critic = _models()
+    alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01, cuda_graph=True)
+    assert not alg.cuda_graph
+    _update(alg, 0)
+    assert alg._graph is None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from wbpose.cli import CliError
 from wbpose.config import to_dict
 
 
@@ -28,6 +29,8 @@ class PPOCfg:
     lam: float = 0.95
     desired_kl: float = 0.01
     max_grad_norm: float = 1.0
+    cuda_graph: bool = False
+    """SyncFreePPO only: replay each mini-batch update as one CUDA graph (one GPU)."""
 
 
 @dataclasses.dataclass
@@ -58,6 +61,13 @@ class AgentCfg:
 
     def to_rsl_rl(self) -> dict:
         cfg = to_dict(self)
+        algorithm = cfg["algorithm"]
+        graph = algorithm.pop("cuda_graph")
+        if algorithm["class_name"].endswith("SyncFreePPO"):
+            algorithm["cuda_graph"] = graph
+        elif graph:  # rsl_rl's own PPO takes no such argument
+            raise CliError(f"agent.algorithm.cuda_graph=true needs agent.algorithm.class_name="
+                           f"wbpose.ppo:SyncFreePPO, not {algorithm['class_name']}")
         for key in ("actor", "critic"):
             model = cfg[key]
             std = model.pop("init_std")

@@ -23,28 +23,38 @@ from __future__ import annotations
 
 from itertools import chain
 
+import warnings
+
 import torch
 from rsl_rl.algorithms import PPO
+from tensordict import TensorDict
 
 
 class SyncFreePPO(PPO):
-    def __init__(self, *args, optimizer: str = "adam", **kwargs) -> None:
+    def __init__(self, *args, optimizer: str = "adam", cuda_graph: bool = False, **kwargs) -> None:
         super().__init__(*args, optimizer=optimizer, **kwargs)
         self._fast = (optimizer == "adam" and self.rnd is None and self.symmetry is None
                       and not (self.actor.is_recurrent or self.critic.is_recurrent))
+        self.cuda_graph = bool(cuda_graph and self._fast and not self.is_multi_gpu
+                               and torch.device(self.device).type == "cuda")
+        """Replay each mini-batch update (forward, backward, clipping, Adam, learning-rate rule)
+        as one captured CUDA graph: CUDA only, one GPU; elsewhere the eager update runs."""
         self._lr = None
+        self._graph = None
+        self._sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy losses summed
         if self._fast:
             params = chain(self.actor.parameters(), self.critic.parameters())
             self._lr = torch.tensor(float(self.learning_rate), device=self.device)
-            self.optimizer = torch.optim.Adam(params, lr=self._lr, fused=True)
+            self.optimizer = torch.optim.Adam(params, lr=self._lr, fused=True, capturable=self.cuda_graph)
 
     # -- the learning rate on the device -------------------------------------------------------
 
     def _adopt_device_lr(self) -> None:
         """After a load: the groups read the device learning rate again, Adam runs fused."""
         self._lr = torch.tensor(float(self.learning_rate), device=self.device)
+        self._graph = None  # new optimiser state tensors: capture again
         for group in self.optimizer.param_groups:
-            group.update(lr=self._lr, fused=True, foreach=None, capturable=False)
+            group.update(lr=self._lr, fused=True, foreach=None, capturable=self.cuda_graph)
         for state in self.optimizer.state.values():
             if "step" in state:  # fused Adam keeps its step count on the parameters' device
                 state["step"] = state["step"].to(device=self.device, dtype=torch.float32)
@@ -64,55 +74,111 @@ class SyncFreePPO(PPO):
     def update(self) -> dict[str, float]:
         if not self._fast:
             return super().update()
-        adaptive = self.desired_kl is not None and self.schedule == "adaptive"
-        sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy
-        updates = 0
-        for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
-            if self.normalize_advantage_per_mini_batch:
-                with torch.no_grad():
-                    batch.advantages = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
-            with torch.amp.autocast(device_type=torch.device(self.device).type,
-                                    enabled=self.use_mixed_precision, dtype=torch.bfloat16):
-                self.actor(batch.observations, stochastic_output=True)
-                log_prob = self.actor.get_output_log_prob(batch.actions)
-                values = self.critic(batch.observations)
-                entropy = self.actor.output_entropy.mean()
-                if adaptive:
-                    with torch.no_grad():
-                        kl = self.actor.get_kl_divergence(batch.old_distribution_params,
-                                                          self.actor.output_distribution_params).mean()
-                        if self.is_multi_gpu:  # every rank then takes the same decision
-                            torch.distributed.all_reduce(kl, op=torch.distributed.ReduceOp.SUM)
-                            kl = kl / self.gpu_world_size
-                        self._adapt_lr(kl)
-                advantages = batch.advantages.squeeze()
-                ratio = torch.exp(log_prob - batch.old_actions_log_prob.squeeze())
-                clipped = torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)
-                surrogate = torch.max(-advantages * ratio, -advantages * clipped).mean()
-                if self.use_clipped_value_loss:
-                    clipped_values = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
-                    value_loss = torch.max((values - batch.returns).pow(2),
-                                           (clipped_values - batch.returns).pow(2)).mean()
-                else:
-                    value_loss = (batch.returns - values).pow(2).mean()
-                loss = surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
-            self.optimizer.zero_grad()
-            loss.backward()
-            if self.is_multi_gpu:
-                self.reduce_parameters()
-            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
-            self.optimizer.step()
-            sums += torch.stack((value_loss.detach(), surrogate.detach(), entropy.detach()))
-            updates += 1
-
+        self._sums.zero_()
+        if self.cuda_graph:
+            self._graph_update()
+        else:
+            for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
+                self._minibatch(batch.observations, batch.actions, batch.values, batch.advantages,
+                                batch.returns, batch.old_actions_log_prob, batch.old_distribution_params)
         obs = self.storage.observations.flatten(0, 1)
-        self.actor.update_normalization(obs)
-        self.critic.update_normalization(obs)
+        for model in (self.actor, self.critic):
+            _update_normalization_in_place(model, obs)
         self.storage.clear()
-        *means, lr = torch.cat((sums / max(updates, 1), self._lr.view(1))).tolist()  # the one read
+        updates = self.num_learning_epochs * self.num_mini_batches
+        *means, lr = torch.cat((self._sums / updates, self._lr.view(1))).tolist()  # the one read
         self.learning_rate = lr
         return {"value": means[0], "surrogate": means[1], "entropy": means[2]}
+
+    def _minibatch(self, obs, actions, old_values, advantages, returns, old_log_prob, old_params,
+                   capturing: bool = False) -> None:
+        """One mini-batch: rsl_rl's losses, the learning-rate rule, one clipped Adam step."""
+        if self.normalize_advantage_per_mini_batch:
+            with torch.no_grad():
+                advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        with torch.amp.autocast(device_type=torch.device(self.device).type,
+                                enabled=self.use_mixed_precision, dtype=torch.bfloat16):
+            self.actor(obs, stochastic_output=True)
+            log_prob = self.actor.get_output_log_prob(actions)
+            values = self.critic(obs)
+            entropy = self.actor.output_entropy.mean()
+            if self.desired_kl is not None and self.schedule == "adaptive":
+                with torch.no_grad():
+                    kl = self.actor.get_kl_divergence(old_params, self.actor.output_distribution_params).mean()
+                    if self.is_multi_gpu:  # every rank then takes the same decision
+                        torch.distributed.all_reduce(kl, op=torch.distributed.ReduceOp.SUM)
+                        kl = kl / self.gpu_world_size
+                    self._adapt_lr(kl)
+            advantages = advantages.squeeze()
+            ratio = torch.exp(log_prob - old_log_prob.squeeze())
+            clipped = torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)
+            surrogate = torch.max(-advantages * ratio, -advantages * clipped).mean()
+            if self.use_clipped_value_loss:
+                clipped_values = old_values + (values - old_values).clamp(-self.clip_param, self.clip_param)
+                value_loss = torch.max((values - returns).pow(2), (clipped_values - returns).pow(2)).mean()
+            else:
+                value_loss = (returns - values).pow(2).mean()
+            loss = surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
+        if not capturing:  # a captured backward writes the gradients the capture allocated
+            self.optimizer.zero_grad()
+        loss.backward()
+        if self.is_multi_gpu:
+            self.reduce_parameters()
+        torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+        self._sums += torch.stack((value_loss.detach(), surrogate.detach(), entropy.detach()))
+
+    # -- the captured update ------------------------------------------------------------------
+
+    _WARMUP = 3
+    """Eager mini-batches (on a side stream) before the capture, as CUDA graphs of autograd need."""
+
+    def _graph_update(self) -> None:
+        """The same mini-batches as rsl_rl's generator (one permutation, reused by every epoch),
+        gathered into fixed buffers that one captured graph reads."""
+        st = self.storage
+        size = st.num_envs * st.num_transitions_per_env // self.num_mini_batches
+        perm = torch.randperm(self.num_mini_batches * size, device=self.device)
+        sources = {f"obs/{k}": v.flatten(0, 1) for k, v in st.observations.items()}
+        sources.update(actions=st.actions.flatten(0, 1), values=st.values.flatten(0, 1),
+                       advantages=st.advantages.flatten(0, 1), returns=st.returns.flatten(0, 1),
+                       old_log_prob=st.actions_log_prob.flatten(0, 1))
+        sources.update({f"old_param/{i}": p.flatten(0, 1) for i, p in enumerate(st.distribution_params)})
+        if self._graph is None or self._static_size != size:
+            self._graph, self._static_size, self._warm = None, size, 0
+            self._static = {k: torch.empty((size, *v.shape[1:]), dtype=v.dtype, device=v.device)
+                            for k, v in sources.items()}
+        for _ in range(self.num_learning_epochs):
+            for i in range(self.num_mini_batches):
+                idx = perm[i * size:(i + 1) * size]
+                for key, src in sources.items():
+                    torch.index_select(src, 0, idx, out=self._static[key])
+                if self._graph is not None:
+                    self._graph.replay()
+                elif self._warm < self._WARMUP:
+                    side = torch.cuda.Stream()
+                    side.wait_stream(torch.cuda.current_stream())
+                    with torch.cuda.stream(side), warnings.catch_warnings():
+                        warnings.simplefilter("ignore", UserWarning)  # capturable Adam run eagerly
+                        self._static_minibatch()
+                    torch.cuda.current_stream().wait_stream(side)
+                    self._warm += 1
+                else:  # the capture runs nothing; the replay then does this mini-batch
+                    self.optimizer.zero_grad(set_to_none=True)
+                    graph = torch.cuda.CUDAGraph()
+                    with torch.cuda.graph(graph):
+                        self._static_minibatch(capturing=True)
+                    self._graph = graph
+                    graph.replay()
+
+    def _static_minibatch(self, capturing: bool = False) -> None:
+        s = self._static
+        obs = TensorDict({k.removeprefix("obs/"): v for k, v in s.items() if k.startswith("obs/")},
+                         batch_size=[self._static_size])
+        params = tuple(v for k, v in s.items() if k.startswith("old_param/"))
+        self._minibatch(obs, s["actions"], s["values"], s["advantages"], s["returns"], s["old_log_prob"], params,
+                        capturing)
 
     # -- checkpoints in rsl_rl's format ---------------------------------------------------------
 
@@ -120,11 +186,23 @@ class SyncFreePPO(PPO):
         saved = super().save()
         if self._fast:
             for group in saved["optimizer_state_dict"]["param_groups"]:
-                group.update(lr=float(self._lr), fused=None)
+                group.update(lr=float(self._lr), fused=None, capturable=False)
         return saved
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        self._graph = None  # the optimiser's state tensors are replaced: capture again
         resumed = super().load(loaded_dict, load_cfg, strict)
         if self._fast:
             self._adopt_device_lr()
         return resumed
+
+
+def _update_normalization_in_place(model, obs) -> None:
+    """rsl_rl's normaliser update rebinds its std buffer to a new tensor; copy it back into the
+    old one, whose address a captured graph holds."""
+    norm = getattr(model, "obs_normalizer", None)
+    kept = getattr(norm, "_std", None)
+    model.update_normalization(obs)
+    if kept is not None and norm._std is not kept:
+        kept.copy_(norm._std)
+        norm._std = kept
