@@ -11,3 +11,11 @@ python3 -c "import wbpose.robots, warp, mujoco_warp, torch; print('wbpose env ok
 # (CUDA graphs), for gpu_check.sh, bench_full.sh and the session scripts: gpu_tests <log file>.
 GPU_LOG_FILTER='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root/.cache|USDT|_warn_once|Profiler clears'
 gpu_tests() { timeout "${GPU_TESTS_TIMEOUT:-240}" python -m pytest -q -x tests/test_gpu.py tests/test_sim.py tests/test_ppo.py -k "cuda or graph" > "$1" 2>&1; }
+# The device brings back at most 8 files from $OUT and drops the deepest first (a checkpoint
+# under a/run/ was lost that way): out_limit folds every other file (logs, tables) into
+# $OUT/logs.tar.gz whenever more than 8 are there. Session scripts call it last.
+out_limit() {
+  [ "$(find "$OUT" -type f | wc -l)" -le 8 ] && return 0
+  (cd "$OUT" && find . -type f ! -name '*.pt' ! -name '*.yaml' ! -name 'warp-cache.tar.xz' \
+     ! -name logs.tar.gz -print0 | tar --null -czf logs.tar.gz --remove-files -T -)
+}

@@ -16,4 +16,5 @@ gpu_tests "$OUT/tests.log" &
 bash scripts/train_chunk.sh .runs/a pose_tracking "$((deadline - SECONDS - 25))" "$@"
 wait
 tar -C ~/.cache/warp -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
-echo "done at ${SECONDS}s"
+out_limit
+echo "done at ${SECONDS}s: $(cd "$OUT" && find . -type f | tr '\n' ' ')"

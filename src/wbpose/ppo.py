@@ -98,7 +98,9 @@ class SyncFreePPO(PPO):
                 advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
         with torch.amp.autocast(device_type=torch.device(self.device).type,
                                 enabled=self.use_mixed_precision, dtype=torch.bfloat16):
-            self.actor(obs, stochastic_output=True)
+            # the action distribution at obs, without rsl_rl's forward's draw from it: the update
+            # never uses the draw, and a CUDA graph capture refuses it
+            self.actor.distribution.update(self.actor.mlp(self.actor.get_latent(obs)))
             log_prob = self.actor.get_output_log_prob(actions)
             values = self.critic(obs)
             entropy = self.actor.output_entropy.mean()
