@@ -37,14 +37,15 @@ def _algorithm(cls, actor, critic, device="cpu", **kwargs):
                num_learning_epochs=3, device=device, **kwargs)
 
 
-def _rollout(alg, seed):
+def _rollout(alg, seed, obs_scale=1.0):
     """A rollout with rewards that reward the first action component: a real policy gradient."""
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     dev = alg.device
     with torch.inference_mode():
         for _ in range(STEPS):
-            obs = TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS]).to(dev)
+            obs = TensorDict({"policy": obs_scale * torch.randn(ENVS, OBS, generator=gen)},
+                             batch_size=[ENVS]).to(dev)
             actions = alg.act(obs)
             rewards = actions[:, 0] + 0.1 * torch.randn(ENVS, generator=gen).to(dev)
             dones = (torch.rand(ENVS, generator=gen) < 0.05).to(dev)
@@ -52,8 +53,8 @@ def _rollout(alg, seed):
         alg.compute_returns(TensorDict({"policy": torch.randn(ENVS, OBS, generator=gen)}, batch_size=[ENVS]).to(dev))
 
 
-def _update(alg, seed):
-    _rollout(alg, seed)
+def _update(alg, seed, obs_scale=1.0):
+    _rollout(alg, seed, obs_scale)
     torch.manual_seed(seed + 1000)  # the mini-batch shuffle
     return alg.update()
 
@@ -156,3 +157,37 @@ def test_cuda_graph_is_off_on_the_cpu():
     assert not alg.cuda_graph
     _update(alg, 0)
     assert alg._graph is None
+
+
+def _rank_worker(rank: int, world: int, init_file: str, out: str) -> None:
+    """One rank of a 2-process gloo run: rsl_rl's PPO and SyncFreePPO, each with multi_gpu_cfg,
+    on this rank's own rollouts; both write their parameters and learning rates."""
+    import torch.distributed as dist
+    dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world)
+    try:
+        actor, critic = _models()  # the same initial weights on every rank
+        cfg = {"global_rank": rank, "world_size": world}
+        algs = {name: _algorithm(cls, actor, critic, desired_kl=1e-3, multi_gpu_cfg=cfg)
+                for name, cls in (("ref", PPO), ("fast", SyncFreePPO))}
+        for it in range(2):
+            for alg in algs.values():
+                # each rank its own data, rank 1's observations 10x wider: alone, the ranks' KL
+                # rules would move the learning rate differently (0.3e-3 vs 0.67e-3 after 2 updates)
+                _update(alg, 100 * rank + it, 1.0 + 9.0 * rank)
+        torch.save({name: (_params(alg), alg.learning_rate) for name, alg in algs.items()},
+                   f"{out}/rank{rank}.pt")
+    finally:
+        dist.destroy_process_group()
+
+
+def test_ranks_stay_in_step_and_match_rsl_rl(tmp_path):
+    """Two CPU processes (gloo): gradients and the KL are averaged over ranks, so every rank ends
+    with the same parameters and learning rate, and those of rsl_rl's multi-GPU PPO."""
+    import torch.multiprocessing as mp
+    mp.spawn(_rank_worker, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2, join=True)
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1))
+    for name in ("ref", "fast"):
+        torch.testing.assert_close(r0[name][0], r1[name][0])
+        assert r0[name][1] == r1[name][1]
+    torch.testing.assert_close(r0["fast"][0], r0["ref"][0], atol=1e-5, rtol=1e-4)
+    assert r0["fast"][1] == pytest.approx(r0["ref"][1], rel=1e-6)
