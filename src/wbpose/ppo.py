@@ -13,6 +13,10 @@ KL-adaptive learning rate, but:
 - the losses are summed on the device and read once, with the learning rate, after the last
   mini-batch.
 
+With ``cuda_graph=True`` (``agent.algorithm.cuda_graph=true``; CUDA and one GPU only) each
+mini-batch update is also replayed as one captured CUDA graph, its inputs gathered into fixed
+buffers (docs/benchmarks.md says what has been measured of it).
+
 Checkpoints keep rsl_rl's format (a float learning rate, an unfused Adam), so either class
 loads the other's. Recurrent models, RND, symmetry and optimisers other than Adam take rsl_rl's
 own update. Select it with ``agent.algorithm.class_name=wbpose.ppo:SyncFreePPO`` (the tasks'
