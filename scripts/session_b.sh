@@ -1,14 +1,27 @@
 #!/usr/bin/env bash
-# Device call after the devkit prefix: the env benchmark (flat + rough, 4096 envs, same states),
-# then the GPU tests in the background while a training chunk of the rough mix runs until
-# <deadline> seconds after the call started. Figures, logs, checkpoint and warp cache under $OUT.
-#   bash scripts/session_b.sh <deadline seconds> [bench|nobench] [key=value ... for train.py]
+# Device call after the devkit prefix: a benchmark first (bench: the env benchmark, flat + rough,
+# 4096 envs, same states; ppoab: the CUDA tests of wbpose.ppo, then bench ppo at 4096 envs flat
+# for rsl_rl's PPO, SyncFreePPO and SyncFreePPO with cuda_graph=true, and the chunk trains with
+# cuda_graph=true if those tests passed; nobench: none), then the GPU tests in the background
+# while a training chunk of the rough mix runs until <deadline> seconds after the call started.
+# Figures, logs, checkpoint and warp cache under $OUT (at most 8 files: out_limit).
+#   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|nobench] [key=value ... for train.py]
 . scripts/device_env.sh
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
 deadline=${1:-560}; bench=${2:-bench}; shift $(($# < 2 ? $# : 2))
 if [ "$bench" = bench ]; then
   bash scripts/gpu_check.sh env
   echo "bench done at ${SECONDS}s"
+fi
+if [ "$bench" = ppoab ]; then
+  timeout 100 python -m pytest -q tests/test_ppo.py > "$OUT/ppo_tests.log" 2>&1; graph_ok=$?
+  tail -n 3 "$OUT/ppo_tests.log"
+  for v in algorithm.class_name=PPO check_for_nan=true algorithm.cuda_graph=true; do
+    timeout 100 python -m wbpose.bench ppo --task pose_tracking_flat --worlds 4096 --iterations 10 --agent $v 2>&1 \
+      | grep -vE "$GPU_LOG_FILTER" | tail -n 1 | tee -a "$OUT/ppo_ab.txt"
+  done
+  [ "$graph_ok" = 0 ] && set -- "$@" agent.algorithm.cuda_graph=true
+  echo "ppo A/B done at ${SECONDS}s; the chunk trains with: $*"
 fi
 # gpu_tests (device_env.sh), not gpu_check.sh: that re-sources device_env.sh, which rebuilds the
 # package the training imports
