@@ -60,6 +60,15 @@ def test_curriculum_state_survives_a_checkpoint():
     assert env.terrain_levels.tolist() == [4, 1, 2]
 
 
+def test_levels_of_another_env_count_start_over_with_a_warning():
+    env = fake_env([1, 2, 3], pos=[0.1] * 3, rot_deg=[1.0] * 3, count=[1.0] * 3)
+    term = TerrainLevels(env, max_init_level=0)
+    env.terrain_levels.copy_(torch.tensor([1, 1, 1]))
+    with pytest.warns(UserWarning, match="checkpoint holds 2 envs, this run has 3"):
+        term.load_state_dict({"levels": torch.tensor([4, 5])})
+    assert env.terrain_levels.tolist() == [1, 1, 1]
+
+
 def test_initial_levels_are_drawn_up_to_max_init_level():
     env = fake_env([0] * 200, pos=[0.0] * 200, rot_deg=[0.0] * 200, count=[0.0] * 200, num_levels=10)
     TerrainLevels(env, max_init_level=3)

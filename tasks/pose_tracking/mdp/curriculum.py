@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 
@@ -41,6 +42,9 @@ class TerrainLevels:
         levels = state["levels"].to(self.levels.device)
         if levels.shape == self.levels.shape:
             self.levels.copy_(levels)
+        else:  # e.g. resuming a 4096-env run with 8192 envs: the policy carries over, levels do not
+            warnings.warn(f"terrain levels: the checkpoint holds {levels.shape[0]} envs, this run has "
+                          f"{self.levels.shape[0]}; every env starts from its initial level again")
 
 
 class TrackingStd:
