@@ -60,11 +60,8 @@ def _update(alg, seed, obs_scale=1.0):
 
 
 def _params(alg):
-    return torch.cat([p.detach().flatten() for p in chain_params(alg)])
-
-
-def chain_params(alg):
-    return list(alg.actor.parameters()) + list(alg.critic.parameters())
+    """Actor and critic parameters as one flat vector."""
+    return torch.cat([p.detach().flatten() for p in [*alg.actor.parameters(), *alg.critic.parameters()]])
 
 
 CUDA = pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(),
