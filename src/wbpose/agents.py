@@ -63,7 +63,7 @@ class AgentCfg:
         cfg = to_dict(self)
         algorithm = cfg["algorithm"]
         graph = algorithm.pop("cuda_graph")
-        if algorithm["class_name"].endswith("SyncFreePPO"):
+        if _is_sync_free(algorithm["class_name"]):
             algorithm["cuda_graph"] = graph
         elif graph:  # rsl_rl's own PPO takes no such argument
             raise CliError(f"agent.algorithm.cuda_graph=true needs agent.algorithm.class_name="
@@ -75,3 +75,17 @@ class AgentCfg:
             if std is not None:
                 model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
         return cfg
+
+
+def _is_sync_free(class_name: str) -> bool:
+    """Whether the algorithm class (rsl_rl's naming: "PPO", "module:Class") is SyncFreePPO or
+    a subclass, which alone take ``cuda_graph``."""
+    from rsl_rl.utils import resolve_callable
+
+    from wbpose.ppo import SyncFreePPO
+
+    try:
+        cls = resolve_callable(class_name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise CliError(f"agent.algorithm.class_name={class_name}: {exc}") from None
+    return isinstance(cls, type) and issubclass(cls, SyncFreePPO)

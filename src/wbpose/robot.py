@@ -78,15 +78,18 @@ class RobotCfg:
         """Indices (policy order) of the joints under the DC-motor torque-speed model."""
         return tuple(i for i, s in enumerate(self.saturation_effort) if s > 0)
 
+    @property
+    def dc_motor_params(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """(saturation, effort limit, velocity limit) of the DC-motor joints, in ``dc_motor_joints`` order."""
+        return tuple(tuple(getattr(self, f)[i] for i in self.dc_motor_joints)
+                     for f in ("saturation_effort", "effort_limit", "velocity_limit"))
+
     def torque_limits(self, joint_vel):
         """(low, high) torque bounds of the DC-motor joints at speeds ``joint_vel`` (numpy, in
         ``dc_motor_joints`` order): the rule the simulation applies at every substep."""
         import numpy as np
 
-        idx = list(self.dc_motor_joints)
-        sat, eff, vmax = (np.asarray(getattr(self, f), dtype=float)[idx]
-                          for f in ("saturation_effort", "effort_limit", "velocity_limit"))
-        return dc_motor_limits(joint_vel, sat, eff, vmax)
+        return dc_motor_limits(joint_vel, *(np.asarray(x, dtype=float) for x in self.dc_motor_params))
 
     @property
     def default_pose(self) -> dict[str, float]:

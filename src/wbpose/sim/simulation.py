@@ -253,9 +253,7 @@ class Simulation:
         if not names:
             return None
         ints = ([mjm.actuator(j).id for j in names], [int(mjm.jnt_dofadr[mjm.joint(j).id]) for j in names])
-        floats = ([getattr(robot, f)[i] for i in robot.dc_motor_joints]
-                  for f in ("saturation_effort", "effort_limit", "velocity_limit"))
-        return [*(wp.array(x, dtype=int) for x in ints), *(wp.array(x, dtype=float) for x in floats)]
+        return [*(wp.array(x, dtype=int) for x in ints), *(wp.array(x, dtype=float) for x in robot.dc_motor_params)]
 
     def _step_fn(self) -> None:
         self.data.overflow.zero_()
@@ -318,10 +316,12 @@ class Simulation:
         self._launch("kinematics", lambda: mjw.kinematics(self.model, self.data))
 
     # ---------------------------------------------------------------- health
+    def _finite_pos_acc(self) -> torch.Tensor:
+        return torch.isfinite(self.qpos).all(1) & torch.isfinite(self._views["qacc"]).all(1)
+
     def nonfinite(self) -> torch.Tensor:
         """(num_worlds,) bool: worlds whose qpos, qvel or qacc hold NaN or inf."""
-        return ~(torch.isfinite(self.qpos).all(1) & torch.isfinite(self.qvel).all(1)
-                 & torch.isfinite(self._views["qacc"]).all(1))
+        return ~(self._finite_pos_acc() & torch.isfinite(self.qvel).all(1))
 
     def overflowed(self) -> torch.Tensor:
         """(num_worlds,) bool: worlds whose last step ran out of contact or constraint capacity."""
@@ -331,8 +331,7 @@ class Simulation:
         """Worlds to reset and count: non-finite or diverging state, or capacity overflow."""
         # one pass over qvel: a NaN or inf speed fails the bound as a diverging one does
         speeds_ok = (self.qvel.abs() <= self.cfg.max_speed).all(1)
-        finite = torch.isfinite(self.qpos).all(1) & torch.isfinite(self._views["qacc"]).all(1)
-        return ~(speeds_ok & finite) | self.overflowed()
+        return ~(speeds_ok & self._finite_pos_acc()) | self.overflowed()
 
     # ---------------------------------------------------------------- helpers
     @property
