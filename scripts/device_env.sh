@@ -13,9 +13,10 @@ GPU_LOG_FILTER='^Module|Warp 1|CUDA Tool|Devices|cpu"|cuda:0"|Kernel cache|/root
 gpu_tests() { timeout "${GPU_TESTS_TIMEOUT:-240}" python -m pytest -q -x tests/test_gpu.py tests/test_sim.py tests/test_ppo.py -k "cuda or graph" > "$1" 2>&1; }
 # The device brings back at most 8 files from $OUT and drops the deepest first (a checkpoint
 # under a/run/ was lost that way): out_limit folds every other file (logs, tables) into
-# $OUT/logs.tar.gz whenever more than 8 are there. Session scripts call it last.
+# $OUT/logs.tar.gz whenever more than 8 are there (the params yaml files too: only checkpoints
+# and the warp cache stay single files). Session scripts call it last.
 out_limit() {
   [ "$(find "$OUT" -type f | wc -l)" -le 8 ] && return 0
-  (cd "$OUT" && find . -type f ! -name '*.pt' ! -name '*.yaml' ! -name 'warp-cache.tar.xz' \
+  (cd "$OUT" && find . -type f ! -name '*.pt' ! -name 'warp-cache.tar.xz' \
      ! -name logs.tar.gz -print0 | tar --null -czf logs.tar.gz --remove-files -T -)
 }

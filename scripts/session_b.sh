@@ -6,6 +6,9 @@
 # while a training chunk of the rough mix runs until <deadline> seconds after the call started.
 # Figures, logs, checkpoint and warp cache under $OUT (at most 8 files: out_limit).
 #   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|nobench] [key=value ... for train.py]
+# With B_ARGS="key=value ..." set, a second chunk (.runs/b, those options plus the ppoab choice)
+# trains at the same time on the same GPU: an A/B by iteration, not a throughput figure.
+# NO_CACHE=1 leaves the warp cache out (a later call on the same machine compiled nothing new).
 . scripts/device_env.sh
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
 deadline=${1:-560}; bench=${2:-bench}; shift $(($# < 2 ? $# : 2))
@@ -20,14 +23,17 @@ if [ "$bench" = ppoab ]; then
     timeout 100 python -m wbpose.bench ppo --task pose_tracking_flat --worlds 4096 --iterations 10 --agent $v 2>&1 \
       | grep -vE "$GPU_LOG_FILTER" | tail -n 1 | tee -a "$OUT/ppo_ab.txt"
   done
-  [ "$graph_ok" = 0 ] && set -- "$@" agent.algorithm.cuda_graph=true
+  [ "$graph_ok" = 0 ] && set -- "$@" agent.algorithm.cuda_graph=true && B_ARGS=${B_ARGS:+$B_ARGS agent.algorithm.cuda_graph=true}
   echo "ppo A/B done at ${SECONDS}s; the chunk trains with: $*"
 fi
 # gpu_tests (device_env.sh), not gpu_check.sh: that re-sources device_env.sh, which rebuilds the
 # package the training imports
 gpu_tests "$OUT/tests.log" &
-bash scripts/train_chunk.sh .runs/a pose_tracking "$((deadline - SECONDS - 25))" "$@"
+left=$((deadline - SECONDS - 25))
+# shellcheck disable=SC2086  # B_ARGS is a list of key=value words
+[ -n "${B_ARGS:-}" ] && bash scripts/train_chunk.sh .runs/b pose_tracking "$left" $B_ARGS &
+bash scripts/train_chunk.sh .runs/a pose_tracking "$left" "$@"
 wait
-tar -C ~/.cache/warp -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
+[ -z "${NO_CACHE:-}" ] && tar -C ~/.cache/warp -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
 out_limit
 echo "done at ${SECONDS}s: $(cd "$OUT" && find . -type f | tr '\n' ' ')"
