@@ -156,6 +156,21 @@ def test_cuda_graph_is_off_on_the_cpu():
     assert alg._graph is None
 
 
+def test_the_agent_config_asks_for_the_graph_only_of_sync_free_ppo():
+    from wbpose.agents import AgentCfg
+    from wbpose.cli import CliError
+
+    cfg = AgentCfg()
+    assert cfg.to_rsl_rl()["algorithm"]["cuda_graph"] is True  # the default, where it can run
+    cfg.algorithm.cuda_graph = False
+    assert cfg.to_rsl_rl()["algorithm"]["cuda_graph"] is False
+    cfg.algorithm.class_name, cfg.algorithm.cuda_graph = "PPO", True
+    assert "cuda_graph" not in cfg.to_rsl_rl()["algorithm"]  # rsl_rl's PPO would reject the key
+    cfg.algorithm.class_name = "wbpose.ppo:NoSuchPPO"
+    with pytest.raises(CliError, match="NoSuchPPO"):
+        cfg.to_rsl_rl()
+
+
 def _rank_worker(rank: int, world: int, init_file: str, out: str) -> None:
     """One rank of a 2-process gloo run: rsl_rl's PPO and SyncFreePPO, each with multi_gpu_cfg,
     on this rank's own rollouts; both write their parameters and learning rates."""

@@ -29,8 +29,10 @@ class PPOCfg:
     lam: float = 0.95
     desired_kl: float = 0.01
     max_grad_norm: float = 1.0
-    cuda_graph: bool = False
-    """SyncFreePPO only: replay each mini-batch update as one CUDA graph (one GPU)."""
+    cuda_graph: bool = True
+    """SyncFreePPO: replay each mini-batch update as one CUDA graph where it can (CUDA, one
+    GPU; elsewhere, and with rsl_rl's own PPO, the eager update runs). H100, 4096 envs: learning
+    0.18 -> 0.05 s per iteration (docs/benchmarks.md)."""
 
 
 @dataclasses.dataclass
@@ -63,11 +65,8 @@ class AgentCfg:
         cfg = to_dict(self)
         algorithm = cfg["algorithm"]
         graph = algorithm.pop("cuda_graph")
-        if _is_sync_free(algorithm["class_name"]):
+        if _is_sync_free(algorithm["class_name"]):  # rsl_rl's own PPO takes no such argument
             algorithm["cuda_graph"] = graph
-        elif graph:  # rsl_rl's own PPO takes no such argument
-            raise CliError(f"agent.algorithm.cuda_graph=true needs agent.algorithm.class_name="
-                           f"wbpose.ppo:SyncFreePPO, not {algorithm['class_name']}")
         for key in ("actor", "critic"):
             model = cfg[key]
             std = model.pop("init_std")
