@@ -75,6 +75,18 @@ def test_resume_continues_the_run_at_the_next_iteration(trained):
     assert torch.load(run_dir / "model_2.pt", weights_only=False)["iter"] == 2
 
 
+def test_a_refused_resume_leaves_the_run_as_it_was(trained):
+    work, run_dir = trained
+    before = {p: p.read_bytes() for p in (run_dir / "params").iterdir()}
+    checkpoints = sorted(run_dir.glob("model_*.pt"))
+    out = subprocess.run([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=4",
+                          "max_iterations=1", "device=cpu", "log_root=logs", "resume=true",
+                          "agent.critic.hidden_dims=[64]"], cwd=work, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 2 and "cannot load checkpoint" in out.stderr, out.stderr[-2000:]
+    assert {p: p.read_bytes() for p in (run_dir / "params").iterdir()} == before  # num_envs=4 not written
+    assert sorted(run_dir.glob("model_*.pt")) == checkpoints
+
+
 def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "play.py"), "checkpoint=nope/model_3.pt"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)

@@ -78,14 +78,14 @@ def main(argv: list[str]) -> int:
     env = ManagerBasedRLEnv(env_cfg)
     env.set_training(True)
     vec = RslRlVecEnv(env)
-    if lead:  # only rank 0 writes to the run folder
-        run_dir.mkdir(parents=True, exist_ok=True)
-        dump_params(run_dir, env_cfg, agent_cfg)
     runner = Runner(vec, agent_cfg.to_rsl_rl(), log_dir=str(run_dir), device=str(env.device))
     if resume_from is not None:
         start = runner.load_checkpoint(resume_from)
         if lead:
             print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
+    if lead:  # only rank 0 writes to the run folder; after the load, so a refused one changes nothing
+        run_dir.mkdir(parents=True, exist_ok=True)
+        dump_params(run_dir, env_cfg, agent_cfg)
     iterations = int(agent_cfg.max_iterations)
     import signal
 
