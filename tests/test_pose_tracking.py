@@ -161,6 +161,26 @@ def test_observation_is_54_values_and_action_18(pose_env):
     assert obs["policy"][:, 9:27].abs().max() < 1e-5
 
 
+def test_the_critic_sees_the_command_phase_and_the_closest_distances_so_far(pose_env):
+    restart(pose_env)
+    names = [row["name"] for row in pose_env.observation_manager.layout("critic")]
+    assert names[-2:] == ["command_phase", "keypoint_best_dist"]
+    cmd = pose_env.command("ee_pose")
+    closest = cmd.keypoint_dist.clone()
+    phases = []
+    for _ in range(5):
+        obs, *_ = pose_env.step(torch.linspace(-2, 2, 18).expand(4, 18))  # the arm swings: distances move
+        closest = torch.minimum(closest, cmd.keypoint_dist)
+        phases.append(obs["critic"][:, -4])
+        assert torch.allclose(obs["critic"][:, -3:], closest, atol=1e-6)
+    dt = pose_env.step_dt
+    expect = torch.arange(1, 6) * dt / cmd.resampling_time_s
+    assert torch.allclose(torch.stack(phases)[:, 0], expect, atol=1e-6)
+    cmd.resample(ALL)
+    obs, *_ = pose_env.step(torch.zeros(4, 18))
+    assert torch.allclose(obs["critic"][:, -4], torch.full((4,), dt / cmd.resampling_time_s), atol=1e-6)
+
+
 def test_the_action_sets_pd_targets_half_the_action_plus_q_def(pose_env):
     restart(pose_env)
     a = torch.linspace(-1, 1, 18).expand(4, 18)

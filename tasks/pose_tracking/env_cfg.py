@@ -57,16 +57,22 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "body_offset_rpy": 0.5235987755982988,
             "min_height": 0.08,
         })}
+        c = {"command": COMMAND}
         self.observations = {
             "policy": ObservationGroupCfg(policy_terms(noise=True), enable_noise=True),
             "critic": ObservationGroupCfg({**policy_terms(noise=False),
                                            "foot_forces": ObservationTermCfg(obs.foot_contact_forces, scale=0.01,
                                                                              frame="world", units="10^2 N"),
                                            "ee_added_mass": ObservationTermCfg(obs.ee_added_mass, frame="-",
-                                                                               units="kg")},
+                                                                               units="kg"),
+                                           # the hidden state of the rewards (their phase, the
+                                           # progress term's closest distances)
+                                           "command_phase": ObservationTermCfg(obs.command_phase, params=c,
+                                                                               frame="-", units="1"),
+                                           "keypoint_best_dist": ObservationTermCfg(
+                                               obs.keypoint_best_dist, params=c, frame="-", units="m")},
                                           enable_noise=False),
         }
-        c = {"command": COMMAND}
         self.rewards = {
             "keypoint_tracking": RewardTermCfg(rewards.keypoint_tracking, weight=13.0, params={**c, "std": 0.05}),
             # x dt like every term (the paper's weights as the spec reads them): without dt, 80 per

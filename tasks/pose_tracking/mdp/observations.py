@@ -34,6 +34,20 @@ def keypoint_error(env, command: str = "ee_pose") -> torch.Tensor:
     return env.command(command).keypoint_error_b
 
 
+def command_phase(env, command: str = "ee_pose") -> torch.Tensor:
+    """Privileged (critic): time since the command was drawn over its duration, in [0, 1], (N, 1).
+    The tracking reward pays only in its last T_r seconds: without the phase the critic cannot
+    tell whether the next seconds pay."""
+    cmd = env.command(command)
+    return (cmd.time_in_command / cmd.resampling_time_s)[:, None]
+
+
+def keypoint_best_dist(env, command: str = "ee_pose") -> torch.Tensor:
+    """Privileged (critic): each keypoint's closest distance so far in this command, m, (N, 3):
+    the state behind the progress reward, which pays only for beating it."""
+    return env.command(command).best_dist
+
+
 def foot_contact_forces(env) -> torch.Tensor:
     """Privileged (critic): net ground force on each foot, world frame, (N, 12)."""
     return env.state.foot_forces_w.reshape(env.num_envs, -1)
