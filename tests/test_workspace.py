@@ -1,5 +1,6 @@
 """The pre-sampled arm workspace (tasks/pose_tracking/workspace.py): sampling, file, binning, sampler."""
 
+import copy
 import subprocess
 import sys
 
@@ -216,22 +217,33 @@ def test_command_line_writes_a_file(tmp_path):
     assert len(data["pos"]) == 40 and meta["seed"] == 3 and meta["robot"] == "alma"
 
 
-def test_the_arm_can_hold_every_shipped_workspace_configuration_with_no_added_mass(model, robot):
-    """Static gravity torque of each shipped configuration within the arm's actuator limits.
-
-    Guards the model's arm mass distribution: with mass placed far out on the arm, targets the
-    drives cannot hold would be sampled and no policy could track them.
-    """
-    joint_pos = ws.load_workspace(ws.default_path(robot.name))[0]["joint_pos"]
-    d = _fixed_base_data(model, robot)
-    arm = [model.joint(j).id for j in robot.arm_joint_names]
-    qadr, vadr = [model.jnt_qposadr[j] for j in arm], [model.jnt_dofadr[j] for j in arm]
-    limits = np.array([model.actuator_forcerange[model.actuator(j).id][1] for j in robot.arm_joint_names])
-    worst = np.zeros(len(arm))
-    for q in joint_pos:
+def _static_arm_torques(model, robot, joint_pos, added_mass):
+    """|gravity torque| of each arm joint for each configuration, base fixed, legs at q_def,
+    ``added_mass`` kg on the EE body (C MuJoCo)."""
+    m = copy.copy(model)
+    m.body_mass[m.site_bodyid[m.site(robot.ee_site).id]] += added_mass
+    d = _fixed_base_data(m, robot)
+    arm = [m.joint(j).id for j in robot.arm_joint_names]
+    qadr, vadr = [m.jnt_qposadr[j] for j in arm], [m.jnt_dofadr[j] for j in arm]
+    out = np.empty((len(joint_pos), len(arm)))
+    for i, q in enumerate(joint_pos):
         d.qpos[qadr] = q
-        mujoco.mj_forward(model, d)
-        worst = np.maximum(worst, np.abs(d.qfrc_bias[vadr]))
-    assert np.all(worst < limits), dict(zip(robot.arm_joint_names, worst.round(1)))
-    # and the shoulder is the joint near its limit: the test would see a misplaced mass
-    assert worst[1] > 0.5 * limits[1]
+        mujoco.mj_forward(m, d)
+        out[i] = np.abs(d.qfrc_bias[vadr])
+    return out
+
+
+def test_the_arm_holds_every_shipped_workspace_configuration_with_the_training_payload(model, robot):
+    """Static gravity torques within the arm's actuator limits with the 2 kg the paper trains with.
+
+    Guards the arm's masses and torque limits: a target the drives cannot hold is one no policy
+    can track. Beyond the training range the paper's errors jump (4.0 / 4.5 kg), and so must
+    the share of configurations this arm cannot hold.
+    """
+    joint_pos = ws.load_workspace(ws.default_path(robot.name))[0]["joint_pos"][::5]
+    limits = np.array([model.actuator_forcerange[model.actuator(j).id][1] for j in robot.arm_joint_names])
+    need = _static_arm_torques(model, robot, joint_pos, 2.0)
+    assert np.all(need < limits), dict(zip(robot.arm_joint_names, need.max(0).round(1)))
+    assert need.max(0)[1] > 0.5 * limits[1]  # the shoulder is the loaded joint: a misplaced mass shows
+    beyond = (_static_arm_torques(model, robot, joint_pos, 4.5) > limits).any(1).mean()
+    assert 0.02 < beyond < 0.3

@@ -18,7 +18,7 @@
   dynaarm_parameters.urdf.xacro), moved onto this file's link frames; its fixed 1.894 kg base is
   folded into dynaarm_SHOULDER (on the SH_ROT axis). Most of the arm's mass sits at the shoulder
   and the wrist: holding the sampled workspace configurations needs at most 25.4 Nm of SH_FLE
-  (limit 27) with no added EE mass. Other inertial figures, armature and joint damping are our
+  with no added EE mass and 44.1 Nm with 2 kg (the drives' peak 60 Nm is the limit here). Other inertial figures, armature and joint damping are our
   choices where the facts give none; robots/alma/config.py records gains and limits in one place.
 -->
 <mujoco model="alma">
@@ -53,10 +53,10 @@
     <default class="arm">
       <geom contype="8" conaffinity="15" type="capsule" rgba="0.2 0.3 0.75 1"/>
       <joint armature="0.05" damping="0.1"/>
-      <position kp="200" kv="40" forcerange="-27 27"/>
+      <position kp="200" kv="40" forcerange="-60 60"/>
       <default class="wrist">
         <joint armature="0.02" damping="0.05"/>
-        <position kp="200" kv="40" forcerange="-14 14"/>
+        <position kp="200" kv="40" forcerange="-30 30"/>
       </default>
     </default>
   </default>

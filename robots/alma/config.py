@@ -3,8 +3,13 @@
 Figures from shared/reference/alma-facts.md:
 - legs: Kp 80, Kd 2 (legged_gym's ANYmal), effort 80 Nm, velocity 7.5 rad/s (Isaac Lab's
   DC-motor model of the ANYmal drive);
-- arm: Kp 200, Kd 40 (ETH's implicit PD for ALMA), torque 27 Nm on the three large drives
-  (SH_ROT, SH_FLE, EL_FLE) and 14 Nm on the three wrist drives, velocity 15.5 / 40 rad/s;
+- arm: Kp 200, Kd 40 (ETH's implicit PD for ALMA), velocity 15.5 / 40 rad/s, and the drives'
+  peak torques, 60 Nm on the three large drives (SH_ROT, SH_FLE, EL_FLE) and 30 Nm on the three
+  wrist drives (Duatic's figures; ETH's config clamps at the continuous 27 / 14 Nm). With 27 Nm
+  the arm of this model cannot hold 33 % of the workspace configurations with the 2 kg payload
+  the paper trains with (19 % with 1 kg), against the paper's 0.83 cm over U[0, 2] kg; with
+  60 Nm every configuration holds up to 3.5 kg, and 3 % / 8 % do not at 4.0 / 4.5 kg, where the
+  paper's errors jump (Table I: 4.77 -> 10.69 -> 15.33 cm). docs/training.md, sixth session;
 - q_def: ALMA's default stance (HAA -+0.1, HFE +-0.7, KFE -+1.0; left legs HAA -0.1, front HFE
   +0.7, front KFE -1.0) with the arm raised (SH_FLE -0.7, EL_FLE 1.4).
 The same gains and limits are written in alma.xml; ``wbpose.sim`` checks the two agree.
@@ -33,7 +38,7 @@ ALMA = RobotCfg(
     default_joint_pos=tuple(q for leg in LEGS for q in _LEG_DEFAULT[leg]) + _ARM_DEFAULT,
     stiffness=(80.0,) * 12 + (200.0,) * 6,
     damping=(2.0,) * 12 + (40.0,) * 6,
-    effort_limit=(80.0,) * 12 + (27.0,) * 3 + (14.0,) * 3,
+    effort_limit=(80.0,) * 12 + (60.0,) * 3 + (30.0,) * 3,
     velocity_limit=(7.5,) * 12 + (15.5,) * 3 + (40.0,) * 3,
     # ANYdrive torque-speed line (Isaac Lab's ANYmal DC-motor figures): without it the legs
     # spin at 100 rad/s in the air and scramble up stairs; the arm keeps its plain clamp
