@@ -83,8 +83,26 @@ def test_a_refused_resume_leaves_the_run_as_it_was(trained):
                           "max_iterations=1", "device=cpu", "log_root=logs", "resume=true",
                           "agent.critic.hidden_dims=[64]"], cwd=work, capture_output=True, text=True, timeout=600)
     assert out.returncode == 2 and "cannot load checkpoint" in out.stderr, out.stderr[-2000:]
+    assert "do not fit this config" in out.stderr  # says why, not only torch's shape list
     assert {p: p.read_bytes() for p in (run_dir / "params").iterdir()} == before  # num_envs=4 not written
     assert sorted(run_dir.glob("model_*.pt")) == checkpoints
+
+
+def test_a_checkpoint_plays_after_the_critic_inputs_changed(trained, tmp_path):
+    """Playing needs the actor only: a run whose critic saw fewer values still plays."""
+    import shutil
+
+    work, run_dir = trained
+    old = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
+    shutil.copytree(run_dir / "params", old / "params")
+    ckpt = torch.load(sorted(run_dir.glob("model_*.pt"))[0], weights_only=False)
+    critic = ckpt["critic_state_dict"]
+    for key in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer._std", "mlp.0.weight"):
+        critic[key] = critic[key][..., :-4].clone()  # as before command_phase + keypoint_best_dist
+    torch.save(ckpt, old / "model_1.pt")
+    out = run("play.py", f"checkpoint={old / 'model_1.pt'}", "num_envs=2", "episodes=1", "device=cpu",
+              f"report={tmp_path / 'r.json'}", cwd=work)
+    assert "position_error_window_cm" in out.stdout and (tmp_path / "r.json").is_file()
 
 
 def test_a_missing_checkpoint_is_a_clear_error(tmp_path):

@@ -47,12 +47,19 @@ class Runner(OnPolicyRunner):
             raise
         self.logger.save_model(path, self.current_learning_iteration)
 
-    def load_checkpoint(self, path: Path) -> int:
-        """Load weights, optimiser and env state; returns the next iteration to run."""
+    def load_checkpoint(self, path: Path, actor_only: bool = False) -> int:
+        """Load weights, optimiser and env state; returns the next iteration to run.
+        ``actor_only`` (playing, exporting): the actor and the env state alone, so that a
+        checkpoint plays on after the critic's inputs changed."""
+        load_cfg = {"actor": True, "iteration": True} if actor_only else None
         try:
-            infos = self.load(str(path), map_location=str(self.device))
-        except Exception as exc:  # a truncated or foreign file
-            raise CliError(f"cannot load checkpoint {path}: {exc}") from None
+            infos = self.load(str(path), load_cfg=load_cfg, map_location=str(self.device))
+        except Exception as exc:  # a truncated or foreign file, or another observation layout / network
+            hint = ""
+            if "size mismatch" in str(exc):
+                hint = ("\n  its networks do not fit this config: the observations or the layers changed since"
+                        " it was trained; start a new run, or resume it with the code it was trained with")
+            raise CliError(f"cannot load checkpoint {path}: {exc}{hint}") from None
         env = getattr(self.env, "env", None)
         if infos and "env_state" in infos and env is not None and hasattr(env, "load_state_dict"):
             env.load_state_dict(infos["env_state"])

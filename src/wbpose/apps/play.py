@@ -244,7 +244,7 @@ def main(argv: list[str]) -> int:
 
         vec = RslRlVecEnv(env)
         runner = Runner(vec, agent_cfg.to_rsl_rl(), log_dir=None, device=str(env.device))
-        runner.load_checkpoint(ckpt)
+        runner.load_checkpoint(ckpt, actor_only=True)  # the critic may have other inputs by now
         policy = runner.get_inference_policy(str(env.device))
         act = lambda obs: policy(TensorDict(dict(obs), batch_size=[env.num_envs]))  # noqa: E731
         source = str(ckpt)
