@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Device call after the devkit prefix: a benchmark first (bench: the env benchmark, flat + rough,
 # 4096 envs, same states; ppoab: the CUDA tests of wbpose.ppo, then bench ppo at 4096 envs flat
-# for rsl_rl's PPO, SyncFreePPO and SyncFreePPO with cuda_graph=true, and the chunk trains with
-# cuda_graph=true if those tests passed; nobench: none), then the GPU tests in the background
+# for rsl_rl's PPO, SyncFreePPO eager and SyncFreePPO with its CUDA graph (the default), and the
+# chunk trains with cuda_graph=false if those tests failed; nobench: none), then the GPU tests in the background
 # while a training chunk of the rough mix runs until <deadline> seconds after the call started.
 # Figures, logs, checkpoint and warp cache under $OUT (at most 8 files: out_limit).
 #   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|nobench] [key=value ... for train.py]
-# With B_ARGS="key=value ..." set, a second chunk (.runs/b, those options plus the ppoab choice)
+# With B_ARGS="key=value ..." set, a second chunk (.runs/b, those options plus the ppoab fallback)
 # trains at the same time on the same GPU: an A/B by iteration, not a throughput figure.
 # NO_CACHE=1 leaves the warp cache out (a later call on the same machine compiled nothing new).
 . scripts/device_env.sh
@@ -19,11 +19,11 @@ fi
 if [ "$bench" = ppoab ]; then
   timeout 100 python -m pytest -q tests/test_ppo.py > "$OUT/ppo_tests.log" 2>&1; graph_ok=$?
   tail -n 3 "$OUT/ppo_tests.log"
-  for v in algorithm.class_name=PPO check_for_nan=true algorithm.cuda_graph=true; do
+  for v in algorithm.class_name=PPO algorithm.cuda_graph=false check_for_nan=true; do
     timeout 100 python -m wbpose.bench ppo --task pose_tracking_flat --worlds 4096 --iterations 10 --agent $v 2>&1 \
       | grep -vE "$GPU_LOG_FILTER" | tail -n 1 | tee -a "$OUT/ppo_ab.txt"
   done
-  [ "$graph_ok" = 0 ] && set -- "$@" agent.algorithm.cuda_graph=true && B_ARGS=${B_ARGS:+$B_ARGS agent.algorithm.cuda_graph=true}
+  [ "$graph_ok" = 0 ] || { set -- "$@" agent.algorithm.cuda_graph=false; B_ARGS=${B_ARGS:+$B_ARGS agent.algorithm.cuda_graph=false}; }
   echo "ppo A/B done at ${SECONDS}s; the chunk trains with: $*"
 fi
 # gpu_tests (device_env.sh), not gpu_check.sh: that re-sources device_env.sh, which rebuilds the
