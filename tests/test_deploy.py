@@ -88,7 +88,7 @@ def test_the_deploy_robot_applies_the_leg_motor_model_of_policy_json(exported, a
     low, _ = alma.torque_limits(np.full(len(alma.dc_motor_joints), -6.0))
     assert d.actuator_force[robot.actuators[knee]] == pytest.approx(low[knee], abs=1e-3)
     assert low[knee] == pytest.approx(-24.0)
-    assert d.actuator_force[robot.actuators[elbow]] == pytest.approx(27.0, abs=1e-3)
+    assert d.actuator_force[robot.actuators[elbow]] == pytest.approx(meta["effort_limit"][elbow], abs=1e-3)
 
 
 def test_the_sensor_observation_equals_the_env_observation(pose_env, exported):

@@ -113,7 +113,7 @@ def test_leg_drives_follow_the_dc_motor_torque_speed_line(make_sim, alma):
     assert expected.tolist() == pytest.approx([80.0, 24.0, 0.0])
     np.testing.assert_allclose(force[:, knee].numpy(), expected, atol=1e-3)
     assert low[2, knee] == pytest.approx(-80.0) and low[1, knee] == pytest.approx(-80.0)
-    np.testing.assert_allclose(force[:, elbow].numpy(), 27.0, atol=1e-3)
+    np.testing.assert_allclose(force[:, elbow].numpy(), alma.effort_limit[elbow], atol=1e-3)  # the plain clamp
 
 
 def test_contact_overflow_is_reported_per_world(make_sim):
