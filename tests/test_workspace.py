@@ -240,7 +240,7 @@ def test_the_arm_holds_every_shipped_workspace_configuration_with_the_training_p
     can track. Beyond the training range the paper's errors jump (4.0 / 4.5 kg), and so must
     the share of configurations this arm cannot hold.
     """
-    joint_pos = ws.load_workspace(ws.default_path(robot.name))[0]["joint_pos"][::5]
+    joint_pos = ws.load_workspace(ws.default_path(robot.name))[0]["joint_pos"]
     limits = np.array([model.actuator_forcerange[model.actuator(j).id][1] for j in robot.arm_joint_names])
     need = _static_arm_torques(model, robot, joint_pos, 2.0)
     assert np.all(need < limits), dict(zip(robot.arm_joint_names, need.max(0).round(1)))
