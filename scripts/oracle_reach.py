@@ -13,7 +13,7 @@ import torch
 
 from wbpose import tasks
 from wbpose.envs import ManagerBasedRLEnv
-from wbpose.tasks.pose_tracking.workspace import load_or_generate
+from wbpose.tasks.pose_tracking import workspace
 from wbpose.utils.math import quat_apply, quat_apply_inverse, quat_error_angle, quat_mul, transform_points
 
 
@@ -25,7 +25,7 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
         cfg.events.pop(name)
     env = ManagerBasedRLEnv(cfg)
     cmd, s = env.command("ee_pose"), env.state
-    ws = load_or_generate(cmd_file(), env.sim.mjm, env.robot)
+    ws = workspace.load_workspace(workspace.default_path(env.robot.name))[0]  # the shipped poses
     rng = np.random.default_rng(0)
     arm_def = s.default_joint_pos[12:]
     everyone = torch.ones(num_envs, dtype=torch.bool)
@@ -56,12 +56,6 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
           f"p90 {pe.quantile(0.9) * 100:.2f}; orientation error mean {re.mean():.2f} deg, median {re.median():.2f}")
     print(f"  EE vs its pose in the current base frame (the arm's own error): {ae.mean() * 100:.2f} cm; "
           f"base moved {be[:, 0].mean() * 100:.2f} cm and turned {be[:, 1].mean():.2f} deg")
-
-
-def cmd_file():
-    from pathlib import Path
-
-    return Path(tasks.__file__).resolve().parent / "pose_tracking" / "workspace_alma.npz"
 
 
 if __name__ == "__main__":
