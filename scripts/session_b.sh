@@ -9,6 +9,8 @@
 # With B_ARGS="key=value ..." set, a second chunk (.runs/b, those options plus the ppoab fallback)
 # trains at the same time on the same GPU: an A/B by iteration, not a throughput figure.
 # NO_CACHE=1 leaves the warp cache out (a later call on the same machine compiled nothing new).
+# EVAL_S=<seconds> keeps that much of the call for scripts/evaluate.sh on .runs/a's newest
+# checkpoint after the chunk (flat, mass sweep, terrains at 4096 worlds; reports in $OUT/eval).
 . scripts/device_env.sh
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
 deadline=${1:-560}; bench=${2:-bench}; shift $(($# < 2 ? $# : 2))
@@ -29,11 +31,16 @@ fi
 # gpu_tests (device_env.sh), not gpu_check.sh: that re-sources device_env.sh, which rebuilds the
 # package the training imports
 gpu_tests "$OUT/tests.log" &
-left=$((deadline - SECONDS - 25))
+left=$((deadline - SECONDS - 25 - ${EVAL_S:-0}))
 # shellcheck disable=SC2086  # B_ARGS is a list of key=value words
 [ -n "${B_ARGS:-}" ] && bash scripts/train_chunk.sh .runs/b pose_tracking "$left" $B_ARGS &
 bash scripts/train_chunk.sh .runs/a pose_tracking "$left" "$@"
 wait
+if [ -n "${EVAL_S:-}" ]; then
+  ck=$(ls -v .runs/a/pose_tracking/*/model_*.pt | tail -n 1)
+  timeout "$EVAL_S" bash scripts/evaluate.sh "$ck" "$OUT/eval" 4096 all | tee "$OUT/eval.txt"
+  echo "evaluated $ck at ${SECONDS}s"
+fi
 [ -z "${NO_CACHE:-}" ] && tar -C ~/.cache/warp -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
 out_limit
 echo "done at ${SECONDS}s: $(cd "$OUT" && find . -type f | tr '\n' ' ')"
