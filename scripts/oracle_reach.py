@@ -27,7 +27,8 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
     cmd, s = env.command("ee_pose"), env.state
     ws = workspace.load_workspace(workspace.default_path(env.robot.name))[0]  # the shipped poses
     rng = np.random.default_rng(0)
-    arm_def = s.default_joint_pos[12:]
+    legs = len(env.robot.leg_joint_names)  # joint order: legs, then arm
+    arm_def = s.default_joint_pos[legs:]
     everyone = torch.ones(num_envs, dtype=torch.bool)
     pos_err, rot_err, arm_err, base_err = [], [], [], []
     for _ in range(rounds):
@@ -41,8 +42,8 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
         cmd.target_quat_w[:] = quat_mul(base_q, quat_b)
         cmd.target_keypoints_w[:] = transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee)
         cmd.update_keypoints()
-        action = torch.zeros(num_envs, 18)
-        action[:, 12:] = (joints - arm_def) / cfg.actions["joint_pos"].scale
+        action = torch.zeros(num_envs, env.num_actions)
+        action[:, legs:] = (joints - arm_def) / cfg.actions["joint_pos"].scale
         for _ in range(steps):
             env.step(action)
         pos_err.append((s.ee_pos_w - cmd.target_pos_w).norm(dim=-1))

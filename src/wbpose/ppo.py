@@ -25,9 +25,8 @@ default) or go back with ``agent.algorithm.class_name=PPO``.
 
 from __future__ import annotations
 
-from itertools import chain
-
 import warnings
+from itertools import chain
 
 import torch
 from rsl_rl.algorithms import PPO
