@@ -1,0 +1,136 @@
+"""Two probes of where an exported tracking policy's error comes from (CPU, pose_tracking_flat,
+no pushes or EE impulses, EE mass 1 kg):
+
+    python scripts/probe_policy.py shift [policy=policies/pose_tracking_alma.pt] [num_envs=96]
+    python scripts/probe_policy.py joints [policy=...] [num_envs=64]
+
+shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
+direction, 3 s more; prints how far the EE followed along the shift and the errors before and
+after. A policy that follows small shifts but settles ~20 cm off has an error that is not a
+missing reaction to the command.
+
+joints: targets straight from the workspace (no body transform), so each target has the arm
+configuration it was sampled with; prints, per arm joint, how far that configuration lies from
+q_def and from the joints the policy ended at, and the errors binned by the largest travel of
+the three rotation joints: whether far targets are the inaccurate ones.
+"""
+
+import math
+import sys
+
+import numpy as np
+import torch
+
+from wbpose import tasks
+from wbpose.envs import ManagerBasedRLEnv
+from wbpose.tasks.pose_tracking import workspace
+from wbpose.utils.math import quat_apply_inverse, quat_conj, quat_error_angle, quat_mul, transform_points
+
+
+def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True):
+    cfg = tasks.get("pose_tracking_flat").env_cfg()
+    cfg.scene.num_envs, cfg.device = num_envs, "cpu"
+    params = cfg.commands["ee_pose"].params
+    if resampling_time_s is not None:
+        params["resampling_time_s"] = resampling_time_s
+    if not body_transform:
+        params.update(body_offset_xy=0.0, body_offset_z=(0.0, 0.0), body_offset_rpy=0.0)
+    for name in ("ee_impulse", "push_base"):
+        cfg.events.pop(name)
+    cfg.events["ee_mass"].params["mass_range"] = (1.0, 1.0)
+    env = ManagerBasedRLEnv(cfg)
+    env.set_training(False)
+    return env
+
+
+class Rollout:
+    def __init__(self, env, policy: str):
+        self.env, self.jit, self.obs = env, torch.jit.load(policy), env.get_observations()
+
+    def steps(self, n: int, each=None) -> None:
+        with torch.inference_mode():
+            for _ in range(n):
+                self.obs, *_ = self.env.step(self.jit(self.obs["policy"]))
+                if each is not None:
+                    each()
+
+
+def probe_shift(policy: str, num_envs: int) -> None:
+    env = make_env(num_envs, resampling_time_s=1000.0)  # one command for the whole probe
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    sizes = torch.tensor([0.0, 0.02, 0.05, 0.1, 0.2, 0.4])
+    shift = sizes.repeat_interleave(math.ceil(num_envs / len(sizes)))[:num_envs]
+    run.steps(150)
+    p0 = s.ee_pos_w.clone()
+    e0, r0 = (cmd.target_pos_w - p0).norm(dim=-1), quat_error_angle(s.ee_quat_w, cmd.target_quat_w)
+    d = torch.randn(num_envs, 3)
+    d = d / d.norm(dim=-1, keepdim=True) * shift[:, None]
+    cmd.target_pos_w += d
+    cmd.target_keypoints_w[:] = transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee)
+    cmd.update_keypoints()
+    run.steps(150)
+    moved = s.ee_pos_w - p0
+    e1, r1 = (cmd.target_pos_w - s.ee_pos_w).norm(dim=-1), quat_error_angle(s.ee_quat_w, cmd.target_quat_w)
+    print(f"{policy}, {num_envs} worlds, 3 s + 3 s:")
+    for v in sizes.tolist():
+        m = shift == v
+        along = (moved[m] * d[m]).sum(-1) / v if v > 0 else torch.zeros(int(m.sum()))
+        print(f"  shift {v * 100:4.0f} cm: EE moved {moved[m].norm(dim=-1).mean() * 100:5.1f} cm, "
+              f"{along.mean() * 100:5.1f} cm along the shift; error before {e0[m].mean() * 100:5.1f} cm / "
+              f"{r0[m].mean().rad2deg():4.1f} deg, after {e1[m].mean() * 100:5.1f} cm / {r1[m].mean().rad2deg():4.1f} deg")
+
+
+def probe_joints(policy: str, num_envs: int) -> None:
+    env = make_env(num_envs, body_transform=False)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    ws = workspace.load_workspace(workspace.default_path(env.robot.name))[0]
+    ws_pos, ws_quat, ws_joints = (torch.as_tensor(ws[k]).float() for k in ("pos", "quat", "joint_pos"))
+    legs = len(env.robot.leg_joint_names)
+    rows = []
+
+    def record():
+        idx = cmd.just_completed.nonzero().flatten()
+        if len(idx) == 0:
+            return
+        bq, bp = env.reset_base_quat_w[idx], env.reset_base_pos_w[idx]
+        pos_b = quat_apply_inverse(bq, cmd.target_pos_w[idx] - bp)
+        quat_b = quat_mul(quat_conj(bq), cmd.target_quat_w[idx])
+        # the workspace pose each target is (flat ground: the start frame is the heading frame)
+        gap = (pos_b[:, None] - ws_pos).norm(dim=-1) + 1.0 - (quat_b[:, None] * ws_quat).sum(-1).abs()
+        k = gap.argmin(-1)
+        for j, i in enumerate(idx.tolist()):
+            rows.append([cmd.last["pos_final"][i].item(), math.degrees(cmd.last["rot_final"][i].item()),
+                         gap[j, k[j]].item(), *ws_joints[k[j]].tolist(), *s.joint_pos[i, legs:].tolist()])
+
+    run.steps(2 * env.max_episode_length, record)
+    r = np.asarray(rows)
+    pos_cm, rot_deg, need, end = r[:, 0] * 100.0, r[:, 1], r[:, 3:9], r[:, 9:15]
+    arm_def = s.default_joint_pos[legs:].numpy()
+    print(f"{policy}, {len(r)} commands (largest pose-match gap {r[:, 2].max():.1e}): "
+          f"{pos_cm.mean():.1f} cm / {rot_deg.mean():.1f} deg")
+    for j, name in enumerate(env.robot.arm_joint_names):
+        travel = np.abs(need[:, j] - arm_def[j])
+        off = end[:, j] - need[:, j]
+        wrapped = (off + np.pi) % (2 * np.pi) - np.pi
+        print(f"  {name:8s} |q_sampled - q_def| {travel.mean():.2f} rad, |q_end - q_sampled| {np.abs(off).mean():.2f} "
+              f"(mod 2 pi {np.abs(wrapped).mean():.2f}); correlation of the travel with the errors "
+              f"{np.corrcoef(travel, pos_cm)[0, 1]:+.2f} (position), {np.corrcoef(travel, rot_deg)[0, 1]:+.2f} (orientation)")
+    rot_joints = [j for j, name in enumerate(env.robot.arm_joint_names) if name in ("SH_ROT", "FA_ROT", "WRIST_2")]
+    travel = np.abs(need[:, rot_joints] - arm_def[rot_joints]).max(1)
+    for lo, hi in ((0, 1), (1, 2), (2, 3), (3, 5)):
+        m = (travel >= lo) & (travel < hi)
+        if m.any():
+            print(f"  largest rotation-joint travel in [{lo}, {hi}) rad: {m.sum()} commands, "
+                  f"{pos_cm[m].mean():.1f} cm / {rot_deg[m].mean():.1f} deg")
+
+
+if __name__ == "__main__":
+    mode = sys.argv[1] if len(sys.argv) > 1 else ""
+    opts = dict(a.split("=", 1) for a in sys.argv[2:])
+    policy = opts.get("policy", "policies/pose_tracking_alma.pt")
+    if mode == "shift":
+        probe_shift(policy, int(opts.get("num_envs", 96)))
+    elif mode == "joints":
+        probe_joints(policy, int(opts.get("num_envs", 64)))
+    else:
+        sys.exit("usage: python scripts/probe_policy.py shift|joints [policy=<policy.pt>] [num_envs=<n>]")
