@@ -20,6 +20,7 @@ from wbpose.managers import (
     ObservationTermCfg,
     RewardManager,
     RewardTermCfg,
+    RewardWeightRamp,
     TerminationManager,
     TerminationTermCfg,
 )
@@ -488,6 +489,41 @@ def test_curriculum_terms_see_the_mask_and_their_values_are_logged():
     log = cm.compute(worlds(2))
     assert seen[-1].tolist() == [False, False, True, False]
     assert log == {"Curriculum/level": torch.tensor(3.0)}
+
+
+def test_reward_weight_ramp_scales_the_term_linearly_and_resumes_from_its_state():
+    def make():
+        env = fake_env(curriculum_mask=None, a=torch.ones(N), b=torch.ones(N))
+        env.reward_manager = RewardManager({"a": RewardTermCfg(read("a"), weight=-2.0),
+                                            "b": RewardTermCfg(read("b"), weight=1.0)}, env)
+        cm = CurriculumManager({"ramp": CurriculumTermCfg(RewardWeightRamp, params={
+            "reward": "a", "start": 0.25, "begin_steps": 2, "end_steps": 6})}, env)
+        return env, cm
+
+    env, cm = make()
+    rewards = [env.reward_manager.compute(DT)[0].item()]  # before any step: the start factor
+    factors = []
+    for _ in range(8):
+        factors.append(cm.compute(worlds())["Curriculum/ramp"].item())
+        rewards.append(env.reward_manager.compute(DT)[0].item())
+    assert factors == pytest.approx([0.25, 0.25, 0.4375, 0.625, 0.8125, 1.0, 1.0, 1.0])
+    assert rewards[0] == pytest.approx((-2.0 * 0.25 + 1.0) * DT)  # term b untouched
+    assert rewards[-1] == pytest.approx((-2.0 + 1.0) * DT)
+    state = cm.state_dict()
+    env2, cm2 = make()
+    cm2.load_state_dict(state)
+    assert cm2.compute(worlds())["Curriculum/ramp"].item() == 1.0
+
+
+def test_reward_weight_ramp_refuses_terms_it_cannot_scale():
+    env = fake_env(a=torch.ones(N))
+    env.reward_manager = RewardManager({"a": RewardTermCfg(read("a"), weight=0.0)}, env)
+    with pytest.raises(KeyError, match="weight is 0"):
+        RewardWeightRamp(env, reward="a")
+    with pytest.raises(KeyError, match="no such term"):
+        RewardWeightRamp(env, reward="nope")
+    with pytest.raises(ValueError, match="begin_steps < end_steps"):
+        RewardWeightRamp(env, reward="a", begin_steps=5, end_steps=5)
 
 
 # ------------------------------------------------------------------------- the real env (CPU)

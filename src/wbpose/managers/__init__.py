@@ -2,7 +2,7 @@
 
 from wbpose.managers.action import ActionManager
 from wbpose.managers.command import CommandManager
-from wbpose.managers.curriculum import CurriculumManager
+from wbpose.managers.curriculum import CurriculumManager, RewardWeightRamp
 from wbpose.managers.event import EventManager
 from wbpose.managers.observation import ObservationManager
 from wbpose.managers.reward import RewardManager
@@ -22,6 +22,6 @@ from wbpose.managers.terms import (
 __all__ = [
     "ActionManager", "CommandManager", "CommandTermCfg", "CurriculumManager", "CurriculumTermCfg",
     "EventManager", "EventTermCfg", "JointPositionActionCfg", "ObservationGroupCfg", "ObservationManager",
-    "ObservationTermCfg", "RewardManager", "RewardTermCfg", "TermCfg", "TerminationManager",
+    "ObservationTermCfg", "RewardManager", "RewardTermCfg", "RewardWeightRamp", "TermCfg", "TerminationManager",
     "TerminationTermCfg",
 ]

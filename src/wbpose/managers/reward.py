@@ -52,6 +52,17 @@ class RewardManager(Manager):
         self._sums += self._values
         return self.reward_buf
 
+    def scale(self, name: str) -> torch.Tensor:
+        """A one-element view of the scale applied to term ``name`` (weight x dt): a curriculum
+        changes it in place, on the device (graph safe). Terms of weight 0 are never evaluated
+        and have none."""
+        if name not in self.active:
+            why = "its weight is 0, so it is never evaluated" if name in self.terms else \
+                f"no such term (terms: {sorted(self.terms)})"
+            raise KeyError(f"reward term {name!r} has no scale to change: {why}")
+        j = self.active.index(name)
+        return self._scales[j:j + 1]
+
     def reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
         """Clear the sums of the worlds in ``mask``; unless this is the start-up reset (no
         episode ended), their sums first become the worlds' last finished episode."""
