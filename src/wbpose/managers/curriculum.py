@@ -55,9 +55,9 @@ class RewardWeightRamp:
     def __call__(self, env) -> torch.Tensor:
         # called once per env step (with the mask of the worlds being reset)
         self.steps += 1.0
-        progress = ((self.steps - self.begin) / self.span).clamp(0.0, 1.0)
-        torch.lerp(torch.full_like(progress, self.start), torch.ones_like(progress), progress, out=self.factor)
-        self.scale.copy_(self.full * self.factor)
+        progress = ((self.steps - self.begin) / self.span).clamp_(0.0, 1.0)
+        self.factor.copy_(progress.mul_(1.0 - self.start).add_(self.start))
+        torch.mul(self.full, self.factor, out=self.scale)
         return self.factor[0]
 
     def state_dict(self) -> dict:
