@@ -11,19 +11,14 @@ import sys
 import numpy as np
 import torch
 
-from wbpose import tasks
-from wbpose.envs import ManagerBasedRLEnv
 from wbpose.tasks.pose_tracking import workspace
-from wbpose.utils.math import quat_apply, quat_apply_inverse, quat_error_angle, quat_mul, transform_points
+from wbpose.utils.math import quat_apply, quat_apply_inverse, quat_error_angle, quat_mul
+
+from probe_policy import make_env  # scripts/, beside this file
 
 
 def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 150) -> None:
-    cfg = tasks.get("pose_tracking_flat").env_cfg()
-    cfg.scene.num_envs, cfg.device = num_envs, "cpu"
-    cfg.events["ee_mass"].params["mass_range"] = (mass, mass)
-    for name in ("ee_impulse", "push_base"):
-        cfg.events.pop(name)
-    env = ManagerBasedRLEnv(cfg)
+    env = make_env(num_envs, mass=mass)
     cmd, s = env.command("ee_pose"), env.state
     ws = workspace.load_workspace(workspace.default_path(env.robot.name))[0]  # the shipped poses
     rng = np.random.default_rng(0)
@@ -38,12 +33,9 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
         pos_b, quat_b = torch.as_tensor(ws["pos"][pick]), torch.as_tensor(ws["quat"][pick])
         joints = torch.as_tensor(ws["joint_pos"][pick])
         base_p, base_q = env.reset_base_pos_w, env.reset_base_quat_w
-        cmd.target_pos_w[:] = base_p + quat_apply(base_q, pos_b)
-        cmd.target_quat_w[:] = quat_mul(base_q, quat_b)
-        cmd.target_keypoints_w[:] = transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee)
-        cmd.update_keypoints()
+        cmd.set_targets(base_p + quat_apply(base_q, pos_b), quat_mul(base_q, quat_b))
         action = torch.zeros(num_envs, env.num_actions)
-        action[:, legs:] = (joints - arm_def) / cfg.actions["joint_pos"].scale
+        action[:, legs:] = (joints - arm_def) / env.cfg.actions["joint_pos"].scale
         for _ in range(steps):
             env.step(action)
         pos_err.append((s.ee_pos_w - cmd.target_pos_w).norm(dim=-1))

@@ -24,10 +24,13 @@ import torch
 from wbpose import tasks
 from wbpose.envs import ManagerBasedRLEnv
 from wbpose.tasks.pose_tracking import workspace
-from wbpose.utils.math import quat_apply_inverse, quat_conj, quat_error_angle, quat_mul, transform_points
+from wbpose.utils.math import quat_apply_inverse, quat_conj, quat_error_angle, quat_mul
 
 
-def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True):
+def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True,
+             mass: float = 1.0):
+    """pose_tracking_flat on the CPU, without pushes or EE impulses, a fixed EE payload (kg),
+    observation noise off (also scripts/oracle_reach.py's env)."""
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs, cfg.device = num_envs, "cpu"
     params = cfg.commands["ee_pose"].params
@@ -37,7 +40,7 @@ def make_env(num_envs: int, resampling_time_s: float | None = None, body_transfo
         params.update(body_offset_xy=0.0, body_offset_z=(0.0, 0.0), body_offset_rpy=0.0)
     for name in ("ee_impulse", "push_base"):
         cfg.events.pop(name)
-    cfg.events["ee_mass"].params["mass_range"] = (1.0, 1.0)
+    cfg.events["ee_mass"].params["mass_range"] = (mass, mass)
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
     return env
@@ -65,9 +68,7 @@ def probe_shift(policy: str, num_envs: int) -> None:
     e0, r0 = (cmd.target_pos_w - p0).norm(dim=-1), quat_error_angle(s.ee_quat_w, cmd.target_quat_w)
     d = torch.randn(num_envs, 3)
     d = d / d.norm(dim=-1, keepdim=True) * shift[:, None]
-    cmd.target_pos_w += d
-    cmd.target_keypoints_w[:] = transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee)
-    cmd.update_keypoints()
+    cmd.set_targets(cmd.target_pos_w + d, cmd.target_quat_w)
     run.steps(150)
     moved = s.ee_pos_w - p0
     e1, r1 = (cmd.target_pos_w - s.ee_pos_w).norm(dim=-1), quat_error_angle(s.ee_quat_w, cmd.target_quat_w)

@@ -16,15 +16,6 @@ def restart(env):
     env.command_manager.resample(ALL)
 
 
-def set_target(cmd, pos, quat):
-    from wbpose.utils.math import transform_points
-
-    cmd.target_pos_w[:] = pos
-    cmd.target_quat_w[:] = quat
-    cmd.target_keypoints_w = transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee)
-    cmd.update_keypoints()
-
-
 def test_the_keypoints_are_three_non_collinear_cube_vertices():
     kp = cube_keypoints(0.3)
     assert kp.shape == (3, 3)
@@ -36,7 +27,7 @@ def test_equal_poses_give_zero_errors(pose_env):
     restart(pose_env)
     cmd = pose_env.command("ee_pose")
     s = pose_env.state
-    set_target(cmd, s.ee_pos_w, s.ee_quat_w)
+    cmd.set_targets(s.ee_pos_w, s.ee_quat_w)
     assert torch.allclose(cmd.keypoint_dist, torch.zeros(4, 3), atol=1e-6)
     assert torch.allclose(cmd.keypoint_error_b, torch.zeros(4, 9), atol=1e-6)
     assert torch.allclose(quat_error_angle(s.ee_quat_w, cmd.target_quat_w), torch.zeros(4), atol=1e-3)
@@ -47,13 +38,13 @@ def test_a_known_offset_and_rotation_give_the_right_errors(pose_env):
     cmd = pose_env.command("ee_pose")
     s = pose_env.state
     # 10 cm along world x: every keypoint 10 cm away, in the base frame that is R_b^T (0.1, 0, 0)
-    set_target(cmd, s.ee_pos_w + torch.tensor([0.1, 0.0, 0.0]), s.ee_quat_w)
+    cmd.set_targets(s.ee_pos_w + torch.tensor([0.1, 0.0, 0.0]), s.ee_quat_w)
     assert torch.allclose(cmd.keypoint_dist, torch.full((4, 3), 0.1), atol=1e-5)
     expect = quat_apply_inverse(s.base_quat_w, torch.tensor([0.1, 0.0, 0.0]).expand(4, 3))
     assert torch.allclose(cmd.keypoint_error_b.view(4, 3, 3), expect[:, None, :].expand(4, 3, 3), atol=1e-5)
     # 90 deg about the EE's own z: each vertex moves by sqrt(2) * its distance to the z axis
     qz = quat_from_euler_xyz(torch.zeros(4), torch.zeros(4), torch.full((4,), math.pi / 2))
-    set_target(cmd, s.ee_pos_w, quat_mul(s.ee_quat_w, qz))
+    cmd.set_targets(s.ee_pos_w, quat_mul(s.ee_quat_w, qz))
     assert torch.allclose(cmd.keypoint_dist, torch.full((4, 3), 0.3), atol=1e-5)
     assert torch.allclose(quat_error_angle(s.ee_quat_w, cmd.target_quat_w), torch.full((4,), math.pi / 2), atol=1e-4)
 

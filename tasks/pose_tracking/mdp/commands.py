@@ -126,9 +126,17 @@ class KeypointPoseCommand:
         quat_b = quat_mul(torch.cat((bq[:1], -bq[1:])), ee_q.float())
         return pos_b.to(env.device), quat_b.to(env.device)
 
+    def set_targets(self, pos_w: torch.Tensor, quat_w: torch.Tensor) -> None:
+        """Targets set from outside (probes, tests): every world's target pose, in place, with its
+        keypoints and the current distances (the step's kernels then keep them up to date)."""
+        self.target_pos_w.copy_(pos_w)
+        self.target_quat_w.copy_(quat_w)
+        self.target_keypoints_w.copy_(transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee))
+        self.update_keypoints()
+
     def update_keypoints(self) -> None:
-        """Keypoints and distances from the current state and targets, for targets set from outside
-        (the step's kernels keep them up to date themselves)."""
+        """Keypoints and distances from the current state and targets (the step's kernels keep
+        them up to date themselves)."""
         s = self.env.state
         self.keypoints_w.copy_(transform_points(s.ee_pos_w, s.ee_quat_w, self.keypoints_ee))
         torch.linalg.vector_norm(self.target_keypoints_w - self.keypoints_w, dim=-1, out=self.keypoint_dist)
