@@ -1,7 +1,10 @@
 """What each reward term pays per step under an exported policy, with Gaussian action noise of the
 given std added (roughly the training's exploration): mean and std over steps and worlds, and
-the std of 24-step sums (one PPO rollout's worth of a world). CPU, pose_tracking_flat (every
-randomisation on), 64 worlds, one 12 s episode:
+the std of 24-step sums (one PPO rollout's worth of a world); then, per joint, the RMS of the
+acceleration the joint_acc term penalises (MuJoCo's qacc at the step's last physics substep)
+next to the RMS of the velocity change over the whole 20 ms policy step (legged_gym's finite
+difference): where the penalty comes from. CPU, pose_tracking_flat (every randomisation on),
+64 worlds, one 12 s episode:
 
     python scripts/reward_terms.py [noise_std=0.0] [policy=policies/pose_tracking_alma.pt]
 """
@@ -21,7 +24,8 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
     env = ManagerBasedRLEnv(cfg)
     jit, rewards = torch.jit.load(policy), env.reward_manager
     values = {name: [] for name in rewards.active}
-    total = []
+    total, acc_sq, fd_sq = [], 0.0, 0.0
+    state, prev_vel = env.state, env.state.joint_vel.clone()
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(env.max_episode_length):
@@ -30,12 +34,20 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
             for name in rewards.active:
                 values[name].append(rewards.step_values[name].clone())  # weighted, x dt
             total.append(reward.clone())
+            acc_sq = acc_sq + state.joint_acc.square().mean(0)
+            fd_sq = fd_sq + ((state.joint_vel - prev_vel) / env.step_dt).square().mean(0)
+            prev_vel.copy_(state.joint_vel)
     print(f"{policy}, action noise std {noise}, {num_envs} worlds x {env.max_episode_length} steps")
     print(f"  {'term':20s} mean/step  std/step  std of {rollout}-step sums")
     for name, v in [*values.items(), ("total", total)]:
         x = torch.stack(v)  # (steps, worlds)
         sums = x[: len(x) // rollout * rollout].reshape(-1, rollout, num_envs).sum(1)
         print(f"  {name:20s} {x.mean():+.4f}   {x.std():.4f}    {sums.std():.4f}")
+    steps = env.max_episode_length
+    acc_rms, fd_rms = (acc_sq / steps).sqrt(), (fd_sq / steps).sqrt()
+    print(f"  {'joint':12s} RMS qacc, last substep (rad/s^2)  RMS dv/dt over the policy step  share of ||qacc||^2")
+    for name, a, f in zip(env.sim.robot.joint_names, acc_rms.tolist(), fd_rms.tolist()):
+        print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}")
 
 
 if __name__ == "__main__":
