@@ -84,9 +84,10 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "initial_leg_joints": RewardTermCfg(rewards.initial_leg_joints, weight=0.4, params={"std": 0.05}),
             "joint_torque": RewardTermCfg(rewards.joint_torque_l2, weight=-3e-5),
             # a tenth of the paper's -3e-6: MuJoCo's qacc at the last substep is mostly the light
-            # wrist's transient after each new PD target (~380 rad/s^2 RMS against ~3 over the
-            # policy step, scripts/reward_terms.py); at -3e-6 it cost ~70 % of the tracking reward
-            # and the run learned half as fast (GPU A/B, docs/training.md, eighth session)
+            # wrist joints' transient after each new PD target (96 % of the sum, 195-480 rad/s^2
+            # RMS against 16-31 over the policy step: scripts/reward_terms.py); at -3e-6 it cost
+            # 69 % of the tracking reward and the run learned about half as fast (GPU A/B,
+            # docs/training.md, eighth session)
             "joint_acc": RewardTermCfg(rewards.joint_acc_l2, weight=-3e-7),
             "action_rate": RewardTermCfg(rewards.action_rate_l2, weight=-5e-2),
             "target_limits": RewardTermCfg(rewards.target_beyond_limits_l1, weight=-1.3),
