@@ -90,3 +90,13 @@ def test_each_randomisation_term_can_be_switched_off_from_the_command_line():
     assert env.events["ee_mass"] is None and env.events["push_base"] is None
     assert env.events["ee_impulse"] is not None
     assert env.observations["policy"].enable_noise is False
+
+
+def test_a_term_function_can_be_swapped_from_the_command_line():
+    from wbpose.tasks.pose_tracking.mdp.rewards import JointAccStepL2
+
+    env, _, _ = build("env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2",
+                      "env.rewards.joint_acc.weight=-3e-6")
+    assert env.rewards["joint_acc"].func is JointAccStepL2 and env.rewards["joint_acc"].weight == -3e-6
+    with pytest.raises(CliError, match="cannot import"):
+        build("env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:NoSuchTerm")

@@ -258,3 +258,21 @@ def test_the_command_update_kernel_matches_the_torch_formulas(pose_env):
     torch.testing.assert_close(cmd.pos_error, (s.ee_pos_w - cmd.target_pos_w).norm(dim=-1), atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(cmd.rot_error, quat_error_angle(s.ee_quat_w, cmd.target_quat_w), atol=1e-4, rtol=1e-4)
     restart(pose_env)
+
+
+def test_the_step_joint_acceleration_is_the_velocity_change_over_the_policy_step(pose_env):
+    from wbpose.tasks.pose_tracking.mdp.rewards import JointAccStepL2
+
+    restart(pose_env)
+    term, s = JointAccStepL2(pose_env), pose_env.state
+    torch.manual_seed(0)
+    assert torch.equal(term(pose_env), torch.zeros(4))  # no previous velocity yet
+    for _ in range(3):
+        prev = s.joint_vel.clone()
+        pose_env.step(torch.randn(4, 18))
+        expect = ((s.joint_vel - prev) / pose_env.step_dt).square().sum(-1)
+        assert torch.allclose(term(pose_env), expect, rtol=1e-5) and bool((expect > 0).all())
+    term.reset(torch.tensor([True, False, False, False]))
+    pose_env.step(torch.randn(4, 18))
+    value = term(pose_env)
+    assert value[0] == 0.0 and bool((value[1:] > 0).all())

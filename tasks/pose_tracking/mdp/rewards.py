@@ -39,7 +39,32 @@ def joint_torque_l2(env) -> torch.Tensor:
 
 
 def joint_acc_l2(env) -> torch.Tensor:
+    """||qacc||^2 with MuJoCo's qacc at the step's last physics substep (Isaac Lab's figure is
+    per physics step too): for the light wrist joints mostly the transient after each new PD
+    target (docs/training.md, eighth session)."""
     return env.state.joint_acc.square().sum(-1)
+
+
+class JointAccStepL2:
+    """||(qdot_t - qdot_{t-1}) / step dt||^2: the joints' velocity change over the whole policy
+    step (legged_gym's joint acceleration), which leaves out the transient inside the step;
+    0 on the first step of an episode (no previous velocity). Swap it in for joint_acc_l2 with
+    ``env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2``."""
+
+    def __init__(self, env):
+        self._inv_dt = 1.0 / env.step_dt
+        self._prev = torch.zeros_like(env.state.joint_vel)
+        self._fresh = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
+
+    def __call__(self, env) -> torch.Tensor:
+        vel = env.state.joint_vel
+        value = ((vel - self._prev) * self._inv_dt).square().sum(-1).masked_fill(self._fresh, 0.0)
+        self._prev.copy_(vel)
+        self._fresh.zero_()
+        return value
+
+    def reset(self, mask: torch.Tensor) -> None:
+        self._fresh |= mask
 
 
 def action_rate_l2(env) -> torch.Tensor:
