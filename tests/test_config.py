@@ -100,3 +100,35 @@ def test_a_term_function_can_be_swapped_from_the_command_line():
     assert env.rewards["joint_acc"].func is JointAccStepL2 and env.rewards["joint_acc"].weight == -3e-6
     with pytest.raises(CliError, match="cannot import"):
         build("env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:NoSuchTerm")
+
+
+RAMP = ("env.curriculum.joint_acc_ramp.func=wbpose.managers:RewardWeightRamp",
+        "env.curriculum.joint_acc_ramp.params={reward: joint_acc, start: 0.1, begin_steps: 10, end_steps: 20}")
+
+
+def test_a_term_the_task_lacks_is_added_when_its_func_is_given(tmp_path):
+    from wbpose.managers import CurriculumTermCfg, RewardTermCfg, RewardWeightRamp
+    from wbpose.tasks.pose_tracking.mdp.rewards import action_rate_l2
+
+    env, agent, _ = build(*RAMP, "env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2",
+                          "env.rewards.smooth.weight=-0.2")
+    ramp = env.curriculum["joint_acc_ramp"]
+    assert type(ramp) is CurriculumTermCfg and ramp.func is RewardWeightRamp
+    assert ramp.params == {"reward": "joint_acc", "start": 0.1, "begin_steps": 10, "end_steps": 20}
+    smooth = env.rewards["smooth"]
+    assert type(smooth) is RewardTermCfg and smooth.func is action_rate_l2 and smooth.weight == -0.2
+    assert "tracking_std" in env.curriculum  # the task's own terms stay
+    # a run's params files bring the added terms back (play.py loads them with a checkpoint)
+    dump_params(tmp_path, env, agent)
+    env2, _, _ = build(f"config={tmp_path / 'params'}")
+    assert to_dict(env2) == to_dict(env)
+
+
+@pytest.mark.parametrize("arg, hint", [
+    ("env.rewards.joint_accc.weight=1.0", "did you mean 'joint_acc'"),  # no func: a typo, not a new term
+    ("env.curriculum.joint_acc_ramp.wieght=1.0", "valid here"),
+])
+def test_a_new_term_without_its_func_or_with_a_mistyped_field_is_rejected(arg, hint):
+    args = (*RAMP, arg) if "joint_acc_ramp" in arg else (arg,)
+    with pytest.raises(CliError, match=hint):
+        build(*args)

@@ -14,6 +14,7 @@ import dataclasses
 import importlib
 import os
 import tempfile
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -124,8 +125,62 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
 
 
 def apply_overrides(roots: dict[str, Any], overrides: dict[str, Any]) -> None:
-    for key, value in overrides.items():
+    """Apply dotted overrides in order; a term the config lacks is added first where its
+    ``func`` is given (``env.curriculum.<new>.func=module:Class``, see ``_add_terms``)."""
+    for key, value in _add_terms(roots, overrides).items():
         apply_override(roots, key, value)
+
+
+def _term_dict_type(parent: Any, field: str) -> type | None:
+    """The term config class a dict field of a dataclass holds (``dict[str, RewardTermCfg]``)."""
+    if not dataclasses.is_dataclass(parent):
+        return None
+    hint = typing.get_type_hints(type(parent)).get(field)
+    args = typing.get_args(hint) if typing.get_origin(hint) is dict else ()
+    kind = args[1] if len(args) == 2 else None
+    return kind if isinstance(kind, type) and dataclasses.is_dataclass(kind) and \
+        any(f.name == "func" for f in dataclasses.fields(kind)) else None
+
+
+def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Build the terms that ``overrides`` name with a ``func`` but the configs lack (a reward,
+    curriculum, event, ... term of a variant; a run's params file that has one) and insert them
+    with their ``params`` mapping; returns the overrides still to apply (the new terms' other
+    fields, e.g. ``weight``, then go through the usual checks). A new name without ``func``
+    stays an unknown key."""
+    rest = dict(overrides)
+    for key in [k for k in overrides if k.endswith(".func")]:
+        parts = key.split(".")
+        if len(parts) < 3 or parts[0] not in roots:
+            continue
+        parent: Any = roots[parts[0]]
+        for part in parts[1:-3]:
+            parent = parent.get(part) if isinstance(parent, dict) else getattr(parent, part, None)
+            if parent is None:
+                break
+        field, name = parts[-3], parts[-2]
+        terms = getattr(parent, field, None) if dataclasses.is_dataclass(parent) else None
+        kind = _term_dict_type(parent, field)
+        if not isinstance(terms, dict) or name in terms or kind is None:
+            continue
+        prefix = key[: -len("func")]
+        params: dict[str, Any] = {}
+        for k in [k for k in rest if k.startswith(prefix + "params")]:
+            sub = k[len(prefix + "params"):]
+            value = rest.pop(k)
+            if not sub:
+                if not isinstance(value, dict):
+                    raise CliError(f"{k}: expected a mapping, got {value!r}")
+                params.update(value)
+            else:
+                node = params
+                *inner, leaf = sub[1:].split(".")
+                for part in inner:
+                    node = node.setdefault(part, {})
+                node[leaf] = value
+        func = rest.pop(key)
+        terms[name] = kind(func=func if callable(func) else resolve_callable(str(func)), params=params)
+    return rest
 
 
 def load_yaml(path: str | Path) -> Any:
