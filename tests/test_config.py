@@ -127,6 +127,7 @@ def test_a_term_the_task_lacks_is_added_when_its_func_is_given(tmp_path):
 @pytest.mark.parametrize("arg, hint", [
     ("env.rewards.joint_accc.weight=1.0", "did you mean 'joint_acc'"),  # no func: a typo, not a new term
     ("env.curriculum.joint_acc_ramp.wieght=1.0", "valid here"),
+    ("env.curriculum.joint_acc_ramp.params.strat=0.5", "params do not fit .*RewardWeightRamp.*strat"),
 ])
 def test_a_new_term_without_its_func_or_with_a_mistyped_field_is_rejected(arg, hint):
     args = (*RAMP, arg) if "joint_acc_ramp" in arg else (arg,)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import inspect
 import os
 import tempfile
 import typing
@@ -179,7 +180,14 @@ def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, An
                     node = node.setdefault(part, {})
                 node[leaf] = value
         func = rest.pop(key)
-        terms[name] = kind(func=func if callable(func) else resolve_callable(str(func)), params=params)
+        func = func if callable(func) else resolve_callable(str(func))
+        try:  # the term is built as func(env, **params): name a missing or unknown one now
+            inspect.signature(func).bind(None, **params)
+        except TypeError as exc:
+            raise CliError(f"{prefix}params do not fit {callable_name(func)}: {exc}") from None
+        except ValueError:  # no signature to check (a builtin)
+            pass
+        terms[name] = kind(func=func, params=params)
     return rest
 
 
