@@ -136,7 +136,10 @@ def _term_dict_type(parent: Any, field: str) -> type | None:
     """The term config class a dict field of a dataclass holds (``dict[str, RewardTermCfg]``)."""
     if not dataclasses.is_dataclass(parent):
         return None
-    hint = typing.get_type_hints(type(parent)).get(field)
+    try:
+        hint = typing.get_type_hints(type(parent)).get(field)
+    except (NameError, TypeError):  # annotations that do not resolve here: not a term dict we know
+        return None
     args = typing.get_args(hint) if typing.get_origin(hint) is dict else ()
     kind = args[1] if len(args) == 2 else None
     return kind if isinstance(kind, type) and dataclasses.is_dataclass(kind) and \
@@ -166,7 +169,7 @@ def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, An
             continue
         prefix = key[: -len("func")]
         params: dict[str, Any] = {}
-        for k in [k for k in rest if k.startswith(prefix + "params")]:
+        for k in [k for k in rest if k == prefix + "params" or k.startswith(prefix + "params.")]:
             sub = k[len(prefix + "params"):]
             value = rest.pop(k)
             if not sub:
