@@ -102,34 +102,57 @@ def test_a_term_function_can_be_swapped_from_the_command_line():
         build("env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:NoSuchTerm")
 
 
-RAMP = ("env.curriculum.joint_acc_ramp.func=wbpose.managers:RewardWeightRamp",
+RAMP = ("+env.curriculum.joint_acc_ramp.func=wbpose.managers:RewardWeightRamp",
         "env.curriculum.joint_acc_ramp.params={reward: joint_acc, start: 0.1, begin_steps: 10, end_steps: 20}")
 
 
-def test_a_term_the_task_lacks_is_added_when_its_func_is_given(tmp_path):
+def test_a_plus_key_adds_a_term_the_task_lacks_and_its_run_brings_it_back(tmp_path):
     from wbpose.managers import CurriculumTermCfg, RewardTermCfg, RewardWeightRamp
     from wbpose.tasks.pose_tracking.mdp.rewards import action_rate_l2
 
-    env, agent, _ = build(*RAMP, "env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2",
-                          "env.rewards.smooth.weight=-0.2")
+    env, agent, _ = build(*RAMP, "+env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2",
+                          "env.rewards.smooth.weight=-0.2", "+env.events.push_base=null")
     ramp = env.curriculum["joint_acc_ramp"]
     assert type(ramp) is CurriculumTermCfg and ramp.func is RewardWeightRamp
     assert ramp.params == {"reward": "joint_acc", "start": 0.1, "begin_steps": 10, "end_steps": 20}
     smooth = env.rewards["smooth"]
     assert type(smooth) is RewardTermCfg and smooth.func is action_rate_l2 and smooth.weight == -0.2
-    assert "tracking_std" in env.curriculum  # the task's own terms stay
+    assert "tracking_std" in env.curriculum and env.events["push_base"] is None  # "+" on a plain key: as without
+    # an added term switched off stays in the run's files as null
+    env_off, _, _ = build(*RAMP, "env.rewards.smooth=null", "+env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2")
+    assert env_off.rewards["smooth"] is None
     # a run's params files bring the added terms back (play.py loads them with a checkpoint)
+    for cfg, name in ((env, "a"), (env_off, "b")):
+        dump_params(tmp_path / name, cfg, agent)
+        again, _, _ = build(f"config={tmp_path / name / 'params'}")
+        assert to_dict(again) == to_dict(cfg)
+
+
+def test_a_plus_key_gives_an_existing_term_another_function_and_params_keeping_its_weight(tmp_path):
+    from wbpose.tasks.pose_tracking.mdp.curriculum import TrackingStd
+
+    env, agent, _ = build("+env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:keypoint_tracking",
+                          "env.rewards.joint_acc.params={std: 1e-1}")
+    term = env.rewards["joint_acc"]
+    assert term.func.__name__ == "keypoint_tracking" and term.weight == -3e-7
+    assert term.params == {"std": 0.1} and isinstance(term.params["std"], float)  # YAML 1.1 reads 1e-1 as a string
     dump_params(tmp_path, env, agent)
-    env2, _, _ = build(f"config={tmp_path / 'params'}")
-    assert to_dict(env2) == to_dict(env)
+    again, _, _ = build(f"config={tmp_path / 'params'}")
+    assert to_dict(again) == to_dict(env)
+    assert env.curriculum["tracking_std"].func is TrackingStd
 
 
-@pytest.mark.parametrize("arg, hint", [
-    ("env.rewards.joint_accc.weight=1.0", "did you mean 'joint_acc'"),  # no func: a typo, not a new term
-    ("env.curriculum.joint_acc_ramp.wieght=1.0", "valid here"),
-    ("env.curriculum.joint_acc_ramp.params.strat=0.5", "params do not fit .*RewardWeightRamp.*strat"),
+@pytest.mark.parametrize("args, hint", [
+    # without "+", an unknown term name is a typo, not a new term
+    (("env.rewards.joint_accc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2",),
+     "did you mean 'joint_acc'.*a new term: \\+env.rewards.joint_accc.func"),
+    ((*RAMP, "env.curriculum.joint_acc_ramp.wieght=1.0"), "valid here"),
+    ((*RAMP, "env.curriculum.joint_acc_ramp.params.strat=0.5"), "params do not fit .*RewardWeightRamp.*strat"),
+    (("+env.curriculum.x.func=wbpose.managers:RewardWeightRamp",), "missing a required argument: 'reward'"),
+    (("env.rewards.joint_acc.func=wbpose.managers:RewardWeightRamp",), "env.rewards.joint_acc.params do not fit"),
+    (("+env.scene.foo.func=wbpose.managers:RewardWeightRamp",), "not a dict of terms"),
+    (("env.curriculum={}", *RAMP), "cannot also replace env.curriculum"),
 ])
-def test_a_new_term_without_its_func_or_with_a_mistyped_field_is_rejected(arg, hint):
-    args = (*RAMP, arg) if "joint_acc_ramp" in arg else (arg,)
+def test_bad_added_or_swapped_terms_are_clear_errors(args, hint):
     with pytest.raises(CliError, match=hint):
         build(*args)

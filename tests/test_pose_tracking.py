@@ -266,13 +266,19 @@ def test_the_step_joint_acceleration_is_the_velocity_change_over_the_policy_step
     restart(pose_env)
     term, s = JointAccStepL2(pose_env), pose_env.state
     torch.manual_seed(0)
-    assert torch.equal(term(pose_env), torch.zeros(4))  # no previous velocity yet
-    for _ in range(3):
+    for _ in range(2):
         prev = s.joint_vel.clone()
         pose_env.step(torch.randn(4, 18))
         expect = ((s.joint_vel - prev) / pose_env.step_dt).square().sum(-1)
         assert torch.allclose(term(pose_env), expect, rtol=1e-5) and bool((expect > 0).all())
+    # a step the term does not see, then world 0 is reset: it starts again from the velocity
+    # of the moment, the others still compare with the velocity of two steps ago
+    two_ago = s.joint_vel.clone()
+    pose_env.step(torch.randn(4, 18))
+    now = s.joint_vel.clone()
     term.reset(torch.tensor([True, False, False, False]))
     pose_env.step(torch.randn(4, 18))
     value = term(pose_env)
-    assert value[0] == 0.0 and bool((value[1:] > 0).all())
+    dt = pose_env.step_dt
+    assert torch.allclose(value[0], ((s.joint_vel[0] - now[0]) / dt).square().sum(), rtol=1e-5)
+    assert torch.allclose(value[1:], ((s.joint_vel[1:] - two_ago[1:]) / dt).square().sum(-1), rtol=1e-5)

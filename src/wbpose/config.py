@@ -107,8 +107,10 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
         names = list(roots) if depth == 0 else _children(node)
         if part not in names:
             where = "" if depth == 0 else f" in {'.'.join(parts[:depth])}"
+            hint = "; a new term: +" + path + ".func=module:name" if isinstance(node, dict) and any(
+                hasattr(v, "func") and hasattr(v, "params") for v in node.values()) else ""
             raise CliError(f"unknown config key {path!r}{closest(part, names)}"
-                           f"{where} (valid here: {', '.join(names) or 'none'})")
+                           f"{where} (valid here: {', '.join(names) or 'none'}{hint})")
         last = depth == len(parts) - 1
         if isinstance(node, dict):
             if last:
@@ -126,10 +128,12 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
 
 
 def apply_overrides(roots: dict[str, Any], overrides: dict[str, Any]) -> None:
-    """Apply dotted overrides in order; a term the config lacks is added first where its
-    ``func`` is given (``env.curriculum.<new>.func=module:Class``, see ``_add_terms``)."""
+    """Apply dotted overrides in order. A key with a leading ``+`` may add a term the config
+    lacks, or give an existing one another function (``_add_terms``); otherwise it is the same
+    as without. Then every term's params must fit its function's signature."""
     for key, value in _add_terms(roots, overrides).items():
         apply_override(roots, key, value)
+    _check_terms(roots)
 
 
 def _term_dict_type(parent: Any, field: str) -> type | None:
@@ -146,52 +150,99 @@ def _term_dict_type(parent: Any, field: str) -> type | None:
         any(f.name == "func" for f in dataclasses.fields(kind)) else None
 
 
+def _term_dict(roots: dict[str, Any], parts: list[str]) -> tuple[dict | None, type | None]:
+    """The term dict at ``parts`` (e.g. env.rewards, env.observations.critic.terms) and its kind."""
+    parent: Any = roots.get(parts[0])
+    for part in parts[1:-1]:
+        parent = parent.get(part) if isinstance(parent, dict) else getattr(parent, part, None)
+        if parent is None:
+            return None, None
+    terms = getattr(parent, parts[-1], None) if dataclasses.is_dataclass(parent) else None
+    kind = _term_dict_type(parent, parts[-1])
+    return (terms, kind) if isinstance(terms, dict) and kind is not None else (None, None)
+
+
 def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
-    """Build the terms that ``overrides`` name with a ``func`` but the configs lack (a reward,
-    curriculum, event, ... term of a variant; a run's params file that has one) and insert them
-    with their ``params`` mapping; returns the overrides still to apply (the new terms' other
-    fields, e.g. ``weight``, then go through the usual checks). A new name without ``func``
-    stays an unknown key."""
-    rest = dict(overrides)
-    for key in [k for k in overrides if k.endswith(".func")]:
+    """Build the terms that ``+``-keys give a ``func`` to: ``+env.rewards.<name>.func=module:name``
+    adds the term where the task lacks it and keeps an existing term's other fields (weight,
+    ...) where it has it; its ``params`` (one mapping, or ``params.<key>`` keys, with or without
+    ``+``) replace the old ones, each value converted like the function's default.
+    ``+<term dict>.<name>=null`` keeps a switched-off added term (a run's params file). Returns
+    the other overrides, ``+`` dropped, for the usual checks. Without ``+``, an unknown term
+    name stays an unknown key."""
+    plain = {k.lstrip("+"): v for k, v in overrides.items()}
+    rest = dict(plain)
+    for key, value in overrides.items():
+        if not key.startswith("+"):
+            continue
+        key = key[1:]
         parts = key.split(".")
-        if len(parts) < 3 or parts[0] not in roots:
+        if parts[-1] != "func":  # +<terms>.<name>=null, or an ordinary key
+            terms, _ = _term_dict(roots, parts[:-1]) if len(parts) > 2 else (None, None)
+            if terms is not None and value is None and parts[-1] not in terms:
+                terms[parts[-1]] = rest.pop(key)
             continue
-        parent: Any = roots[parts[0]]
-        for part in parts[1:-3]:
-            parent = parent.get(part) if isinstance(parent, dict) else getattr(parent, part, None)
-            if parent is None:
-                break
-        field, name = parts[-3], parts[-2]
-        terms = getattr(parent, field, None) if dataclasses.is_dataclass(parent) else None
-        kind = _term_dict_type(parent, field)
-        if not isinstance(terms, dict) or name in terms or kind is None:
-            continue
-        prefix = key[: -len("func")]
-        params: dict[str, Any] = {}
-        for k in [k for k in rest if k == prefix + "params" or k.startswith(prefix + "params.")]:
-            sub = k[len(prefix + "params"):]
-            value = rest.pop(k)
-            if not sub:
-                if not isinstance(value, dict):
-                    raise CliError(f"{k}: expected a mapping, got {value!r}")
-                params.update(value)
-            else:
-                node = params
-                *inner, leaf = sub[1:].split(".")
-                for part in inner:
-                    node = node.setdefault(part, {})
-                node[leaf] = value
-        func = rest.pop(key)
-        func = func if callable(func) else resolve_callable(str(func))
-        try:  # the term is built as func(env, **params): name a missing or unknown one now
+        terms, kind = _term_dict(roots, parts[:-2]) if len(parts) > 3 else (None, None)
+        if terms is None:
+            raise CliError(f"+{key}: {'.'.join(parts[:-2])} is not a dict of terms; '+' adds terms")
+        whole = ".".join(parts[:-2])
+        for k in plain:
+            if whole.startswith(k + ".") or k == whole:
+                raise CliError(f"+{key}: cannot also replace {k} in the same overrides")
+        prefix, name = key[: -len("func")], parts[-2]
+        func = rest[key] if callable(rest[key]) else resolve_callable(str(rest[key]))
+        current = terms.get(name)
+        if current is not None and current.func is func:
+            continue  # the term as the task has it: its fields go through the usual checks
+        rest.pop(key)
+        params = _new_params(prefix, rest, func)
+        terms[name] = kind(func=func, params=params) if current is None else \
+            dataclasses.replace(current, func=func, params=params)
+    return rest
+
+
+def _new_params(prefix: str, rest: dict[str, Any], func: Any) -> dict[str, Any]:
+    """A new term's params from ``<prefix>params`` / ``<prefix>params.<key>`` (taken out of
+    ``rest``), converted like the defaults of ``func``'s keywords."""
+    try:
+        defaults = {n: p.default for n, p in inspect.signature(func).parameters.items()
+                    if p.default is not inspect.Parameter.empty}
+    except ValueError:  # no signature (a builtin)
+        defaults = {}
+    params: dict[str, Any] = {}
+    for k in [k for k in rest if k == prefix + "params" or k.startswith(prefix + "params.")]:
+        value = rest.pop(k)
+        if k == prefix + "params":
+            if not isinstance(value, dict):
+                raise CliError(f"{k}: expected a mapping, got {value!r}")
+            params.update(value)
+        else:
+            params[k[len(prefix + "params."):]] = value
+    return {n: _coerce(f"{prefix}params.{n}", v, defaults[n]) if defaults.get(n) is not None else v
+            for n, v in params.items()}
+
+
+def _check_terms(node: Any, path: str = "") -> None:
+    """Every term's params fit its function (built as ``func(env, **params)``): a missing or
+    unknown keyword is named here, not in a traceback when the env is built."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _check_terms(v, f"{path}.{k}" if path else str(k))
+        return
+    if not dataclasses.is_dataclass(node) or isinstance(node, type):
+        return
+    for f in dataclasses.fields(node):
+        value = getattr(node, f.name)
+        if isinstance(value, (dict, list, tuple)) or dataclasses.is_dataclass(value):
+            _check_terms(value, f"{path}.{f.name}")
+    func, params = getattr(node, "func", None), getattr(node, "params", None)
+    if callable(func) and isinstance(params, dict):
+        try:
             inspect.signature(func).bind(None, **params)
         except TypeError as exc:
-            raise CliError(f"{prefix}params do not fit {callable_name(func)}: {exc}") from None
+            raise CliError(f"{path}.params do not fit {callable_name(func)}: {exc}") from None
         except ValueError:  # no signature to check (a builtin)
             pass
-        terms[name] = kind(func=func, params=params)
-    return rest
 
 
 def load_yaml(path: str | Path) -> Any:

@@ -50,7 +50,8 @@ def config_file_overrides(path: str) -> dict[str, Any]:
 
 
 def _is_dotted(key: str) -> bool:
-    return "." in key and key.split(".", 1)[0] in ("env", "agent")
+    """env.<...> / agent.<...>, or with a leading + (may add a term: wbpose.config)."""
+    return "." in key and key.lstrip("+").split(".", 1)[0] in ("env", "agent")
 
 
 def _check_device(device: str) -> None:
@@ -88,7 +89,8 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     own = dict(extra)
     dotted: dict[str, Any] = {}
     if overrides.get("config"):
-        dotted.update(config_file_overrides(str(overrides["config"])))
+        # "+": a run's file may hold terms the task lacks (added on its command line)
+        dotted.update({"+" + k: v for k, v in config_file_overrides(str(overrides["config"])).items()})
     for key, value in overrides.items():
         if key in own:
             own[key] = check_value(key, value, extra[key])

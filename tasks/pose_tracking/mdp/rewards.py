@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import torch
 
+from wbpose.managers.base import masked_assign
+
 
 def keypoint_tracking(env, command: str = "ee_pose", std: float = 0.05) -> torch.Tensor:
     """(1/T_r) sum_k exp(-|p_k - p*_k| / std), only in the last T_r seconds of a command."""
@@ -47,24 +49,25 @@ def joint_acc_l2(env) -> torch.Tensor:
 
 class JointAccStepL2:
     """||(qdot_t - qdot_{t-1}) / step dt||^2: the joints' velocity change over the whole policy
-    step (legged_gym's joint acceleration), which leaves out the transient inside the step;
-    0 on the first step of an episode (no previous velocity). Swap it in for joint_acc_l2 with
-    ``env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2``."""
+    step (legged_gym's joint acceleration), which leaves out the transient inside the step; from
+    the reset velocity on an episode's first step. Tens of times smaller than joint_acc_l2 for
+    the same motion, so it goes with the paper's weight:
+    ``env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2
+    env.rewards.joint_acc.weight=-3e-6``."""
 
     def __init__(self, env):
-        self._inv_dt = 1.0 / env.step_dt
-        self._prev = torch.zeros_like(env.state.joint_vel)
-        self._fresh = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
+        self._env, self._inv_dt = env, 1.0 / env.step_dt
+        self._prev = env.state.joint_vel.clone()
 
     def __call__(self, env) -> torch.Tensor:
         vel = env.state.joint_vel
-        value = ((vel - self._prev) * self._inv_dt).square().sum(-1).masked_fill(self._fresh, 0.0)
+        value = ((vel - self._prev) * self._inv_dt).square().sum(-1)
         self._prev.copy_(vel)
-        self._fresh.zero_()
         return value
 
     def reset(self, mask: torch.Tensor) -> None:
-        self._fresh |= mask
+        # the reward manager resets after the simulation took the reset state
+        masked_assign(self._prev, mask, self._env.state.joint_vel)
 
 
 def action_rate_l2(env) -> torch.Tensor:
