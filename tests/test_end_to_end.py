@@ -142,10 +142,19 @@ def test_a_video_file_of_another_kind_is_refused(trained):
     assert out.returncode == 2 and ("gif or .mp4" in out.stderr or "offscreen OpenGL" in out.stderr)
 
 
-def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(trained, tmp_path):
+@pytest.fixture(scope="module")
+def exported_run(trained):
+    """The trained run with its export (not left to another test's side effect)."""
+    work, run_dir = trained
+    if not (run_dir / "exported" / "policy.pt").is_file():
+        run("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=5", "export=true", "device=cpu", cwd=work)
+    return work, run_dir
+
+
+def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(exported_run, tmp_path):
     import shutil
 
-    work, run_dir = trained
+    work, run_dir = exported_run
     shipped = tmp_path / "policies"
     shipped.mkdir()
     for suffix in (".pt", ".json"):
@@ -203,6 +212,8 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     run("play.py", f"checkpoint={run_dir}", "num_envs=4", "max_steps=205", "export=true", "device=cpu",
         f"report={evals / 'flat.json'}", cwd=work)
     shutil.copy(evals / "flat.json", evals / "mass_2.5.json")  # the sweep's files are read the same way
+    run("deploy.py", f"policy={run_dir / 'exported' / 'policy.pt'}", "num_targets=1", "hold_s=0.5",
+        f"report={evals / 'deploy.json'}", cwd=work)
     out = run("-m", "wbpose.apps.ship", f"exported={run_dir / 'exported'}", f"eval={evals}",
               f"out={tmp_path / 'policies'}", "iterations=2", "gpu_minutes=0", "card=CPU", cwd=work)
     meta = json.loads((tmp_path / "policies" / "pose_tracking_alma.json").read_text())
@@ -215,3 +226,7 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     assert meta["joint_names"][0] == "LF_HAA" and meta["observation"]["dim"] == 54
     assert (tmp_path / "policies" / "pose_tracking_alma.pt").read_bytes() == (run_dir / "exported" / "policy.pt").read_bytes()
     assert "| flat, EE mass U[0, 2] kg | 4 |" in out.stdout
+    deployed = json.loads((evals / "deploy.json").read_text())
+    assert meta["evaluation"]["deploy"]["targets"] == 1 and "per_target" not in meta["evaluation"]["deploy"]
+    assert meta["evaluation"]["deploy"]["position_error_window_cm"] == deployed["position_error_window_cm"]
+    assert "deploy.py, no added mass" in out.stdout

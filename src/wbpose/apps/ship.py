@@ -2,13 +2,14 @@
 
     exported=<run>/exported     what ``play.py export=true`` wrote (policy.pt + policy.json)
     eval=<folder>               play.py JSON reports (scripts/evaluate.sh): flat.json, mass_<kg>.json,
-                                terrains_level<k>.json; any may be missing
+                                terrains_level<k>.json, and deploy.py's deploy.json; any may be missing
     name=pose_tracking_alma     out=policies   plot=true (histograms of flat.json, needs matplotlib)
     iterations=<N> gpu_minutes=<M> card=<GPU name> recipe=<one line: task, overrides, chunks>
 
 Writes ``<out>/<name>.pt`` (the TorchScript, unchanged) and ``<out>/<name>.json``: the export's
 metadata plus ``evaluation`` (flat ground with the EE mass in [0, 2] kg, the added-mass sweep,
-each terrain type; mean / median / p90 of the window errors, commands, failures) and
+each terrain type and all types per level, deploy.py on C MuJoCo; mean / median / p90 of the
+window errors, commands, failures) and
 ``training``. Both files are written atomically; play.py with no arguments then evaluates it.
 """
 
@@ -46,6 +47,18 @@ def summarise(report: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def summarise_deploy(path: Path) -> dict[str, Any]:
+    """deploy.py's report (the exported policy alone on C MuJoCo) without its per-target lists."""
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CliError(f"cannot read deploy report {path}: {exc}") from None
+    if not isinstance(report, dict) or "targets" not in report or "backend" not in report:
+        raise CliError(f"{path} is not a deploy.py report (no 'targets' / 'backend')")
+    keys = ("backend", "targets", "episode_targets", "fallen_targets", *FIGURES, "inference_latency_ms")
+    return {k: report[k] for k in keys if k in report}
+
+
 def collect_evaluation(folder: Path) -> dict[str, Any]:
     """flat, mass_sweep (kg -> figures) and terrains (level -> type -> figures) from play.py reports."""
     if not folder.is_dir():
@@ -67,13 +80,17 @@ def collect_evaluation(folder: Path) -> dict[str, Any]:
         if m:
             report = _read_report(path)
             terrains[f"level_{m.group(1)}"] = {
-                name: {"commands": r["commands"], "position_error_window_cm": r["position_error_window_cm"],
-                       "orientation_error_window_deg": r["orientation_error_window_deg"]}
-                for name, r in report.get("per_terrain", {}).items()}
+                **{name: {"commands": r["commands"], "position_error_window_cm": r["position_error_window_cm"],
+                          "orientation_error_window_deg": r["orientation_error_window_deg"]}
+                   for name, r in report.get("per_terrain", {}).items()},
+                "all types": summarise(report)}  # with the episodes that ended fallen
     if terrains:
         evaluation["terrains"] = terrains
+    deploy = folder / "deploy.json"
+    if deploy.is_file():
+        evaluation["deploy"] = summarise_deploy(deploy)
     if not evaluation:
-        raise CliError(f"no play.py reports (flat.json, mass_<kg>.json, terrains_level<k>.json) in {folder}")
+        raise CliError(f"no reports (flat.json, mass_<kg>.json, terrains_level<k>.json, deploy.json) in {folder}")
     return evaluation
 
 
@@ -104,6 +121,10 @@ def markdown_table(evaluation: dict[str, Any]) -> str:
         for name, r in per_type.items():
             rows.append(f"| {name}, {level.replace('_', ' ')} | {r['commands']} | {fmt(r, 'position_error_window_cm')} | "
                         f"{fmt(r, 'orientation_error_window_deg')} | |")
+    if "deploy" in evaluation:
+        r = evaluation["deploy"]
+        rows.append(f"| {r['backend']}, deploy.py, no added mass ({r.get('fallen_targets', 0)} fallen) | "
+                    f"{r['targets']} | {fmt(r, 'position_error_window_cm')} | {fmt(r, 'orientation_error_window_deg')} | |")
     return "\n".join(rows)
 
 
