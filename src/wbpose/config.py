@@ -108,7 +108,7 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
         if part not in names:
             where = "" if depth == 0 else f" in {'.'.join(parts[:depth])}"
             hint = "; a new term: +" + path + ".func=module:name" if isinstance(node, dict) and any(
-                hasattr(v, "func") and hasattr(v, "params") for v in node.values()) else ""
+                _is_term(v) for v in node.values()) else ""
             raise CliError(f"unknown config key {path!r}{closest(part, names)}"
                            f"{where} (valid here: {', '.join(names) or 'none'}{hint})")
         last = depth == len(parts) - 1
@@ -136,6 +136,12 @@ def apply_overrides(roots: dict[str, Any], overrides: dict[str, Any]) -> None:
     _check_terms(roots)
 
 
+def _is_term(cfg: Any) -> bool:
+    """A term config (``wbpose.managers.terms.TermCfg`` or alike): a dataclass with func and params."""
+    return dataclasses.is_dataclass(cfg) and not isinstance(cfg, type) and \
+        hasattr(cfg, "func") and isinstance(getattr(cfg, "params", None), dict)
+
+
 def _term_dict_type(parent: Any, field: str) -> type | None:
     """The term config class a dict field of a dataclass holds (``dict[str, RewardTermCfg]``)."""
     if not dataclasses.is_dataclass(parent):
@@ -152,6 +158,8 @@ def _term_dict_type(parent: Any, field: str) -> type | None:
 
 def _term_dict(roots: dict[str, Any], parts: list[str]) -> tuple[dict | None, type | None]:
     """The term dict at ``parts`` (e.g. env.rewards, env.observations.critic.terms) and its kind."""
+    if len(parts) < 2:
+        return None, None
     parent: Any = roots.get(parts[0])
     for part in parts[1:-1]:
         parent = parent.get(part) if isinstance(parent, dict) else getattr(parent, part, None)
@@ -178,11 +186,11 @@ def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, An
         key = key[1:]
         parts = key.split(".")
         if parts[-1] != "func":  # +<terms>.<name>=null, or an ordinary key
-            terms, _ = _term_dict(roots, parts[:-1]) if len(parts) > 2 else (None, None)
+            terms, _ = _term_dict(roots, parts[:-1])
             if terms is not None and value is None and parts[-1] not in terms:
                 terms[parts[-1]] = rest.pop(key)
             continue
-        terms, kind = _term_dict(roots, parts[:-2]) if len(parts) > 3 else (None, None)
+        terms, kind = _term_dict(roots, parts[:-2])
         if terms is None:
             raise CliError(f"+{key}: {'.'.join(parts[:-2])} is not a dict of terms; '+' adds terms")
         whole = ".".join(parts[:-2])
@@ -235,10 +243,10 @@ def _check_terms(node: Any, path: str = "") -> None:
         value = getattr(node, f.name)
         if isinstance(value, (dict, list, tuple)) or dataclasses.is_dataclass(value):
             _check_terms(value, f"{path}.{f.name}")
-    func, params = getattr(node, "func", None), getattr(node, "params", None)
-    if callable(func) and isinstance(params, dict):
+    if _is_term(node) and callable(node.func):
+        func = node.func
         try:
-            inspect.signature(func).bind(None, **params)
+            inspect.signature(func).bind(None, **node.params)
         except TypeError as exc:
             raise CliError(f"{path}.params do not fit {callable_name(func)}: {exc}") from None
         except ValueError:  # no signature to check (a builtin)

@@ -30,13 +30,13 @@ FIGURES = ("position_error_window_cm", "orientation_error_window_deg", "position
            "orientation_error_final_deg")
 
 
-def _read_report(path: Path) -> dict[str, Any]:
+def _read_report(path: Path, tool: str = "play.py", needs: tuple[str, ...] = ("commands",)) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise CliError(f"cannot read evaluation report {path}: {exc}") from None
-    if not isinstance(data, dict) or "commands" not in data:
-        raise CliError(f"{path} is not a play.py report (no 'commands')")
+    if not isinstance(data, dict) or any(k not in data for k in needs):
+        raise CliError(f"{path} is not a {tool} report (no {' / '.join(repr(k) for k in needs)})")
     return data
 
 
@@ -49,12 +49,7 @@ def summarise(report: dict[str, Any]) -> dict[str, Any]:
 
 def summarise_deploy(path: Path) -> dict[str, Any]:
     """deploy.py's report (the exported policy alone on C MuJoCo) without its per-target lists."""
-    try:
-        report = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CliError(f"cannot read deploy report {path}: {exc}") from None
-    if not isinstance(report, dict) or "targets" not in report or "backend" not in report:
-        raise CliError(f"{path} is not a deploy.py report (no 'targets' / 'backend')")
+    report = _read_report(path, "deploy.py", ("targets", "backend"))
     keys = ("backend", "targets", "episode_targets", "fallen_targets", *FIGURES, "inference_latency_ms")
     return {k: report[k] for k in keys if k in report}
 
