@@ -13,6 +13,10 @@ joints: targets straight from the workspace (no body transform), so each target 
 configuration it was sampled with; prints, per arm joint, how far that configuration lies from
 q_def and from the joints the policy ended at, and the errors binned by the largest travel of
 the three rotation joints: whether far targets are the inaccurate ones.
+
+time: the errors against the time since the command (0.25 s bins over the 4 s), and, in each
+command's last 0.25 s, the orientation error as a rotation vector in the EE frame, per axis: whether
+the policy is still converging when the command ends, and about which axis it is off.
 """
 
 import math
@@ -125,6 +129,40 @@ def probe_joints(policy: str, num_envs: int) -> None:
                   f"{pos_cm[m].mean():.1f} cm / {rot_deg[m].mean():.1f} deg")
 
 
+def probe_time(policy: str, num_envs: int) -> None:
+    env = make_env(num_envs)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    t_cmd = cmd.resampling_time_s
+    bins = int(round(t_cmd / 0.25))
+    pos_sum, rot_sum, count = torch.zeros(bins), torch.zeros(bins), torch.zeros(bins)
+    axes = []
+
+    def record():
+        b = (cmd.time_in_command / 0.25).long().clamp(0, bins - 1)
+        live = cmd.has_completed | (cmd.time_in_command > 0)  # every world once its first step ran
+        pos_sum.index_add_(0, b[live], cmd.pos_error[live])
+        rot_sum.index_add_(0, b[live], cmd.rot_error[live])
+        count.index_add_(0, b[live], torch.ones(int(live.sum())))
+        idx = (cmd.time_in_command > t_cmd - 0.25).nonzero().flatten()  # the last bin, same target
+        if len(idx):
+            # the rotation from the EE to the target, in the EE frame: axis x angle
+            q = quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx])
+            q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
+            half = torch.atan2(q[:, 1:].norm(dim=-1), q[:, 0])
+            axes.append(q[:, 1:] / q[:, 1:].norm(dim=-1, keepdim=True).clamp_min(1e-9) * (2.0 * half)[:, None])
+
+    run.steps(2 * env.max_episode_length, record)
+    print(f"{policy}, {num_envs} worlds, 2 episodes: error against the time in the command")
+    for i in range(bins):
+        if count[i] > 0:
+            print(f"  {i * 0.25:4.2f}-{(i + 1) * 0.25:4.2f} s: {pos_sum[i] / count[i] * 100:5.1f} cm / "
+                  f"{(rot_sum[i] / count[i]).rad2deg():5.1f} deg")
+    v = torch.cat(axes).rad2deg()
+    print(f"  in the last 0.25 s of each command ({len(v)} samples), the rotation EE -> target in the EE frame: "
+          f"RMS about x / y / z {v.pow(2).mean(0).sqrt().tolist()} deg, mean |.| {v.abs().mean(0).tolist()}, "
+          f"mean {v.mean(0).tolist()}")
+
+
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else ""
     opts = dict(a.split("=", 1) for a in sys.argv[2:])
@@ -133,5 +171,7 @@ if __name__ == "__main__":
         probe_shift(policy, int(opts.get("num_envs", 96)))
     elif mode == "joints":
         probe_joints(policy, int(opts.get("num_envs", 64)))
+    elif mode == "time":
+        probe_time(policy, int(opts.get("num_envs", 64)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints [policy=<policy.pt>] [num_envs=<n>]")
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time [policy=<policy.pt>] [num_envs=<n>]")

@@ -85,3 +85,28 @@ def test_the_rough_mix_with_randomisation_runs_as_a_graph():
         _, rew, _, _ = env.step(2 * torch.rand(128, 18, device="cuda") - 1)
         assert torch.isfinite(rew).all()
     assert env._graph is not None and int(env.unstable_count) == 0
+
+
+def test_a_reward_weight_ramp_advances_inside_the_graph():
+    """The ramp's step count and the weight it writes live on the device: replays of the captured
+    step move the weight along the same line as eager calls do (tests/test_managers.py)."""
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+    from wbpose.managers import CurriculumTermCfg, RewardWeightRamp
+
+    cfg = tasks.get("pose_tracking_flat").env_cfg()
+    cfg.scene.num_envs, cfg.device, cfg.sim.graph_env_step = 64, "cuda", True
+    cfg.curriculum["ramp"] = CurriculumTermCfg(RewardWeightRamp, params={
+        "reward": "joint_acc", "start": 0.2, "begin_steps": 4, "end_steps": 12})
+    env = ManagerBasedRLEnv(cfg)
+    scale = env.reward_manager.scale("joint_acc")
+    zero = torch.zeros(64, 18, device="cuda")
+    seen = []
+    for _ in range(16):
+        env.step(zero)
+        seen.append(scale.item())
+    assert env._graph is not None
+    steps = torch.arange(1, 17, dtype=torch.float64)
+    expected = 0.2 + 0.8 * ((steps - 4) / 8).clamp(0, 1)
+    assert seen[-1] != 0.0
+    torch.testing.assert_close(torch.tensor(seen, dtype=torch.float64) / seen[-1], expected, rtol=1e-5, atol=1e-6)
