@@ -1,8 +1,9 @@
-"""Two probes of where an exported tracking policy's error comes from (CPU, pose_tracking_flat,
+"""Three probes of where an exported tracking policy's error comes from (CPU, pose_tracking_flat,
 no pushes or EE impulses, EE mass 1 kg):
 
     python scripts/probe_policy.py shift [policy=policies/pose_tracking_alma.pt] [num_envs=96]
     python scripts/probe_policy.py joints [policy=...] [num_envs=64]
+    python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint>]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -16,7 +17,9 @@ the three rotation joints: whether far targets are the inaccurate ones.
 
 time: the errors against the time since the command (0.25 s bins over the 4 s), and, in each
 command's last 0.25 s, the orientation error as a rotation vector in the EE frame, per axis: whether
-the policy is still converging when the command ends, and about which axis it is off.
+the policy is still converging when the command ends, and about which axis it is off. With
+noise_from=<checkpoint>, the actions get the Gaussian noise of that checkpoint's action std (PPO's
+sampling in the training rollouts): how far the noise moves the errors the training sees.
 """
 
 import math
@@ -51,13 +54,17 @@ def make_env(num_envs: int, resampling_time_s: float | None = None, body_transfo
 
 
 class Rollout:
-    def __init__(self, env, policy: str):
+    def __init__(self, env, policy: str, action_std: torch.Tensor | None = None):
         self.env, self.jit, self.obs = env, torch.jit.load(policy), env.get_observations()
+        self.action_std = action_std
 
     def steps(self, n: int, each=None) -> None:
         with torch.inference_mode():
             for _ in range(n):
-                self.obs, *_ = self.env.step(self.jit(self.obs["policy"]))
+                action = self.jit(self.obs["policy"])
+                if self.action_std is not None:  # PPO's sampling noise, as in the training rollouts
+                    action = action + torch.randn_like(action) * self.action_std
+                self.obs, *_ = self.env.step(action)
                 if each is not None:
                     each()
 
@@ -129,9 +136,19 @@ def probe_joints(policy: str, num_envs: int) -> None:
                   f"{pos_cm[m].mean():.1f} cm / {rot_deg[m].mean():.1f} deg")
 
 
-def probe_time(policy: str, num_envs: int) -> None:
+def action_std(checkpoint: str) -> torch.Tensor:
+    """The per-joint std of the actor's action distribution in an rsl_rl checkpoint."""
+    actor = torch.load(checkpoint, map_location="cpu", weights_only=False)["actor_state_dict"]
+    std = [v for k, v in actor.items() if k.endswith("std_param")]
+    if not std:
+        sys.exit(f"{checkpoint}: no std_param in the actor's state dict")
+    return std[0].float()
+
+
+def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
     env = make_env(num_envs)
-    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    std = action_std(noise_from) if noise_from else None
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std)
     t_cmd = cmd.resampling_time_s
     bins = int(round(t_cmd / 0.25))
     pos_sum, rot_sum, count = torch.zeros(bins), torch.zeros(bins), torch.zeros(bins)
@@ -152,7 +169,8 @@ def probe_time(policy: str, num_envs: int) -> None:
             axes.append(q[:, 1:] / q[:, 1:].norm(dim=-1, keepdim=True).clamp_min(1e-9) * (2.0 * half)[:, None])
 
     run.steps(2 * env.max_episode_length, record)
-    print(f"{policy}, {num_envs} worlds, 2 episodes: error against the time in the command")
+    how = f"actions sampled with the std of {noise_from}" if noise_from else "deterministic actions"
+    print(f"{policy}, {num_envs} worlds, 2 episodes, {how}: error against the time in the command")
     for i in range(bins):
         if count[i] > 0:
             print(f"  {i * 0.25:4.2f}-{(i + 1) * 0.25:4.2f} s: {pos_sum[i] / count[i] * 100:5.1f} cm / "
@@ -172,6 +190,6 @@ if __name__ == "__main__":
     elif mode == "joints":
         probe_joints(policy, int(opts.get("num_envs", 64)))
     elif mode == "time":
-        probe_time(policy, int(opts.get("num_envs", 64)))
+        probe_time(policy, int(opts.get("num_envs", 64)), opts.get("noise_from", ""))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time [policy=<policy.pt>] [num_envs=<n>]")
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time [policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> (time)]")
