@@ -99,20 +99,29 @@ def probe_joints(policy: str, num_envs: int) -> None:
     ws_pos, ws_quat, ws_joints = (torch.as_tensor(ws[k]).float() for k in ("pos", "quat", "joint_pos"))
     legs = len(env.robot.leg_joint_names)
     rows = []
+    # what the step before left: a command that ends in a step has its successor drawn in the same
+    # step (after it, cmd.target_* hold the next target), and a time-out resets the world's joints
+    # and start frame in it too; the arm's joints of 20 ms before the end stand for those at it
+    def live():
+        return cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, s.joint_pos[:, legs:]
+
+    held = [t.clone() for t in live()]
 
     def record():
         idx = cmd.just_completed.nonzero().flatten()
-        if len(idx) == 0:
-            return
-        bq, bp = env.reset_base_quat_w[idx], env.reset_base_pos_w[idx]
-        pos_b = quat_apply_inverse(bq, cmd.target_pos_w[idx] - bp)
-        quat_b = quat_mul(quat_conj(bq), cmd.target_quat_w[idx])
+        if len(idx):
+            tp, tq, bp, bq, arm = (t[idx] for t in held)
+            match(idx, quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq), arm)
+        for h, t in zip(held, live()):
+            h.copy_(t)
+
+    def match(idx, pos_b, quat_b, arm):
         # the workspace pose each target is (flat ground: the start frame is the heading frame)
         gap = (pos_b[:, None] - ws_pos).norm(dim=-1) + 1.0 - (quat_b[:, None] * ws_quat).sum(-1).abs()
         k = gap.argmin(-1)
         for j, i in enumerate(idx.tolist()):
             rows.append([cmd.last["pos_final"][i].item(), math.degrees(cmd.last["rot_final"][i].item()),
-                         gap[j, k[j]].item(), *ws_joints[k[j]].tolist(), *s.joint_pos[i, legs:].tolist()])
+                         gap[j, k[j]].item(), *ws_joints[k[j]].tolist(), *arm[j].tolist()])
 
     run.steps(2 * env.max_episode_length, record)
     r = np.asarray(rows)
@@ -156,7 +165,9 @@ def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
 
     def record():
         b = (cmd.time_in_command / 0.25).long().clamp(0, bins - 1)
-        live = cmd.has_completed | (cmd.time_in_command > 0)  # every world once its first step ran
+        # worlds whose command ended (or whose episode did) in this step have a new target and a
+        # clock at 0 already, but errors of the old one: left out
+        live = cmd.time_in_command > 0
         pos_sum.index_add_(0, b[live], cmd.pos_error[live])
         rot_sum.index_add_(0, b[live], cmd.rot_error[live])
         count.index_add_(0, b[live], torch.ones(int(live.sum())))
