@@ -7,7 +7,8 @@ import warp as wp
 pytestmark = pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graphs need a GPU (run on the device machine)")
 
 
-def make_env(graph: bool, n: int = 64):
+def make_env(graph: bool, n: int = 64, curriculum: dict | None = None):
+    """pose_tracking_flat on the GPU without random physics; ``curriculum`` adds terms."""
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
@@ -17,6 +18,7 @@ def make_env(graph: bool, n: int = 64):
     cfg.sim.graph_env_step = graph
     for name in ("ee_mass", "ee_impulse", "push_base"):  # random physics would part the two envs
         cfg.events[name] = None
+    cfg.curriculum.update(curriculum or {})
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
     return env
@@ -90,15 +92,10 @@ def test_the_rough_mix_with_randomisation_runs_as_a_graph():
 def test_a_reward_weight_ramp_advances_inside_the_graph():
     """The ramp's step count and the weight it writes live on the device: replays of the captured
     step move the weight along the same line as eager calls do (tests/test_managers.py)."""
-    from wbpose import tasks
-    from wbpose.envs import ManagerBasedRLEnv
     from wbpose.managers import CurriculumTermCfg, RewardWeightRamp
 
-    cfg = tasks.get("pose_tracking_flat").env_cfg()
-    cfg.scene.num_envs, cfg.device, cfg.sim.graph_env_step = 64, "cuda", True
-    cfg.curriculum["ramp"] = CurriculumTermCfg(RewardWeightRamp, params={
-        "reward": "joint_acc", "start": 0.2, "begin_steps": 4, "end_steps": 12})
-    env = ManagerBasedRLEnv(cfg)
+    env = make_env(True, curriculum={"ramp": CurriculumTermCfg(RewardWeightRamp, params={
+        "reward": "joint_acc", "start": 0.2, "begin_steps": 4, "end_steps": 12})})
     scale = env.reward_manager.scale("joint_acc")
     zero = torch.zeros(64, 18, device="cuda")
     seen = []
