@@ -148,6 +148,47 @@ def test_cuda_graph_update_matches_eager(desired_kl):
     torch.testing.assert_close(_params(graph), _params(eager), atol=1e-5, rtol=1e-4)
 
 
+GRAPH = pytest.param("cuda", True, marks=pytest.mark.skipif(not torch.cuda.is_available(),
+                                                           reason="CUDA graphs need a GPU"))
+
+
+@pytest.mark.parametrize(("device", "graph"), [("cpu", False), pytest.param("cuda", False, marks=CUDA.marks), GRAPH])
+def test_a_frozen_actor_stays_while_the_critic_learns_then_starts_as_a_fresh_adam(device, graph):
+    """freeze_actor(2): two updates move the critic alone and hold the learning rate (desired_kl
+    1.0 would raise it); the third moves the actor, whose Adam step count then starts from zero
+    (one update's mini-batches) while the critic's counts all three. With the CUDA graph the
+    capture happens while frozen: the unfreezing must reach the replayed graph."""
+    actor, critic = _models()
+    alg = _algorithm(SyncFreePPO, actor, critic, device, desired_kl=1.0, cuda_graph=graph)
+    assert alg.cuda_graph == graph
+    alg.freeze_actor(2)
+    start_actor = [p.detach().clone() for p in alg.actor.parameters()]
+    start_critic = torch.cat([p.detach().flatten() for p in alg.critic.parameters()])
+    for it in range(2):
+        _update(alg, it)
+        assert alg.learning_rate == pytest.approx(1e-3)
+        for p, p0 in zip(alg.actor.parameters(), start_actor):
+            torch.testing.assert_close(p.detach(), p0, rtol=0, atol=0)
+    assert not alg.actor_frozen
+    assert (torch.cat([p.detach().flatten() for p in alg.critic.parameters()]) - start_critic).abs().max() > 1e-3
+    _update(alg, 2)
+    moved = max(float((p.detach() - p0).abs().max()) for p, p0 in zip(alg.actor.parameters(), start_actor))
+    assert moved > 1e-4
+    assert alg.learning_rate > 1e-3
+    per_update = alg.num_learning_epochs * alg.num_mini_batches
+    actor_steps = {float(alg.optimizer.state[p]["step"]) for p in alg.actor.parameters()}
+    critic_steps = {float(alg.optimizer.state[p]["step"]) for p in alg.critic.parameters()}
+    assert actor_steps == {float(per_update)} and critic_steps == {float(3 * per_update)}
+
+
+def test_freeze_actor_refuses_rsl_rl_update_and_negative_counts():
+    actor, critic = _models()
+    with pytest.raises(ValueError, match="SyncFreePPO's own update"):
+        _algorithm(SyncFreePPO, actor, critic, optimizer="sgd").freeze_actor(3)
+    with pytest.raises(ValueError, match=">= 0"):
+        _algorithm(SyncFreePPO, actor, critic).freeze_actor(-1)
+
+
 def test_cuda_graph_is_off_on_the_cpu():
     actor, critic = _models()
     alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01, cuda_graph=True)

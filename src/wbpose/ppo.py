@@ -17,6 +17,11 @@ With ``cuda_graph=True`` (``agent.algorithm.cuda_graph=true``; CUDA and one GPU 
 mini-batch update is also replayed as one captured CUDA graph, its inputs gathered into fixed
 buffers (docs/benchmarks.md says what has been measured of it).
 
+``freeze_actor(n)`` makes the next ``n`` updates train the critic alone (the actor's loss
+scaled by a device-side 0, the learning rate held): a critic warm-up for a run whose actor
+starts from a trained policy (``train.py init_policy=``), so that the first policy updates see
+values of this policy, not of a fresh critic.
+
 Checkpoints keep rsl_rl's format (a float learning rate, an unfused Adam), so either class
 loads the other's. Recurrent models, RND, symmetry and optimisers other than Adam take rsl_rl's
 own update. Select it with ``agent.algorithm.class_name=wbpose.ppo:SyncFreePPO`` (the tasks'
@@ -45,10 +50,48 @@ class SyncFreePPO(PPO):
         self._lr = None
         self._graph = None
         self._sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy losses summed
+        self._actor_gain = torch.ones((), device=self.device)  # 0 while the actor is frozen
+        self._frozen_updates = 0
         if self._fast:
             params = chain(self.actor.parameters(), self.critic.parameters())
             self._lr = torch.tensor(float(self.learning_rate), device=self.device)
             self.optimizer = torch.optim.Adam(params, lr=self._lr, fused=True, capturable=self.cuda_graph)
+
+    # -- critic warm-up ------------------------------------------------------------------------
+
+    def freeze_actor(self, updates: int) -> None:
+        """Train the critic alone for the next ``updates`` updates: the actor's parameters (its
+        std too) and the learning rate stay as they are; its observation normaliser still
+        follows the data. Afterwards the actor's Adam moments start from zero at step 0, as a
+        fresh optimiser's would (their step count kept running while frozen, which would scale
+        its first steps up)."""
+        if updates < 0:
+            raise ValueError(f"freeze_actor: updates must be >= 0, got {updates}")
+        if updates and not self._fast:
+            raise ValueError("freeze_actor needs SyncFreePPO's own update (Adam, no RND, symmetry or recurrence)")
+        self._frozen_updates = int(updates)
+        self._actor_gain.fill_(0.0 if updates else 1.0)
+        if updates:  # zero gradients move nothing only from zero moments
+            self._reset_actor_moments()
+
+    @property
+    def actor_frozen(self) -> bool:
+        return self._frozen_updates > 0
+
+    def _end_of_update(self) -> None:
+        if not self._frozen_updates:
+            return
+        self._frozen_updates -= 1
+        if self._frozen_updates:
+            return
+        self._actor_gain.fill_(1.0)
+        self._reset_actor_moments()
+
+    def _reset_actor_moments(self) -> None:
+        for p in self.actor.parameters():  # in place: a captured graph holds these tensors
+            for value in self.optimizer.state.get(p, {}).values():
+                if isinstance(value, torch.Tensor):
+                    value.zero_()
 
     # -- the learning rate on the device -------------------------------------------------------
 
@@ -70,7 +113,7 @@ class SyncFreePPO(PPO):
         raised = torch.clamp(lr * 1.5, max=1e-2)
         new = torch.where(kl_mean > 2.0 * target, lowered,
                           torch.where((kl_mean < target / 2.0) & (kl_mean > 0.0), raised, lr))
-        lr.copy_(new)
+        lr.copy_(torch.where(self._actor_gain > 0.0, new, lr))  # held while the actor is frozen
 
     # -- update -------------------------------------------------------------------------------
 
@@ -88,6 +131,7 @@ class SyncFreePPO(PPO):
         for model in (self.actor, self.critic):
             _update_normalization_in_place(model, obs)
         self.storage.clear()
+        self._end_of_update()
         updates = self.num_learning_epochs * self.num_mini_batches
         *means, lr = torch.cat((self._sums / updates, self._lr.view(1))).tolist()  # the one read
         self.learning_rate = lr
@@ -123,7 +167,7 @@ class SyncFreePPO(PPO):
                 value_loss = torch.max((values - returns).pow(2), (clipped_values - returns).pow(2)).mean()
             else:
                 value_loss = (returns - values).pow(2).mean()
-            loss = surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy
+            loss = self._actor_gain * (surrogate - self.entropy_coef * entropy) + self.value_loss_coef * value_loss
         if not capturing:  # a captured backward writes the gradients the capture allocated
             self.optimizer.zero_grad()
         loss.backward()

@@ -113,6 +113,40 @@ def resolve_checkpoint(checkpoint: str, log_root: Path, task: str) -> tuple[Path
     return run, checkpoints(run)[-1]
 
 
+def init_actor_from_policy(runner: Runner, env, path: Path) -> None:
+    """Start the actor (weights and observation normaliser) from an exported TorchScript policy
+    (``export_policy``'s policy.pt, or a shipped one in policies/); the critic, the action std
+    (``agent.actor.init_std``) and the optimiser start fresh. The policy's policy.json, where one
+    lies beside it (``policy.json``, or ``<stem>.json``), must name the env's joints in its order."""
+    if not path.is_file():
+        raise CliError(f"init_policy not found: {path}")
+    try:
+        jit = torch.jit.load(str(path), map_location="cpu")
+    except Exception as exc:  # not TorchScript, or truncated
+        raise CliError(f"init_policy={path}: not a TorchScript policy ({exc})") from None
+    for meta_file in (path.parent / "policy.json", path.with_suffix(".json")):
+        if meta_file.is_file():
+            try:
+                joints = json.loads(meta_file.read_text()).get("joint_names")
+            except (ValueError, AttributeError) as exc:
+                raise CliError(f"{meta_file}: malformed policy metadata ({exc})") from None
+            ours = list(env.action_manager.joint_names)
+            if joints is not None and list(joints) != ours:
+                raise CliError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this "
+                               f"task's {ours}")
+            break
+    actor = runner.alg.actor
+    mine = actor.state_dict()
+    theirs = {k: v for k, v in jit.state_dict().items() if k.startswith(("obs_normalizer.", "mlp."))}
+    wrong = [f"{k} {tuple(v.shape)} (here {tuple(mine[k].shape) if k in mine else 'none'})"
+             for k, v in theirs.items() if k not in mine or mine[k].shape != v.shape]
+    missing = [k for k in mine if k.startswith(("obs_normalizer.", "mlp.")) and k not in theirs]
+    if wrong or missing:
+        raise CliError(f"init_policy={path}: its network does not fit this task's actor "
+                       f"(observations, actions or layers differ): {', '.join(wrong + missing)}")
+    actor.load_state_dict({k: v.to(mine[k].device, mine[k].dtype) for k, v in theirs.items()}, strict=False)
+
+
 def export_policy(runner: Runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[str, Path]:
     """policy.pt (TorchScript, normalizer inside), policy.onnx and policy.json, atomically.
 

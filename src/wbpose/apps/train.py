@@ -3,6 +3,10 @@
     task=pose_tracking  num_envs=4096  max_iterations=1500  seed=42  device=cuda
     resume=true         continue the latest run of the task (or checkpoint=<file|run>)
     log_root=logs/rsl_rl   config=<params/env.yaml|agent.yaml|params dir>
+    init_policy=<policy.pt> a new run whose actor starts from an exported TorchScript policy
+                        (e.g. policies/pose_tracking_alma.pt): weights and observation
+                        normaliser; critic, action std (agent.actor.init_std) and optimiser fresh
+    critic_warmup=50    with init_policy: the first N iterations train the critic alone
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
@@ -22,7 +26,8 @@ from pathlib import Path
 from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
 
-EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False}
+EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
+         "init_policy": "", "critic_warmup": 50}
 
 
 def distributed_settings(distributed: bool, environ: dict, device: str, seed: int) -> dict:
@@ -59,6 +64,14 @@ def main(argv: list[str]) -> int:
     lead = dist["rank"] == 0
     log_root = Path(args["log_root"])
 
+    if args["init_policy"] and (args["resume"] or args["checkpoint"]):
+        raise CliError("init_policy= starts a new run; it does not go with resume= or checkpoint=")
+    if "critic_warmup" in overrides and not args["init_policy"]:
+        raise CliError("critic_warmup= goes with init_policy= (a new run's critic learns along with its actor)")
+    if args["init_policy"] and not Path(args["init_policy"]).is_file():
+        raise CliError(f"init_policy not found: {args['init_policy']}")
+    if args["critic_warmup"] < 0:
+        raise CliError(f"critic_warmup must be >= 0, got {args['critic_warmup']}")
     resume_from = None
     if args["resume"] or args["checkpoint"]:
         from wbpose.rl import resolve_checkpoint
@@ -83,9 +96,29 @@ def main(argv: list[str]) -> int:
         start = runner.load_checkpoint(resume_from)
         if lead:
             print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
+    if args["init_policy"]:
+        from wbpose.rl import init_actor_from_policy
+
+        init_actor_from_policy(runner, env, Path(args["init_policy"]))
+        warmup = args["critic_warmup"]
+        if warmup:
+            if not hasattr(runner.alg, "freeze_actor"):
+                raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
+                               f"(this run: {agent_cfg.algorithm.class_name}); or pass critic_warmup=0")
+            try:
+                runner.alg.freeze_actor(warmup)
+            except ValueError as exc:
+                raise CliError(f"critic_warmup={warmup}: {exc}") from None
+        if lead:
+            print(f"actor from {args['init_policy']}; the critic alone trains for the first {warmup} iterations")
     if lead:  # only rank 0 writes to the run folder; after the load, so a refused one changes nothing
         run_dir.mkdir(parents=True, exist_ok=True)
         dump_params(run_dir, env_cfg, agent_cfg)
+        if args["init_policy"]:
+            from wbpose.config import atomic_write_text
+
+            atomic_write_text(run_dir / "params" / "init.yaml",
+                              f"init_policy: {Path(args['init_policy']).resolve()}\ncritic_warmup: {args['critic_warmup']}\n")
     iterations = int(agent_cfg.max_iterations)
     import signal
 
