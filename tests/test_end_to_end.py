@@ -230,3 +230,47 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     assert meta["evaluation"]["deploy"]["targets"] == 1 and "per_target" not in meta["evaluation"]["deploy"]
     assert meta["evaluation"]["deploy"]["position_error_window_cm"] == deployed["position_error_window_cm"]
     assert "deploy.py, no added mass" in out.stdout
+
+
+def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_path):
+    """init_policy=: the actor (weights and normaliser) of the TorchScript file, the critic alone
+    trained for critic_warmup iterations, then both; the provenance written into params/."""
+    shipped = ROOT / "policies" / "pose_tracking_alma.pt"
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=3", "device=cpu", "log_root=logs",
+        f"init_policy={shipped}", "critic_warmup=2", "agent.save_interval=1", "agent.actor.init_std=0.2", cwd=tmp_path)
+    (run_dir,) = (tmp_path / "logs" / "pose_tracking_flat").iterdir()
+    jit = torch.jit.load(str(shipped)).state_dict()
+    mlp = [k for k in jit if k.startswith("mlp.")]
+    ckpts = [torch.load(run_dir / f"model_{i}.pt", weights_only=False) for i in range(3)]
+    for ck in ckpts[:2]:  # frozen: the shipped weights exactly, the std as configured
+        for k in mlp:
+            torch.testing.assert_close(ck["actor_state_dict"][k], jit[k], rtol=0, atol=0)
+        assert torch.allclose(ck["actor_state_dict"]["distribution.std_param"], torch.tensor(0.2))
+    # the normaliser came from the file (its count of millions of samples barely moves)
+    torch.testing.assert_close(ckpts[0]["actor_state_dict"]["obs_normalizer._mean"], jit["obs_normalizer._mean"],
+                               atol=1e-4, rtol=0)
+    assert not torch.equal(ckpts[0]["critic_state_dict"]["mlp.0.weight"], ckpts[1]["critic_state_dict"]["mlp.0.weight"])
+    assert any(not torch.equal(ckpts[2]["actor_state_dict"][k], jit[k]) for k in mlp)  # then the actor learns
+    init = (run_dir / "params" / "init.yaml").read_text()
+    assert str(shipped) in init and "critic_warmup: 2" in init
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["init_policy=nowhere/policy.pt"], "init_policy not found"),
+    (["init_policy={shipped}", "resume=true"], "does not go with resume"),
+    (["critic_warmup=5"], "goes with init_policy"),
+    (["init_policy={shipped}", "critic_warmup=-1"], "critic_warmup must be >= 0"),
+    (["init_policy={bad}"], "not a TorchScript policy"),
+    (["init_policy={shipped}", "agent.actor.hidden_dims=[64]"], "does not fit this task's actor"),
+])
+def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, args, message):
+    bad = tmp_path / "policy.pt"
+    bad.write_text("not a model")
+    shipped = ROOT / "policies" / "pose_tracking_alma.pt"
+    args = [a.format(shipped=shipped, bad=bad) for a in args]
+    out = subprocess.run([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=2",
+                          "max_iterations=1", "device=cpu", "log_root=logs", *args], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "logs").exists()  # a refused start writes no run
