@@ -155,8 +155,9 @@ GRAPH = pytest.param("cuda", True, marks=pytest.mark.skipif(not torch.cuda.is_av
 @pytest.mark.parametrize(("device", "graph"), [("cpu", False), pytest.param("cuda", False, marks=CUDA.marks), GRAPH])
 def test_a_frozen_actor_stays_while_the_critic_learns_then_starts_as_a_fresh_adam(device, graph):
     """freeze_actor(2): two updates move the critic alone and hold the learning rate (desired_kl
-    1.0 would raise it); the third moves the actor, whose Adam step count then starts from zero
-    (one update's mini-batches) while the critic's counts all three. With the CUDA graph the
+    1.0 would raise it); the third moves the actor from a learning rate restarted at 1e-5, and
+    its Adam step count starts from zero (one update's mini-batches) while the critic's counts
+    all three. With the CUDA graph the
     capture happens while frozen: the unfreezing must reach the replayed graph."""
     actor, critic = _models()
     alg = _algorithm(SyncFreePPO, actor, critic, device, desired_kl=1.0, cuda_graph=graph)
@@ -166,16 +167,18 @@ def test_a_frozen_actor_stays_while_the_critic_learns_then_starts_as_a_fresh_ada
     start_critic = torch.cat([p.detach().flatten() for p in alg.critic.parameters()])
     for it in range(2):
         _update(alg, it)
-        assert alg.learning_rate == pytest.approx(1e-3)
+        # held, then restarted at the floor as the warm-up ends
+        assert alg.learning_rate == pytest.approx(1e-3 if it == 0 else 1e-5)
         for p, p0 in zip(alg.actor.parameters(), start_actor):
             torch.testing.assert_close(p.detach(), p0, rtol=0, atol=0)
     assert not alg.actor_frozen
     assert (torch.cat([p.detach().flatten() for p in alg.critic.parameters()]) - start_critic).abs().max() > 1e-3
     _update(alg, 2)
     moved = max(float((p.detach() - p0).abs().max()) for p, p0 in zip(alg.actor.parameters(), start_actor))
-    assert moved > 1e-4
-    assert alg.learning_rate > 1e-3
+    assert moved > 5e-5
     per_update = alg.num_learning_epochs * alg.num_mini_batches
+    # restarted at the schedule's floor, then raised 1.5x per mini-batch (desired_kl 1.0)
+    assert 1e-5 * 1.5 ** (per_update - 1) * 0.999 < alg.learning_rate < 1e-5 * 1.5 ** per_update * 1.001
     actor_steps = {float(alg.optimizer.state[p]["step"]) for p in alg.actor.parameters()}
     critic_steps = {float(alg.optimizer.state[p]["step"]) for p in alg.critic.parameters()}
     assert actor_steps == {float(per_update)} and critic_steps == {float(3 * per_update)}

@@ -59,17 +59,22 @@ class SyncFreePPO(PPO):
 
     # -- critic warm-up ------------------------------------------------------------------------
 
-    def freeze_actor(self, updates: int) -> None:
+    def freeze_actor(self, updates: int, restart_lr: float = 1e-5) -> None:
         """Train the critic alone for the next ``updates`` updates: the actor's parameters (its
         std too) and the learning rate stay as they are; its observation normaliser still
         follows the data. Afterwards the actor's Adam moments start from zero at step 0, as a
         fresh optimiser's would (their step count kept running while frozen, which would scale
-        its first steps up)."""
+        its first steps up), and, with the adaptive schedule, the learning rate restarts at
+        ``restart_lr``: a fresh Adam's first steps move every weight by about the learning rate,
+        which at the critic's 1e-3 wrecks a trained actor before the KL rule can lower it (a
+        first update's surrogate of +0.29 against -0.03 afterwards, CPU, 128 worlds); from the
+        floor the rule raises it as far as the KL allows, 1.5x per mini-batch."""
         if updates < 0:
             raise ValueError(f"freeze_actor: updates must be >= 0, got {updates}")
         if updates and not self._fast:
             raise ValueError("freeze_actor needs SyncFreePPO's own update (Adam, no RND, symmetry or recurrence)")
         self._frozen_updates = int(updates)
+        self._restart_lr = float(restart_lr)
         self._actor_gain.fill_(0.0 if updates else 1.0)
         if updates:  # zero gradients move nothing only from zero moments
             self._reset_actor_moments()
@@ -86,6 +91,8 @@ class SyncFreePPO(PPO):
             return
         self._actor_gain.fill_(1.0)
         self._reset_actor_moments()
+        if self.desired_kl is not None and self.schedule == "adaptive":
+            self._lr.fill_(self._restart_lr)
 
     def _reset_actor_moments(self) -> None:
         for p in self.actor.parameters():  # in place: a captured graph holds these tensors
