@@ -247,3 +247,16 @@ def test_ranks_stay_in_step_and_match_rsl_rl(tmp_path):
         assert r0[name][1] == r1[name][1]
     torch.testing.assert_close(r0["fast"][0], r0["ref"][0], atol=1e-5, rtol=1e-4)
     assert r0["fast"][1] == pytest.approx(r0["ref"][1], rel=1e-6)
+
+
+def test_freeze_actor_of_zero_updates_restarts_only_the_learning_rate():
+    actor, critic = _models()
+    alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01)
+    alg.freeze_actor(0)
+    assert not alg.actor_frozen and alg.learning_rate == pytest.approx(1e-5)
+    before = _params(alg)
+    _update(alg, 0)
+    assert (_params(alg) - before)[: sum(p.numel() for p in alg.actor.parameters())].abs().max() > 0  # actor learns
+    fixed = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01, schedule="fixed")
+    fixed.freeze_actor(0)
+    assert fixed.learning_rate == pytest.approx(1e-3)  # a fixed schedule keeps its rate

@@ -51,7 +51,7 @@ class SyncFreePPO(PPO):
         self._graph = None
         self._sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy losses summed
         self._actor_gain = torch.ones((), device=self.device)  # 0 while the actor is frozen
-        self._frozen_updates = 0
+        self._frozen_updates, self._restart_lr = 0, 1e-5
         if self._fast:
             params = chain(self.actor.parameters(), self.critic.parameters())
             self._lr = torch.tensor(float(self.learning_rate), device=self.device)
@@ -68,16 +68,18 @@ class SyncFreePPO(PPO):
         ``restart_lr``: a fresh Adam's first steps move every weight by about the learning rate,
         which at the critic's 1e-3 wrecks a trained actor before the KL rule can lower it (a
         first update's surrogate of +0.29 against -0.03 afterwards, CPU, 128 worlds); from the
-        floor the rule raises it as far as the KL allows, 1.5x per mini-batch."""
+        floor the rule raises it as far as the KL allows, 1.5x per mini-batch. ``updates=0``:
+        no warm-up, the restart alone, at once."""
         if updates < 0:
             raise ValueError(f"freeze_actor: updates must be >= 0, got {updates}")
         if updates and not self._fast:
             raise ValueError("freeze_actor needs SyncFreePPO's own update (Adam, no RND, symmetry or recurrence)")
-        self._frozen_updates = int(updates)
-        self._restart_lr = float(restart_lr)
+        self._frozen_updates, self._restart_lr = int(updates), float(restart_lr)
         self._actor_gain.fill_(0.0 if updates else 1.0)
         if updates:  # zero gradients move nothing only from zero moments
             self._reset_actor_moments()
+        else:
+            self._restart_adaptive_lr()
 
     @property
     def actor_frozen(self) -> bool:
@@ -91,8 +93,12 @@ class SyncFreePPO(PPO):
             return
         self._actor_gain.fill_(1.0)
         self._reset_actor_moments()
-        if self.desired_kl is not None and self.schedule == "adaptive":
+        self._restart_adaptive_lr()
+
+    def _restart_adaptive_lr(self) -> None:
+        if self._fast and self.desired_kl is not None and self.schedule == "adaptive":
             self._lr.fill_(self._restart_lr)
+            self.learning_rate = self._restart_lr
 
     def _reset_actor_moments(self) -> None:
         for p in self.actor.parameters():  # in place: a captured graph holds these tensors

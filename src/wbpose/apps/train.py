@@ -101,10 +101,10 @@ def main(argv: list[str]) -> int:
 
         init_actor_from_policy(runner, env, Path(args["init_policy"]))
         warmup = args["critic_warmup"]
-        if warmup:
-            if not hasattr(runner.alg, "freeze_actor"):
-                raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
-                               f"(this run: {agent_cfg.algorithm.class_name}); or pass critic_warmup=0")
+        if warmup and not hasattr(runner.alg, "freeze_actor"):
+            raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
+                           f"(this run: {agent_cfg.algorithm.class_name}); or pass critic_warmup=0")
+        if hasattr(runner.alg, "freeze_actor"):  # 0: the learning-rate restart alone
             try:
                 runner.alg.freeze_actor(warmup)
             except ValueError as exc:
