@@ -4,6 +4,7 @@ no pushes or EE impulses, EE mass 1 kg):
     python scripts/probe_policy.py shift [policy=policies/pose_tracking_alma.pt] [num_envs=96]
     python scripts/probe_policy.py joints [policy=...] [num_envs=64]
     python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint>]
+    python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -20,6 +21,11 @@ command's last 0.25 s, the orientation error as a rotation vector in the EE fram
 the policy is still converging when the command ends, and about which axis it is off. With
 noise_from=<checkpoint>, the actions get the Gaussian noise of that checkpoint's action std (PPO's
 sampling in the training rollouts): how far the noise moves the errors the training sees.
+
+sag: in each command's last 0.25 s, the EE pose the arm would have at its PD targets (forward
+kinematics in C MuJoCo with the arm's joints set to the policy's targets, base and legs as they
+are) against the pose it has: whether the error is the PD loop's lag and sag under gravity and
+payload (the targets point closer to the goal than the arm gets) or in the targets themselves.
 """
 
 import math
@@ -192,6 +198,69 @@ def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
           f"mean {v.mean(0).tolist()}")
 
 
+def probe_sag(policy: str, num_envs: int, mass: float) -> None:
+    import mujoco
+
+    env = make_env(num_envs, mass=mass)
+    cmd, s, sim, run = env.command("ee_pose"), env.state, env.sim, Rollout(env, policy)
+    mjm, site = sim.mjm, sim.ee_site_id
+    data = mujoco.MjData(mjm)
+    cols = sim.joint_qpos_slice()
+    arm = [i for i, name in enumerate(sim.robot.joint_names) if name in sim.robot.arm_joint_names]
+    t_cmd, samples = cmd.resampling_time_s, []
+    tick = [0]
+
+    jumps, prev = [], {}
+
+    def record():
+        tick[0] += 1
+        window = cmd.time_in_command > t_cmd - 0.25
+        q_arm, tgt_arm = sim.qpos[:, cols][:, arm].clone(), env.action_manager.targets[:, arm].clone()
+        if prev:  # step-to-step change of the targets and of the joints, both steps in the window
+            both = window & prev["window"]
+            jumps.append(torch.cat((tgt_arm - prev["tgt"], q_arm - prev["q"]), dim=1)[both])
+        prev.update(window=window, tgt=tgt_arm, q=q_arm)
+        idx = window.nonzero().flatten()  # the last bin, same target
+        if tick[0] % 4 or not len(idx):
+            return
+        qpos = sim.qpos[idx].double().numpy()
+        targets = env.action_manager.targets[idx].double().numpy()
+        for k, w in enumerate(idx.tolist()):
+            poses = []
+            for q_arm in (qpos[k, cols][arm], targets[k, arm]):
+                data.qpos[:] = qpos[k]
+                data.qpos[cols.start + np.array(arm)] = q_arm
+                mujoco.mj_kinematics(mjm, data)
+                poses.append((data.site_xpos[site].copy(), data.site_xmat[site].reshape(3, 3).copy()))
+            (p_now, r_now), (p_tgt, r_tgt) = poses
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, (r_tgt @ r_now.T).flatten())  # world-frame rotation now -> at targets
+            samples.append((float(np.linalg.norm(p_now - s.ee_pos_w[w].double().numpy())),
+                            torch.from_numpy(p_tgt - p_now).float() + s.ee_pos_w[w],
+                            quat_mul(torch.from_numpy(quat).float(), s.ee_quat_w[w]),
+                            s.ee_pos_w[w].clone(), s.ee_quat_w[w].clone(), cmd.target_pos_w[w].clone(),
+                            cmd.target_quat_w[w].clone(), torch.from_numpy(targets[k, arm] - qpos[k, cols][arm]).float()))
+
+    run.steps(2 * env.max_episode_length, record)
+    gap = max(x[0] for x in samples)
+    pos_t, quat_t, pos, quat, goal_p, goal_q, dq = (torch.stack([x[i] for x in samples]) for i in range(1, 8))
+    err = lambda p, q: ((p - goal_p).norm(dim=-1) * 100, quat_error_angle(q, goal_q).rad2deg())  # noqa: E731
+    (pe, oe), (pe_t, oe_t) = err(pos, quat), err(pos_t, quat_t)
+    print(f"{policy}, {num_envs} worlds, 2 episodes, EE mass {mass} kg, {len(samples)} samples in the last 0.25 s "
+          f"of commands (C MuJoCo's EE site vs the env's: {gap:.1e} m)")
+    print(f"  EE as it is:              {pe.mean():5.2f} cm (median {pe.median():5.2f}) / {oe.mean():5.2f} deg (median {oe.median():5.2f})")
+    print(f"  EE at the arm's targets:  {pe_t.mean():5.2f} cm (median {pe_t.median():5.2f}) / {oe_t.mean():5.2f} deg (median {oe_t.median():5.2f})")
+    print(f"  EE at targets vs as is:   {(pos_t - pos).norm(dim=-1).mean() * 100:5.2f} cm / "
+          f"{quat_error_angle(quat_t, quat).rad2deg().mean():5.2f} deg apart; better at the targets in "
+          f"{(pe_t < pe).float().mean() * 100:.0f} % (position), {(oe_t < oe).float().mean() * 100:.0f} % (orientation)")
+    names = [sim.robot.joint_names[i] for i in arm]
+    print("  target - joint (rad), mean / RMS: " + ", ".join(
+        f"{n} {m:+.3f}/{r:.3f}" for n, m, r in zip(names, dq.mean(0).tolist(), dq.pow(2).mean(0).sqrt().tolist())))
+    j = torch.cat(jumps).pow(2).mean(0).sqrt()
+    print("  RMS change per 20 ms step, target / joint (rad): " + ", ".join(
+        f"{n} {a:.3f}/{b:.3f}" for n, a, b in zip(names, j[:len(arm)].tolist(), j[len(arm):].tolist())))
+
+
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else ""
     opts = dict(a.split("=", 1) for a in sys.argv[2:])
@@ -202,5 +271,8 @@ if __name__ == "__main__":
         probe_joints(policy, int(opts.get("num_envs", 64)))
     elif mode == "time":
         probe_time(policy, int(opts.get("num_envs", 64)), opts.get("noise_from", ""))
+    elif mode == "sag":
+        probe_sag(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time [policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> (time)]")
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag [policy=<policy.pt>] [num_envs=<n>] "
+                 "[noise_from=<checkpoint> (time)] [mass=<kg> (sag)]")
