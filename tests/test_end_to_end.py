@@ -274,3 +274,16 @@ def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, args, message):
     assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "logs").exists()  # a refused start writes no run
+
+
+def test_an_export_carries_its_action_std_and_a_run_from_it_takes_it(exported_run, tmp_path):
+    work, run_dir = exported_run
+    meta = json.loads((run_dir / "exported" / "policy.json").read_text())
+    ckpt = torch.load(work / meta["checkpoint"], weights_only=False)
+    std = ckpt["actor_state_dict"]["distribution.std_param"]
+    assert meta["action_std"] == pytest.approx(std.tolist(), rel=1e-6) and len(meta["action_std"]) == 18
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+        f"init_policy={run_dir / 'exported' / 'policy.pt'}", "critic_warmup=1", cwd=tmp_path)
+    (new_run,) = (tmp_path / "logs" / "pose_tracking_flat").iterdir()
+    started = torch.load(new_run / "model_0.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+    torch.testing.assert_close(started, std)  # frozen through its one iteration: the file's std exactly

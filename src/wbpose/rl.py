@@ -113,28 +113,60 @@ def resolve_checkpoint(checkpoint: str, log_root: Path, task: str) -> tuple[Path
     return run, checkpoints(run)[-1]
 
 
-def init_actor_from_policy(runner: Runner, env, path: Path) -> None:
+def action_std(actor) -> list[float] | None:
+    """The per-action std of an rsl_rl actor's Gaussian (None for other distributions)."""
+    dist = getattr(actor, "distribution", None)
+    if getattr(dist, "std_type", None) == "scalar":
+        std = dist.std_param.clamp(*dist.std_range)
+    elif getattr(dist, "std_type", None) == "log":
+        std = dist.log_std_param.clamp(*dist.log_std_range).exp()
+    else:
+        return None
+    return [float(x) for x in std.detach().cpu()]
+
+
+def _set_action_std(actor, std: list[float]) -> None:
+    dist = actor.distribution
+    value = torch.tensor(std, dtype=torch.float32)
+    with torch.no_grad():
+        if dist.std_type == "scalar":
+            dist.std_param.copy_(value.to(dist.std_param.device))
+        else:
+            dist.log_std_param.copy_(value.log().to(dist.log_std_param.device))
+
+
+def _policy_metadata_file(path: Path) -> tuple[Path | None, dict]:
+    """The policy.json beside an exported policy (``policy.json``, or ``<stem>.json`` as ship
+    names it), parsed; (None, {}) when there is none."""
+    for meta_file in (path.parent / "policy.json", path.with_suffix(".json")):
+        if meta_file.is_file():
+            try:
+                meta = json.loads(meta_file.read_text())
+            except ValueError as exc:
+                raise CliError(f"{meta_file}: malformed policy metadata ({exc})") from None
+            if not isinstance(meta, dict):
+                raise CliError(f"{meta_file}: malformed policy metadata (not a JSON object)")
+            return meta_file, meta
+    return None, {}
+
+
+def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True) -> str:
     """Start the actor (weights and observation normaliser) from an exported TorchScript policy
-    (``export_policy``'s policy.pt, or a shipped one in policies/); the critic, the action std
-    (``agent.actor.init_std``) and the optimiser start fresh. The policy's policy.json, where one
-    lies beside it (``policy.json``, or ``<stem>.json``), must name the env's joints in its order."""
+    (``export_policy``'s policy.pt, or a shipped one in policies/); the critic and the optimiser
+    start fresh. The policy's metadata, where a policy.json lies beside it, must name the env's
+    joints in its order; its ``action_std`` (the training's exploration noise, written by
+    exports since the tenth session) becomes the actor's std when ``take_std``, else the std is
+    ``agent.actor.init_std``'s. Returns where the std came from."""
     if not path.is_file():
         raise CliError(f"init_policy not found: {path}")
     try:
         jit = torch.jit.load(str(path), map_location="cpu")
     except Exception as exc:  # not TorchScript, or truncated
         raise CliError(f"init_policy={path}: not a TorchScript policy ({exc})") from None
-    for meta_file in (path.parent / "policy.json", path.with_suffix(".json")):
-        if meta_file.is_file():
-            try:
-                joints = json.loads(meta_file.read_text()).get("joint_names")
-            except (ValueError, AttributeError) as exc:
-                raise CliError(f"{meta_file}: malformed policy metadata ({exc})") from None
-            ours = list(env.action_manager.joint_names)
-            if joints is not None and list(joints) != ours:
-                raise CliError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this "
-                               f"task's {ours}")
-            break
+    meta_file, meta = _policy_metadata_file(path)
+    joints, ours = meta.get("joint_names"), list(env.action_manager.joint_names)
+    if joints is not None and list(joints) != ours:
+        raise CliError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this task's {ours}")
     actor = runner.alg.actor
     mine = actor.state_dict()
     theirs = {k: v for k, v in jit.state_dict().items() if k.startswith(("obs_normalizer.", "mlp."))}
@@ -145,6 +177,15 @@ def init_actor_from_policy(runner: Runner, env, path: Path) -> None:
         raise CliError(f"init_policy={path}: its network does not fit this task's actor "
                        f"(observations, actions or layers differ): {', '.join(wrong + missing)}")
     actor.load_state_dict({k: v.to(mine[k].device, mine[k].dtype) for k, v in theirs.items()}, strict=False)
+    std = meta.get("action_std")
+    if not take_std:
+        return "agent.actor.init_std"
+    if std is None or action_std(actor) is None:
+        return f"agent.actor.init_std ({meta_file.name if meta_file else 'no metadata'} has no action_std)"
+    if len(std) != len(ours) or not all(isinstance(x, (int, float)) and x > 0 for x in std):
+        raise CliError(f"{meta_file}: action_std must be {len(ours)} positive numbers, got {std}")
+    _set_action_std(actor, std)
+    return f"{meta_file.name}'s action_std"
 
 
 def export_policy(runner: Runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[str, Path]:
@@ -158,6 +199,9 @@ def export_policy(runner: Runner, env, out_dir: Path, metadata: dict[str, Any]) 
     try:
         runner.export_policy_to_jit(str(tmp), "policy.pt")
         runner.export_policy_to_onnx(str(tmp), "policy.onnx")
+        std = action_std(runner.alg.actor)
+        if std is not None:  # the policy runs deterministic; this is for fine-tuning from it
+            metadata = {**metadata, "action_std": std}
         (tmp / "policy.json").write_text(json.dumps(metadata, indent=2) + "\n")
         written = {}
         for name in ("policy.pt", "policy.onnx", "policy.json"):

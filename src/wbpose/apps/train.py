@@ -4,8 +4,9 @@
     resume=true         continue the latest run of the task (or checkpoint=<file|run>)
     log_root=logs/rsl_rl   config=<params/env.yaml|agent.yaml|params dir>
     init_policy=<policy.pt> a new run whose actor starts from an exported TorchScript policy
-                        (e.g. policies/pose_tracking_alma.pt): weights and observation
-                        normaliser; critic, action std (agent.actor.init_std) and optimiser fresh
+                        (e.g. policies/pose_tracking_alma.pt): weights, observation normaliser
+                        and, where its policy.json has one, action_std (agent.actor.init_std=
+                        overrides it); critic and optimiser fresh
     critic_warmup=50    with init_policy: the first N iterations train the critic alone
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
 
@@ -99,7 +100,8 @@ def main(argv: list[str]) -> int:
     if args["init_policy"]:
         from wbpose.rl import init_actor_from_policy
 
-        init_actor_from_policy(runner, env, Path(args["init_policy"]))
+        std_from = init_actor_from_policy(runner, env, Path(args["init_policy"]),
+                                          take_std="agent.actor.init_std" not in overrides)
         warmup = args["critic_warmup"]
         if warmup and not hasattr(runner.alg, "freeze_actor"):
             raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
@@ -110,7 +112,8 @@ def main(argv: list[str]) -> int:
             except ValueError as exc:
                 raise CliError(f"critic_warmup={warmup}: {exc}") from None
         if lead:
-            print(f"actor from {args['init_policy']}; the critic alone trains for the first {warmup} iterations")
+            print(f"actor from {args['init_policy']} (action std from {std_from}); the critic alone trains for "
+                  f"the first {warmup} iterations")
     if lead:  # only rank 0 writes to the run folder; after the load, so a refused one changes nothing
         run_dir.mkdir(parents=True, exist_ok=True)
         dump_params(run_dir, env_cfg, agent_cfg)
