@@ -252,7 +252,7 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     assert not torch.equal(ckpts[0]["critic_state_dict"]["mlp.0.weight"], ckpts[1]["critic_state_dict"]["mlp.0.weight"])
     assert any(not torch.equal(ckpts[2]["actor_state_dict"][k], jit[k]) for k in mlp)  # then the actor learns
     init = (run_dir / "params" / "init.yaml").read_text()
-    assert str(shipped) in init and "critic_warmup: 2" in init
+    assert str(shipped) in init and "critic_warmup: 2" in init and "action_std_from: agent.actor.init_std" in init
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -262,12 +262,23 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     (["init_policy={shipped}", "critic_warmup=-1"], "critic_warmup must be >= 0"),
     (["init_policy={bad}"], "not a TorchScript policy"),
     (["init_policy={shipped}", "agent.actor.hidden_dims=[64]"], "does not fit this task's actor"),
+    (["init_policy={other}"], "observation layout"),
+    (["init_policy={odd_std}"], "action_std must be 18 positive numbers"),
 ])
 def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, args, message):
     bad = tmp_path / "policy.pt"
     bad.write_text("not a model")
     shipped = ROOT / "policies" / "pose_tracking_alma.pt"
-    args = [a.format(shipped=shipped, bad=bad) for a in args]
+    meta = json.loads(shipped.with_suffix(".json").read_text())
+    for name, change in (("other", lambda m: m["observation"]["layout"].reverse()),
+                         ("odd_std", lambda m: m.update(action_std=0.3))):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "policy.pt").write_bytes(shipped.read_bytes())
+        changed = json.loads(json.dumps(meta))
+        change(changed)
+        (tmp_path / name / "policy.json").write_text(json.dumps(changed))
+    args = [a.format(shipped=shipped, bad=bad, other=tmp_path / "other" / "policy.pt",
+                     odd_std=tmp_path / "odd_std" / "policy.pt") for a in args]
     out = subprocess.run([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=2",
                           "max_iterations=1", "device=cpu", "log_root=logs", *args], cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)
@@ -282,6 +293,7 @@ def test_an_export_carries_its_action_std_and_a_run_from_it_takes_it(exported_ru
     ckpt = torch.load(work / meta["checkpoint"], weights_only=False)
     std = ckpt["actor_state_dict"]["distribution.std_param"]
     assert meta["action_std"] == pytest.approx(std.tolist(), rel=1e-6) and len(meta["action_std"]) == 18
+    assert not torch.allclose(std, torch.full_like(std, std[0].item()))  # trained apart, not the init value
     run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
         f"init_policy={run_dir / 'exported' / 'policy.pt'}", "critic_warmup=1", cwd=tmp_path)
     (new_run,) = (tmp_path / "logs" / "pose_tracking_flat").iterdir()

@@ -260,3 +260,27 @@ def test_freeze_actor_of_zero_updates_restarts_only_the_learning_rate():
     fixed = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01, schedule="fixed")
     fixed.freeze_actor(0)
     assert fixed.learning_rate == pytest.approx(1e-3)  # a fixed schedule keeps its rate
+
+
+def test_a_checkpoint_inside_the_warm_up_resumes_inside_it():
+    """Saved after 1 of 3 frozen updates: the loaded algorithm has 2 left, then frees the actor
+    from the restarted learning rate; a checkpoint after the warm-up carries none."""
+    actor, critic = _models()
+    alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01)
+    alg.freeze_actor(3, restart_lr=2e-5)
+    _update(alg, 0)
+    saved = copy.deepcopy(alg.save())
+    assert saved["actor_warmup"] == {"updates": 2, "restart_lr": 2e-5}
+    again = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01)
+    again.load(saved, None, True)
+    assert again.actor_frozen
+    before = [p.detach().clone() for p in again.actor.parameters()]
+    _update(again, 1)
+    assert again.actor_frozen and all(torch.equal(p, b) for p, b in zip(again.actor.parameters(), before))
+    _update(again, 2)
+    assert not again.actor_frozen and again.learning_rate == pytest.approx(2e-5)
+    assert "actor_warmup" not in again.save()
+    played = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01)
+    played.load(copy.deepcopy(saved), {"actor": True, "iteration": True}, True)  # play / export: no training state
+    assert not played.actor_frozen
+

@@ -249,6 +249,8 @@ class SyncFreePPO(PPO):
         if self._fast:
             for group in saved["optimizer_state_dict"]["param_groups"]:
                 group.update(lr=float(self._lr), fused=None, capturable=False)
+        if self._frozen_updates:  # a checkpoint inside the critic warm-up resumes inside it
+            saved["actor_warmup"] = {"updates": self._frozen_updates, "restart_lr": self._restart_lr}
         return saved
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
@@ -256,6 +258,9 @@ class SyncFreePPO(PPO):
         resumed = super().load(loaded_dict, load_cfg, strict)
         if self._fast:
             self._adopt_device_lr()
+        warmup = loaded_dict.get("actor_warmup")
+        if warmup and (load_cfg is None or load_cfg.get("optimizer", False)):  # training resumes
+            self.freeze_actor(int(warmup["updates"]), float(warmup["restart_lr"]))
         return resumed
 
 

@@ -116,9 +116,10 @@ def resolve_checkpoint(checkpoint: str, log_root: Path, task: str) -> tuple[Path
 def action_std(actor) -> list[float] | None:
     """The per-action std of an rsl_rl actor's Gaussian (None for other distributions)."""
     dist = getattr(actor, "distribution", None)
-    if getattr(dist, "std_type", None) == "scalar":
+    kind = getattr(dist, "std_type", None)
+    if kind == "scalar" and hasattr(dist, "std_param"):
         std = dist.std_param.clamp(*dist.std_range)
-    elif getattr(dist, "std_type", None) == "log":
+    elif kind == "log" and hasattr(dist, "log_std_param"):
         std = dist.log_std_param.clamp(*dist.log_std_range).exp()
     else:
         return None
@@ -136,18 +137,18 @@ def _set_action_std(actor, std: list[float]) -> None:
 
 
 def _policy_metadata_file(path: Path) -> tuple[Path | None, dict]:
-    """The policy.json beside an exported policy (``policy.json``, or ``<stem>.json`` as ship
-    names it), parsed; (None, {}) when there is none."""
-    for meta_file in (path.parent / "policy.json", path.with_suffix(".json")):
-        if meta_file.is_file():
-            try:
-                meta = json.loads(meta_file.read_text())
-            except ValueError as exc:
-                raise CliError(f"{meta_file}: malformed policy metadata ({exc})") from None
-            if not isinstance(meta, dict):
-                raise CliError(f"{meta_file}: malformed policy metadata (not a JSON object)")
-            return meta_file, meta
-    return None, {}
+    """The metadata beside an exported policy, ``<stem>.json`` (as play.py and deploy.py read
+    it: exported/policy.json, policies/<name>.json), parsed; (None, {}) when there is none."""
+    meta_file = path.with_suffix(".json")
+    if not meta_file.is_file():
+        return None, {}
+    try:
+        meta = json.loads(meta_file.read_text())
+    except ValueError as exc:
+        raise CliError(f"{meta_file}: malformed policy metadata ({exc})") from None
+    if not isinstance(meta, dict):
+        raise CliError(f"{meta_file}: malformed policy metadata (not a JSON object)")
+    return meta_file, meta
 
 
 def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True) -> str:
@@ -167,6 +168,13 @@ def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = Tru
     joints, ours = meta.get("joint_names"), list(env.action_manager.joint_names)
     if joints is not None and list(joints) != ours:
         raise CliError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this task's {ours}")
+    layout = (meta.get("observation") or {}).get("layout")
+    if layout is not None:  # the same size is not the same observation
+        theirs_obs = [(row.get("name"), list(row.get("slice", []))) for row in layout if isinstance(row, dict)]
+        ours_obs = [(row["name"], row["slice"]) for row in env.observation_manager.layout("policy")]
+        if theirs_obs != ours_obs:
+            raise CliError(f"init_policy={path}: its observation layout (from {meta_file.name}) is not this task's:"
+                           f"\n  its:  {theirs_obs}\n  here: {ours_obs}")
     actor = runner.alg.actor
     mine = actor.state_dict()
     theirs = {k: v for k, v in jit.state_dict().items() if k.startswith(("obs_normalizer.", "mlp."))}
@@ -182,7 +190,8 @@ def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = Tru
         return "agent.actor.init_std"
     if std is None or action_std(actor) is None:
         return f"agent.actor.init_std ({meta_file.name if meta_file else 'no metadata'} has no action_std)"
-    if len(std) != len(ours) or not all(isinstance(x, (int, float)) and x > 0 for x in std):
+    if (not isinstance(std, list) or len(std) != len(ours)
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in std)):
         raise CliError(f"{meta_file}: action_std must be {len(ours)} positive numbers, got {std}")
     _set_action_std(actor, std)
     return f"{meta_file.name}'s action_std"

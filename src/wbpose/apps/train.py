@@ -118,10 +118,13 @@ def main(argv: list[str]) -> int:
         run_dir.mkdir(parents=True, exist_ok=True)
         dump_params(run_dir, env_cfg, agent_cfg)
         if args["init_policy"]:
+            import yaml
+
             from wbpose.config import atomic_write_text
 
-            atomic_write_text(run_dir / "params" / "init.yaml",
-                              f"init_policy: {Path(args['init_policy']).resolve()}\ncritic_warmup: {args['critic_warmup']}\n")
+            atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
+                {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
+                 "action_std_from": std_from}, sort_keys=False))
     iterations = int(agent_cfg.max_iterations)
     import signal
 
