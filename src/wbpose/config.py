@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import json
 import os
 import tempfile
 import typing
@@ -261,6 +262,24 @@ def load_yaml(path: str | Path) -> Any:
         return yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise CliError(f"malformed YAML in {path}: {exc}") from None
+
+
+def load_policy_metadata(policy: str | Path, required: bool = False) -> dict:
+    """The metadata an export writes beside its TorchScript policy, ``<stem>.json``
+    (exported/policy.json, policies/<name>.json), parsed; ``{}`` when there is none and it is
+    not ``required``."""
+    path = Path(policy).with_suffix(".json")
+    if not path.is_file():
+        if required:
+            raise CliError(f"policy metadata not found: {path} (export writes it beside policy.pt)")
+        return {}
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CliError(f"malformed policy metadata {path}: {exc}") from None
+    if not isinstance(meta, dict):
+        raise CliError(f"malformed policy metadata {path}: not a JSON object")
+    return meta
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

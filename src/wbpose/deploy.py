@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_text
+from wbpose.config import atomic_write_text, load_policy_metadata
 from wbpose.robot import dc_motor_limits
 from wbpose.utils.stats import percentiles
 
@@ -248,15 +248,9 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         viewer: bool, mjcf: str, episode_targets: int = -1) -> dict[str, Any]:
     import torch
 
-    meta_path = policy_path.with_suffix(".json")
     if not policy_path.is_file():
         raise CliError(f"policy file not found: {policy_path}")
-    if not meta_path.is_file():
-        raise CliError(f"policy metadata not found: {meta_path} (export writes it beside policy.pt)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
+    meta = load_policy_metadata(policy_path, required=True)
     try:
         policy = torch.jit.load(str(policy_path), map_location="cpu")
     except Exception as exc:

@@ -20,7 +20,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from wbpose.cli import CliError
-from wbpose.config import atomic_write_text, to_dict
+from wbpose.config import atomic_write_text, load_policy_metadata, to_dict
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -136,21 +136,6 @@ def _set_action_std(actor, std: list[float]) -> None:
             dist.log_std_param.copy_(value.log().to(dist.log_std_param.device))
 
 
-def _policy_metadata_file(path: Path) -> tuple[Path | None, dict]:
-    """The metadata beside an exported policy, ``<stem>.json`` (as play.py and deploy.py read
-    it: exported/policy.json, policies/<name>.json), parsed; (None, {}) when there is none."""
-    meta_file = path.with_suffix(".json")
-    if not meta_file.is_file():
-        return None, {}
-    try:
-        meta = json.loads(meta_file.read_text())
-    except ValueError as exc:
-        raise CliError(f"{meta_file}: malformed policy metadata ({exc})") from None
-    if not isinstance(meta, dict):
-        raise CliError(f"{meta_file}: malformed policy metadata (not a JSON object)")
-    return meta_file, meta
-
-
 def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True) -> str:
     """Start the actor (weights and observation normaliser) from an exported TorchScript policy
     (``export_policy``'s policy.pt, or a shipped one in policies/); the critic and the optimiser
@@ -158,13 +143,11 @@ def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = Tru
     joints in its order; its ``action_std`` (the training's exploration noise, written by
     exports since the tenth session) becomes the actor's std when ``take_std``, else the std is
     ``agent.actor.init_std``'s. Returns where the std came from."""
-    if not path.is_file():
-        raise CliError(f"init_policy not found: {path}")
     try:
         jit = torch.jit.load(str(path), map_location="cpu")
     except Exception as exc:  # not TorchScript, or truncated
         raise CliError(f"init_policy={path}: not a TorchScript policy ({exc})") from None
-    meta_file, meta = _policy_metadata_file(path)
+    meta, meta_file = load_policy_metadata(path), path.with_suffix(".json")
     joints, ours = meta.get("joint_names"), list(env.action_manager.joint_names)
     if joints is not None and list(joints) != ours:
         raise CliError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this task's {ours}")
@@ -185,11 +168,11 @@ def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = Tru
         raise CliError(f"init_policy={path}: its network does not fit this task's actor "
                        f"(observations, actions or layers differ): {', '.join(wrong + missing)}")
     actor.load_state_dict({k: v.to(mine[k].device, mine[k].dtype) for k, v in theirs.items()}, strict=False)
-    std = meta.get("action_std")
     if not take_std:
         return "agent.actor.init_std"
+    std = meta.get("action_std")
     if std is None or action_std(actor) is None:
-        return f"agent.actor.init_std ({meta_file.name if meta_file else 'no metadata'} has no action_std)"
+        return f"agent.actor.init_std ({meta_file.name if meta else 'no metadata'} has no action_std)"
     if (not isinstance(std, list) or len(std) != len(ours)
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in std)):
         raise CliError(f"{meta_file}: action_std must be {len(ours)} positive numbers, got {std}")

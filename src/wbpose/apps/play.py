@@ -27,7 +27,7 @@ from typing import Any
 
 from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
-from wbpose.config import atomic_write_text
+from wbpose.config import atomic_write_text, load_policy_metadata
 from wbpose.utils.stats import percentiles
 
 def _shipped_dir() -> Path | None:
@@ -173,12 +173,7 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
         path = Path(str(policy_file))
         if not path.is_file():
             raise CliError(f"policy file not found: {path}")
-        meta_path = path.with_suffix(".json")
-        if meta_path.is_file():
-            try:
-                policy_meta = json.loads(meta_path.read_text())
-            except json.JSONDecodeError as exc:
-                raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
+        policy_meta = load_policy_metadata(path)
         task_name = task_name or policy_meta.get("task", DEFAULT_TASK)
     else:
         from wbpose.rl import latest_run, latest_run_any, resolve_checkpoint

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_bytes, atomic_write_text
+from wbpose.config import atomic_write_bytes, atomic_write_text, load_policy_metadata
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
          "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": ""}
@@ -130,10 +130,7 @@ def main(argv: list[str]) -> int:
     if not args["exported"] or not policy.is_file() or not meta_path.is_file():
         raise CliError(f"exported=<folder with policy.pt and policy.json> is required (play.py export=true "
                        f"writes <run>/exported); got {exported}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CliError(f"malformed policy metadata {meta_path}: {exc}") from None
+    meta = load_policy_metadata(policy, required=True)
     if not args["eval"]:
         raise CliError("eval=<folder of play.py reports> is required (scripts/evaluate.sh writes one)")
     meta["evaluation"] = collect_evaluation(Path(str(args["eval"])))

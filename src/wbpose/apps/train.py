@@ -102,15 +102,15 @@ def main(argv: list[str]) -> int:
 
         std_from = init_actor_from_policy(runner, env, Path(args["init_policy"]),
                                           take_std="agent.actor.init_std" not in overrides)
-        warmup = args["critic_warmup"]
-        if warmup and not hasattr(runner.alg, "freeze_actor"):
+        warmup, freeze = args["critic_warmup"], getattr(runner.alg, "freeze_actor", None)
+        if freeze is None and warmup:
             raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
                            f"(this run: {agent_cfg.algorithm.class_name}); or pass critic_warmup=0")
-        if hasattr(runner.alg, "freeze_actor"):  # 0: the learning-rate restart alone
-            try:
-                runner.alg.freeze_actor(warmup)
-            except ValueError as exc:
-                raise CliError(f"critic_warmup={warmup}: {exc}") from None
+        try:
+            if freeze is not None:  # 0: the learning-rate restart alone
+                freeze(warmup)
+        except ValueError as exc:
+            raise CliError(f"critic_warmup={warmup}: {exc}") from None
         if lead:
             print(f"actor from {args['init_policy']} (action std from {std_from}); the critic alone trains for "
                   f"the first {warmup} iterations")
