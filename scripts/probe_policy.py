@@ -5,6 +5,7 @@ no pushes or EE impulses, EE mass 1 kg):
     python scripts/probe_policy.py joints [policy=...] [num_envs=64]
     python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint>]
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
+    python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -26,6 +27,20 @@ sag: in each command's last 0.25 s, the EE pose the arm would have at its PD tar
 kinematics in C MuJoCo with the arm's joints set to the policy's targets, base and legs as they
 are) against the pose it has: whether the error is the PD loop's lag and sag under gravity and
 payload (the targets point closer to the goal than the arm gets) or in the targets themselves.
+
+transform: the same policy on targets with one part of the body transform at a time (none, x-y
+offset, z down, z up, roll-pitch-yaw, all of it: the task's sampling), 2 episodes each: which
+part of the command distribution costs what.
+
+gains: the policy's Jacobian at settled states (targets without body transform, 3.4 s into the
+first command): d action / d joint position and d action / d previous action per arm joint, and
+the norm of d action / d keypoint error. A proportional controller on joint position reads about
+2 / 0 (q* = q + correction, action scale 0.5); an integrator on its own output 0 / 1.
+
+integral: an outer integral loop on the command around the policy (the observed target moved by
+k times the accumulated residual, position and rotation), k=0 / 0.02 / 0.05 per step: whether
+feeding the residual back would close it, i.e. whether the policy responds consistently to a
+shifted target at its settled pose.
 """
 
 import math
@@ -261,6 +276,96 @@ def probe_sag(policy: str, num_envs: int, mass: float) -> None:
         f"{n} {a:.3f}/{b:.3f}" for n, a, b in zip(names, j[:len(arm)].tolist(), j[len(arm):].tolist())))
 
 
+TRANSFORM_PARTS = {  # (lower bounds, spans) of the body transform: x, y, z, roll, pitch, yaw
+    "none": ([0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]),
+    "xy": ([-0.2, -0.2, 0, 0, 0, 0], [0.4, 0.4, 0, 0, 0, 0]),
+    "z down": ([0, 0, -0.3, 0, 0, 0], [0, 0, 0.3, 0, 0, 0]),
+    "z up": ([0, 0, 0, 0, 0, 0], [0, 0, 0.1, 0, 0, 0]),
+    "rpy": ([0, 0, 0, -math.pi / 6, -math.pi / 6, -math.pi / 6], [0, 0, 0, math.pi / 3, math.pi / 3, math.pi / 3]),
+    "all": None,  # the task's own
+}
+
+
+def window_errors(env, run: Rollout, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Window mean errors (cm, deg) of every command that completes in ``steps`` steps."""
+    cmd, pos, rot = env.command("ee_pose"), [], []
+
+    def record():
+        done = cmd.just_completed
+        pos.append(cmd.last["pos_window"][done] * 100)
+        rot.append(cmd.last["rot_window"][done].rad2deg())
+
+    run.steps(steps, record)
+    return torch.cat(pos), torch.cat(rot)
+
+
+def probe_transform(policy: str, num_envs: int) -> None:
+    print(f"{policy}, {num_envs} worlds x 2 episodes per row: window errors by the part of the body transform")
+    for name, part in TRANSFORM_PARTS.items():
+        torch.manual_seed(0)
+        env = make_env(num_envs)
+        cmd = env.command("ee_pose")
+        if part is not None:
+            cmd._offset_lo.copy_(torch.tensor(part[0], dtype=torch.float32))
+            cmd._offset_span.copy_(torch.tensor(part[1], dtype=torch.float32))
+            cmd.resample(torch.ones(num_envs, dtype=torch.bool))  # the first targets came with the task's
+            env.set_training(False)  # and the observation of the new ones
+        pe, oe = window_errors(env, Rollout(env, policy), 2 * env.max_episode_length)
+        print(f"  {name:7s} {len(pe):4d} commands: {pe.mean():5.2f} cm (median {pe.median():5.2f}) / "
+              f"{oe.mean():5.2f} deg (median {oe.median():5.2f})")
+
+
+def probe_gains(policy: str, num_envs: int) -> None:
+    env = make_env(num_envs, body_transform=False)
+    run = Rollout(env, policy)
+    run.steps(170)  # 3.4 s: settled, inside the first command's reward window
+    layout = {row["name"]: slice(*row["slice"]) for row in env.observation_manager.layout("policy")}
+    jit = torch.jit.load(policy)
+    jac = torch.autograd.functional.jacobian(lambda o: jit(o).sum(0), run.obs["policy"].clone()).mean(1)
+    arm = [i for i, n in enumerate(env.robot.joint_names) if n in env.robot.arm_joint_names]
+    q, a, kp = (layout[k] for k in ("joint_pos", "last_action", "keypoint_error"))
+    print(f"{policy}, {num_envs} worlds, 3.4 s into a command without body transform: the mean Jacobian")
+    for i in arm:
+        print(f"  {env.robot.joint_names[i]:8s} d a / d q {jac[i, q.start + i]:+5.2f}   d a / d a_prev "
+              f"{jac[i, a.start + i]:+5.2f}   |d a / d keypoint error| {jac[i, kp].norm():5.2f} per m")
+
+
+def probe_integral(policy: str, num_envs: int) -> None:
+    print(f"{policy}, {num_envs} worlds, one command, 2 s to settle, then the outer loop for 6 s:")
+
+    def rotvec(q):
+        q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
+        n = q[:, 1:].norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        return q[:, 1:] / n * 2.0 * torch.atan2(n, q[:, :1])
+
+    def quat_from_rotvec(v):
+        half = v.norm(dim=-1, keepdim=True) / 2.0
+        return torch.cat((half.cos(), v / (2.0 * half).clamp_min(1e-9) * half.sin()), dim=-1)
+
+    for k in (0.0, 0.02, 0.05):
+        torch.manual_seed(0)
+        env = make_env(num_envs, resampling_time_s=1000.0)
+        cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+        run.steps(100)
+        goal_p, goal_q = cmd.target_pos_w.clone(), cmd.target_quat_w.clone()
+        virt_p, virt_q = goal_p.clone(), goal_q.clone()
+        rows = []
+        for t in range(300):
+            if k > 0:
+                virt_p += k * (goal_p - s.ee_pos_w)
+                turn = quat_from_rotvec(k * rotvec(quat_mul(goal_q, quat_conj(s.ee_quat_w))))
+                virt_q = quat_mul(turn, virt_q)
+                virt_q = virt_q / virt_q.norm(dim=-1, keepdim=True)
+                cmd.set_targets(virt_p, virt_q)
+            run.steps(1)
+            if t % 100 == 99:
+                pe = (goal_p - s.ee_pos_w).norm(dim=-1) * 100
+                oe = quat_error_angle(s.ee_quat_w, goal_q).rad2deg()
+                rows.append(f"{(t + 1) * 0.02:.0f} s {pe.mean():5.2f} cm (median {pe.median():5.2f}) / {oe.mean():5.2f} "
+                            f"deg (median {oe.median():5.2f}), virtual target {(virt_p - goal_p).norm(dim=-1).mean() * 100:5.1f} cm off")
+        print(f"  k={k:<5g}" + "; ".join(rows))
+
+
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else ""
     opts = dict(a.split("=", 1) for a in sys.argv[2:])
@@ -273,6 +378,12 @@ if __name__ == "__main__":
         probe_time(policy, int(opts.get("num_envs", 64)), opts.get("noise_from", ""))
     elif mode == "sag":
         probe_sag(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
+    elif mode == "transform":
+        probe_transform(policy, int(opts.get("num_envs", 64)))
+    elif mode == "gains":
+        probe_gains(policy, int(opts.get("num_envs", 32)))
+    elif mode == "integral":
+        probe_integral(policy, int(opts.get("num_envs", 96)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag [policy=<policy.pt>] [num_envs=<n>] "
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral [policy=<policy.pt>] [num_envs=<n>] "
                  "[noise_from=<checkpoint> (time)] [mass=<kg> (sag)]")
