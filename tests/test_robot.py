@@ -136,3 +136,28 @@ def test_alma_stands_at_q_def(make_sim, alma):
     assert torch.stack(feet_down).all()
     assert settled.min() > 0.45  # standing, not lying
     assert not sim.contact_forces("base").abs().sum() and not sim.contact_forces("knees").abs().sum()
+
+
+@pytest.mark.parametrize("arm_targets", [(-3.688, -1.026, 2.155, 0.651, 0.618, -1.009), (1.0, -0.2, 1.0, 2.0, 1.2, 2.5)])
+def test_saturated_arm_drives_move_instead_of_chattering(alma_model, arm_targets):
+    """Targets far from home saturate the arm's PD torque. The joints must then move towards them:
+    with too little inertia on a joint (below kv * timestep / 2) the clamped torque flips between
+    +limit and -limit every substep and the joint stalls (the wrist did, with armature 0.02)."""
+    m = alma_model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    arm = slice(12, 18)
+    d.ctrl[arm] = arm_targets
+    limit = np.abs(m.actuator_forcerange[arm, 1])
+    flips, prev, saturated = 0, np.zeros(6), 0
+    for _ in range(int(3.0 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+        force = d.actuator_force[arm]
+        at_limit = np.abs(force) > 0.999 * limit
+        saturated += at_limit.any()
+        flips += int((at_limit & (np.abs(prev) > 0.999 * limit) & (np.sign(force) != np.sign(prev))).sum())
+        prev = force.copy()
+    assert saturated > 10  # the targets did saturate the drives
+    assert flips == 0
+    wrist = [m.joint(n).qposadr[0] for n in ("FA_ROT", "WRIST_1", "WRIST_2")]
+    np.testing.assert_allclose(d.qpos[wrist], arm_targets[3:], atol=0.02)

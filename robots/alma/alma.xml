@@ -52,10 +52,14 @@
     </default>
     <default class="arm">
       <geom contype="8" conaffinity="15" type="capsule" rgba="0.2 0.3 0.75 1"/>
-      <joint armature="0.05" damping="0.1"/>
+      <!-- armature: a drive's PD torque clamped at its limit flips sign every 5 ms substep (and
+           the joint stalls) unless the joint's inertia exceeds kv * timestep / 2 = 0.1 kg m^2;
+           the wrist links alone have 0.0003-0.013 and SH_ROT 0.05 with the arm upright, so the
+           reflected rotor inertia carries it (docs/training.md, eleventh session) -->
+      <joint armature="0.15" damping="0.1"/>
       <position kp="200" kv="40" forcerange="-60 60"/>
       <default class="wrist">
-        <joint armature="0.02" damping="0.05"/>
+        <joint armature="0.2" damping="0.05"/>
         <position kp="200" kv="40" forcerange="-30 30"/>
       </default>
     </default>
