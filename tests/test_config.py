@@ -133,8 +133,8 @@ def test_a_plus_key_gives_an_existing_term_another_function_and_params_keeping_i
 
     env, agent, _ = build("+env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:keypoint_tracking",
                           "env.rewards.joint_acc.params={std: 1e-1}")
-    term = env.rewards["joint_acc"]
-    assert term.func.__name__ == "keypoint_tracking" and term.weight == -3e-7
+    term, default = env.rewards["joint_acc"], build()[0].rewards["joint_acc"]
+    assert term.func.__name__ == "keypoint_tracking" and term.weight == default.weight
     assert term.params == {"std": 0.1} and isinstance(term.params["std"], float)  # YAML 1.1 reads 1e-1 as a string
     dump_params(tmp_path, env, agent)
     again, _, _ = build(f"config={tmp_path / 'params'}")

@@ -1,7 +1,7 @@
 """pose_tracking: the whole-body EE pose tracking task of Portela et al. (ICRA 2025).
 
 Every number below is from the paper (see shared/reference/spec.md) unless its comment says
-otherwise (the joint-acceleration weight, the tracking kernel's curriculum): 54-value observation,
+otherwise (the tracking kernel's curriculum): 54-value observation,
 18 actions q* = 0.5 a + q_def, a new keypoint command every 4 s with the tracking reward in
 its last 2 s, 12 s episodes, termination on base and knee contact; domain randomisation (EE
 payload U[0, 2] kg, EE impulses U[-10, 10] N every 3-4 s, base pushes U[-0.5, 0.5] m/s,
@@ -83,12 +83,10 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "feet_contact": RewardTermCfg(rewards.feet_contact_force, weight=0.015, params={"threshold": 1.0}),
             "initial_leg_joints": RewardTermCfg(rewards.initial_leg_joints, weight=0.4, params={"std": 0.05}),
             "joint_torque": RewardTermCfg(rewards.joint_torque_l2, weight=-3e-5),
-            # a tenth of the paper's -3e-6: MuJoCo's qacc at the last substep is mostly the light
-            # wrist joints' transient after each new PD target (96 % of the sum, 195-480 rad/s^2
-            # RMS against 16-31 over the policy step: scripts/reward_terms.py); at -3e-6 it cost
-            # 69 % of the tracking reward and the run learned about half as fast (GPU A/B,
-            # docs/training.md, eighth session)
-            "joint_acc": RewardTermCfg(rewards.joint_acc_l2, weight=-3e-7),
+            # the paper's weight again since the arm's armature fix (eleventh session): the wrist's
+            # qacc had been 195-480 rad/s^2 RMS of saturated-drive chatter, and -3e-7 stood in
+            # then; now 10-18, like the policy step's velocity change (scripts/reward_terms.py)
+            "joint_acc": RewardTermCfg(rewards.joint_acc_l2, weight=-3e-6),
             "action_rate": RewardTermCfg(rewards.action_rate_l2, weight=-5e-2),
             "target_limits": RewardTermCfg(rewards.target_beyond_limits_l1, weight=-1.3),
         }

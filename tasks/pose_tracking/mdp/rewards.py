@@ -42,18 +42,15 @@ def joint_torque_l2(env) -> torch.Tensor:
 
 def joint_acc_l2(env) -> torch.Tensor:
     """||qacc||^2 with MuJoCo's qacc at the step's last physics substep (Isaac Lab's figure is
-    per physics step too): for the light wrist joints mostly the transient after each new PD
-    target (docs/training.md, eighth session)."""
+    per physics step too)."""
     return env.state.joint_acc.square().sum(-1)
 
 
 class JointAccStepL2:
     """||(qdot_t - qdot_{t-1}) / step dt||^2: the joints' velocity change over the whole policy
-    step (legged_gym's joint acceleration), which leaves out the transient inside the step; from
-    the reset velocity on an episode's first step. Tens of times smaller than joint_acc_l2 for
-    the same motion, so it goes with the paper's weight:
-    ``env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2
-    env.rewards.joint_acc.weight=-3e-6``."""
+    step (legged_gym's joint acceleration), which leaves out what happens inside the step; from
+    the reset velocity on an episode's first step. In place of joint_acc_l2:
+    ``env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2``."""
 
     def __init__(self, env):
         self._env, self._inv_dt = env, 1.0 / env.step_dt
