@@ -3,7 +3,8 @@ given std added (roughly the training's exploration): mean and std over steps an
 the std of 24-step sums (one PPO rollout's worth of a world); then, per joint, the RMS of the
 acceleration the joint_acc term penalises (MuJoCo's qacc at the step's last physics substep)
 next to the RMS of the velocity change over the whole 20 ms policy step (legged_gym's finite
-difference): where the penalty comes from. CPU, pose_tracking_flat (every randomisation on),
+difference), and the share of steps that end with the joint's drive at its torque limit
+(the MJCF's forcerange): where the penalty comes from. CPU, pose_tracking_flat (every randomisation on),
 64 worlds, one 12 s episode:
 
     python scripts/reward_terms.py [noise_std=0.0] [policy=policies/pose_tracking_alma.pt]
@@ -24,7 +25,8 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
     env = ManagerBasedRLEnv(cfg)
     jit, rewards = torch.jit.load(policy), env.reward_manager
     values = {name: [] for name in rewards.active}
-    total, acc_sq, fd_sq = [], 0.0, 0.0
+    total, acc_sq, fd_sq, at_limit = [], 0.0, 0.0, 0.0
+    limit = torch.as_tensor(env.sim.mjm.actuator_forcerange[:, 1], dtype=torch.float32, device=env.device)
     state, prev_vel = env.state, env.state.joint_vel.clone()
     obs = env.get_observations()
     with torch.inference_mode():
@@ -37,6 +39,7 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
             acc_sq = acc_sq + state.joint_acc.square().mean(0)
             fd_sq = fd_sq + ((state.joint_vel - prev_vel) / env.step_dt).square().mean(0)
             prev_vel.copy_(state.joint_vel)
+            at_limit = at_limit + (state.joint_torque.abs() >= 0.999 * limit).float().mean(0)
     print(f"{policy}, action noise std {noise}, {num_envs} worlds x {env.max_episode_length} steps")
     print(f"  {'term':20s} mean/step  std/step  std of {rollout}-step sums")
     for name, v in [*values.items(), ("total", total)]:
@@ -45,9 +48,10 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
         print(f"  {name:20s} {x.mean():+.4f}   {x.std():.4f}    {sums.std():.4f}")
     steps = env.max_episode_length
     acc_rms, fd_rms = (acc_sq / steps).sqrt(), (fd_sq / steps).sqrt()
-    print(f"  {'joint':12s} RMS qacc, last substep (rad/s^2)  RMS dv/dt over the policy step  share of ||qacc||^2")
-    for name, a, f in zip(env.sim.robot.joint_names, acc_rms.tolist(), fd_rms.tolist()):
-        print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}")
+    print(f"  {'joint':12s} RMS qacc, last substep (rad/s^2)  RMS dv/dt over the policy step  share of ||qacc||^2"
+          "  steps at the torque limit")
+    for name, a, f, s in zip(env.sim.robot.joint_names, acc_rms.tolist(), fd_rms.tolist(), (at_limit / steps).tolist()):
+        print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}  {s:6.1%}")
 
 
 if __name__ == "__main__":
