@@ -350,6 +350,8 @@ def probe_integral(policy: str, num_envs: int) -> None:
         goal_p, goal_q = cmd.target_pos_w.clone(), cmd.target_quat_w.clone()
         virt_p, virt_q = goal_p.clone(), goal_q.clone()
         rows = []
+        # the policy sees each virtual target a step late (the observation came before it); a
+        # world that falls and resets keeps its old goal here: a probe, not a controller
         for t in range(300):
             if k > 0:
                 virt_p += k * (goal_p - s.ee_pos_w)

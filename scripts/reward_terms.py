@@ -4,7 +4,8 @@ the std of 24-step sums (one PPO rollout's worth of a world); then, per joint, t
 acceleration the joint_acc term penalises (MuJoCo's qacc at the step's last physics substep)
 next to the RMS of the velocity change over the whole 20 ms policy step (legged_gym's finite
 difference), and the share of steps that end with the joint's drive at its torque limit
-(the MJCF's forcerange): where the penalty comes from. CPU, pose_tracking_flat (every randomisation on),
+(the MJCF's forcerange; drives with a DC-motor model, the legs, get none): where the penalty
+comes from. CPU, pose_tracking_flat (every randomisation on),
 64 worlds, one 12 s episode:
 
     python scripts/reward_terms.py [noise_std=0.0] [policy=policies/pose_tracking_alma.pt]
@@ -50,8 +51,13 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
     acc_rms, fd_rms = (acc_sq / steps).sqrt(), (fd_sq / steps).sqrt()
     print(f"  {'joint':12s} RMS qacc, last substep (rad/s^2)  RMS dv/dt over the policy step  share of ||qacc||^2"
           "  steps at the torque limit")
-    for name, a, f, s in zip(env.sim.robot.joint_names, acc_rms.tolist(), fd_rms.tolist(), (at_limit / steps).tolist()):
-        print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}  {s:6.1%}")
+    # drives with a DC-motor model (the legs) have a speed-dependent limit below forcerange: no figure
+    robot = env.sim.robot
+    dc = [sat > 0 for sat in robot.saturation_effort] or [False] * len(robot.joint_names)
+    for name, a, f, s, d in zip(env.sim.robot.joint_names, acc_rms.tolist(), fd_rms.tolist(),
+                                (at_limit / steps).tolist(), dc):
+        limit_share = "     -" if d else f"{s:6.1%}"
+        print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}  {limit_share}")
 
 
 if __name__ == "__main__":

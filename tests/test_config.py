@@ -96,8 +96,8 @@ def test_a_term_function_can_be_swapped_from_the_command_line():
     from wbpose.tasks.pose_tracking.mdp.rewards import JointAccStepL2
 
     env, _, _ = build("env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:JointAccStepL2",
-                      "env.rewards.joint_acc.weight=-3e-6")
-    assert env.rewards["joint_acc"].func is JointAccStepL2 and env.rewards["joint_acc"].weight == -3e-6
+                      "env.rewards.joint_acc.weight=-1e-6")
+    assert env.rewards["joint_acc"].func is JointAccStepL2 and env.rewards["joint_acc"].weight == -1e-6
     with pytest.raises(CliError, match="cannot import"):
         build("env.rewards.joint_acc.func=wbpose.tasks.pose_tracking.mdp.rewards:NoSuchTerm")
 

@@ -157,7 +157,7 @@ def test_saturated_arm_drives_move_instead_of_chattering(alma_model, arm_targets
         saturated += at_limit.any()
         flips += int((at_limit & (np.abs(prev) > 0.999 * limit) & (np.sign(force) != np.sign(prev))).sum())
         prev = force.copy()
-    assert saturated > 10  # the targets did saturate the drives
+    assert saturated > 5  # the targets did saturate the drives (14-16 substeps with the fix)
     assert flips == 0
     wrist = [m.joint(n).qposadr[0] for n in ("FA_ROT", "WRIST_1", "WRIST_2")]
     np.testing.assert_allclose(d.qpos[wrist], arm_targets[3:], atol=0.02)

@@ -54,7 +54,7 @@
       <geom contype="8" conaffinity="15" type="capsule" rgba="0.2 0.3 0.75 1"/>
       <!-- armature: a drive's PD torque clamped at its limit flips sign every 5 ms substep (and
            the joint stalls) unless the joint's inertia exceeds kv * timestep / 2 = 0.1 kg m^2;
-           the wrist links alone have 0.0003-0.013 and SH_ROT 0.05 with the arm upright, so the
+           the wrist links alone have under 0.02 and SH_ROT 0.05 with the arm upright, so the
            reflected rotor inertia carries it (docs/training.md, eleventh session) -->
       <joint armature="0.15" damping="0.1"/>
       <position kp="200" kv="40" forcerange="-60 60"/>
