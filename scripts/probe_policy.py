@@ -52,26 +52,42 @@ import torch
 from wbpose import tasks
 from wbpose.envs import ManagerBasedRLEnv
 from wbpose.tasks.pose_tracking import workspace
-from wbpose.utils.math import quat_apply_inverse, quat_conj, quat_error_angle, quat_mul
+from wbpose.utils.math import normalize, quat_apply_inverse, quat_conj, quat_error_angle, quat_mul
+
+NO_BODY_OFFSET = {"body_offset_xy": 0.0, "body_offset_z": (0.0, 0.0), "body_offset_rpy": 0.0}
 
 
 def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True,
-             mass: float = 1.0):
+             mass: float = 1.0, body_offset: dict | None = None):
     """pose_tracking_flat on the CPU, without pushes or EE impulses, a fixed EE payload (kg),
-    observation noise off (also scripts/oracle_reach.py's env)."""
+    observation noise off (also scripts/oracle_reach.py's env); ``body_offset``: the command's
+    body_offset_* params to use instead of the task's."""
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs, cfg.device = num_envs, "cpu"
     params = cfg.commands["ee_pose"].params
     if resampling_time_s is not None:
         params["resampling_time_s"] = resampling_time_s
     if not body_transform:
-        params.update(body_offset_xy=0.0, body_offset_z=(0.0, 0.0), body_offset_rpy=0.0)
+        params.update(NO_BODY_OFFSET)
+    params.update(body_offset or {})
     for name in ("ee_impulse", "push_base"):
         cfg.events.pop(name)
     cfg.events["ee_mass"].params["mass_range"] = (mass, mass)
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
     return env
+
+
+def rotvec(q: torch.Tensor) -> torch.Tensor:
+    """(N, 4) unit quaternions (w first) -> (N, 3) rotation vectors, axis x angle in [0, pi]."""
+    q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
+    n = q[:, 1:].norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    return q[:, 1:] / n * 2.0 * torch.atan2(n, q[:, :1])
+
+
+def quat_from_rotvec(v: torch.Tensor) -> torch.Tensor:
+    half = v.norm(dim=-1, keepdim=True) / 2.0
+    return torch.cat((half.cos(), v / (2.0 * half).clamp_min(1e-9) * half.sin()), dim=-1)
 
 
 class Rollout:
@@ -195,10 +211,7 @@ def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
         idx = (cmd.time_in_command > t_cmd - 0.25).nonzero().flatten()  # the last bin, same target
         if len(idx):
             # the rotation from the EE to the target, in the EE frame: axis x angle
-            q = quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx])
-            q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
-            half = torch.atan2(q[:, 1:].norm(dim=-1), q[:, 0])
-            axes.append(q[:, 1:] / q[:, 1:].norm(dim=-1, keepdim=True).clamp_min(1e-9) * (2.0 * half)[:, None])
+            axes.append(rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx])))
 
     run.steps(2 * env.max_episode_length, record)
     how = f"actions sampled with the std of {noise_from}" if noise_from else "deterministic actions"
@@ -276,14 +289,13 @@ def probe_sag(policy: str, num_envs: int, mass: float) -> None:
         f"{n} {a:.3f}/{b:.3f}" for n, a, b in zip(names, j[:len(arm)].tolist(), j[len(arm):].tolist())))
 
 
-TRANSFORM_PARTS = {  # (lower bounds, spans) of the body transform: x, y, z, roll, pitch, yaw
-    "none": ([0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]),
-    "xy": ([-0.2, -0.2, 0, 0, 0, 0], [0.4, 0.4, 0, 0, 0, 0]),
-    "z down": ([0, 0, -0.3, 0, 0, 0], [0, 0, 0.3, 0, 0, 0]),
-    "z up": ([0, 0, 0, 0, 0, 0], [0, 0, 0.1, 0, 0, 0]),
-    "rpy": ([0, 0, 0, -math.pi / 6, -math.pi / 6, -math.pi / 6], [0, 0, 0, math.pi / 3, math.pi / 3, math.pi / 3]),
-    "all": None,  # the task's own
-}
+def transform_parts() -> dict[str, dict | None]:
+    """The body transform one part at a time, each at the task's own range (None: all of it)."""
+    task = tasks.get("pose_tracking_flat").env_cfg().commands["ee_pose"].params
+    z_lo, z_hi = task["body_offset_z"]
+    one = lambda **part: {**NO_BODY_OFFSET, **part}  # noqa: E731
+    return {"none": one(), "xy": one(body_offset_xy=task["body_offset_xy"]), "z down": one(body_offset_z=(z_lo, 0.0)),
+            "z up": one(body_offset_z=(0.0, z_hi)), "rpy": one(body_offset_rpy=task["body_offset_rpy"]), "all": None}
 
 
 def window_errors(env, run: Rollout, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -301,15 +313,9 @@ def window_errors(env, run: Rollout, steps: int) -> tuple[torch.Tensor, torch.Te
 
 def probe_transform(policy: str, num_envs: int) -> None:
     print(f"{policy}, {num_envs} worlds x 2 episodes per row: window errors by the part of the body transform")
-    for name, part in TRANSFORM_PARTS.items():
+    for name, part in transform_parts().items():
         torch.manual_seed(0)
-        env = make_env(num_envs)
-        cmd = env.command("ee_pose")
-        if part is not None:
-            cmd._offset_lo.copy_(torch.tensor(part[0], dtype=torch.float32))
-            cmd._offset_span.copy_(torch.tensor(part[1], dtype=torch.float32))
-            cmd.resample(torch.ones(num_envs, dtype=torch.bool))  # the first targets came with the task's
-            env.set_training(False)  # and the observation of the new ones
+        env = make_env(num_envs, body_offset=part)
         pe, oe = window_errors(env, Rollout(env, policy), 2 * env.max_episode_length)
         print(f"  {name:7s} {len(pe):4d} commands: {pe.mean():5.2f} cm (median {pe.median():5.2f}) / "
               f"{oe.mean():5.2f} deg (median {oe.median():5.2f})")
@@ -333,15 +339,6 @@ def probe_gains(policy: str, num_envs: int) -> None:
 def probe_integral(policy: str, num_envs: int) -> None:
     print(f"{policy}, {num_envs} worlds, one command, 2 s to settle, then the outer loop for 6 s:")
 
-    def rotvec(q):
-        q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
-        n = q[:, 1:].norm(dim=-1, keepdim=True).clamp_min(1e-9)
-        return q[:, 1:] / n * 2.0 * torch.atan2(n, q[:, :1])
-
-    def quat_from_rotvec(v):
-        half = v.norm(dim=-1, keepdim=True) / 2.0
-        return torch.cat((half.cos(), v / (2.0 * half).clamp_min(1e-9) * half.sin()), dim=-1)
-
     for k in (0.0, 0.02, 0.05):
         torch.manual_seed(0)
         env = make_env(num_envs, resampling_time_s=1000.0)
@@ -356,8 +353,7 @@ def probe_integral(policy: str, num_envs: int) -> None:
             if k > 0:
                 virt_p += k * (goal_p - s.ee_pos_w)
                 turn = quat_from_rotvec(k * rotvec(quat_mul(goal_q, quat_conj(s.ee_quat_w))))
-                virt_q = quat_mul(turn, virt_q)
-                virt_q = virt_q / virt_q.norm(dim=-1, keepdim=True)
+                virt_q = normalize(quat_mul(turn, virt_q))
                 cmd.set_targets(virt_p, virt_q)
             run.steps(1)
             if t % 100 == 99:

@@ -54,7 +54,7 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
     # drives with a DC-motor model (the legs) have a speed-dependent limit below forcerange: no figure
     robot = env.sim.robot
     dc = [sat > 0 for sat in robot.saturation_effort] or [False] * len(robot.joint_names)
-    for name, a, f, s, d in zip(env.sim.robot.joint_names, acc_rms.tolist(), fd_rms.tolist(),
+    for name, a, f, s, d in zip(robot.joint_names, acc_rms.tolist(), fd_rms.tolist(),
                                 (at_limit / steps).tolist(), dc):
         limit_share = "     -" if d else f"{s:6.1%}"
         print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}  {limit_share}")

@@ -106,11 +106,11 @@ def main(argv: list[str]) -> int:
         if freeze is None and warmup:
             raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
                            f"(this run: {agent_cfg.algorithm.class_name}); or pass critic_warmup=0")
-        try:
-            if freeze is not None:  # 0: the learning-rate restart alone
+        if freeze is not None:  # 0: the learning-rate restart alone
+            try:
                 freeze(warmup)
-        except ValueError as exc:
-            raise CliError(f"critic_warmup={warmup}: {exc}") from None
+            except ValueError as exc:
+                raise CliError(f"critic_warmup={warmup}: {exc}") from None
         if lead:
             print(f"actor from {args['init_policy']} (action std from {std_from}); the critic alone trains for "
                   f"the first {warmup} iterations")
