@@ -6,6 +6,7 @@ no pushes or EE impulses, EE mass 1 kg):
     python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint>]
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
+    python scripts/probe_policy.py tail [policy=...] [num_envs=64]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -41,6 +42,11 @@ integral: an outer integral loop on the command around the policy (the observed 
 k times the accumulated residual, position and rotation), k=0 / 0.02 / 0.05 per step: whether
 feeding the residual back would close it, i.e. whether the policy responds consistently to a
 shifted target at its settled pose.
+
+tail: which commands make the mean: every completed command's window errors against what it
+asked for (target distance and height from the start frame's origin, its orientation away from
+q_def's EE orientation, how far the EE stood from it when it was drawn, its place in the
+episode), the errors in quartiles of each, and what the worst 10 % share of the mean.
 """
 
 import math
@@ -364,6 +370,52 @@ def probe_integral(policy: str, num_envs: int) -> None:
         print(f"  k={k:<5g}" + "; ".join(rows))
 
 
+def probe_tail(policy: str, num_envs: int) -> None:
+    env = make_env(num_envs)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    rows, start = [], torch.zeros(num_envs, 2)
+
+    def live():
+        return cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, start, cmd.episode_commands
+
+    held = [t.clone() for t in live()]
+
+    def record():
+        # as in probe_joints: a command that ends in a step has its successor drawn in it, so its
+        # target and start frame are those the step before held
+        idx = cmd.just_completed.nonzero().flatten()
+        if len(idx):
+            tp, tq, bp, bq, st, k = (t[idx] for t in held)
+            pos_b, quat_b = quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq)
+            turn = quat_error_angle(quat_b, cmd.fallback_quat_b.expand_as(quat_b)).rad2deg()
+            rows.append(torch.stack((cmd.last["pos_window"][idx] * 100, cmd.last["rot_window"][idx].rad2deg(),
+                                     pos_b[:, :2].norm(dim=-1), pos_b[:, 2], turn, st[:, 0] * 100, st[:, 1], k), 1))
+        fresh = cmd.time_in_command <= env.step_dt * 1.5  # drawn in this step: the EE's distance from it
+        start[fresh, 0] = (cmd.target_pos_w - s.ee_pos_w)[fresh].norm(dim=-1)
+        start[fresh, 1] = quat_error_angle(s.ee_quat_w, cmd.target_quat_w)[fresh].rad2deg()
+        for h, t in zip(held, live()):
+            h.copy_(t)
+
+    run.steps(2 * env.max_episode_length, record)
+    r = torch.cat(rows)
+    pe, oe = r[:, 0], r[:, 1]
+    worst = pe >= pe.quantile(0.9)
+    print(f"{policy}, {num_envs} worlds x 2 episodes, {len(r)} commands: {pe.mean():.2f} cm (median {pe.median():.2f}) / "
+          f"{oe.mean():.2f} deg (median {oe.median():.2f}); the worst 10 % by position hold "
+          f"{pe[worst].sum() / pe.sum() * 100:.0f} % of the position sum, {oe[worst].sum() / oe.sum() * 100:.0f} % of the orientation sum")
+    names = ("target xy distance (m)", "target height (m)", "target turn from q_def's EE (deg)",
+             "EE's distance at the draw (cm)", "EE's angle at the draw (deg)", "commands before it in the episode")
+    for j, name in enumerate(names, start=2):
+        x = r[:, j]
+        edges = x.quantile(torch.tensor([0.0, 0.25, 0.5, 0.75, 1.0])) if j < 7 else torch.tensor([0.0, 1.0, 2.0, 3.0])
+        cells = []
+        for lo, hi in zip(edges[:-1].tolist(), edges[1:].tolist()):
+            m = (x >= lo) & ((x <= hi) if hi == edges[-1] else (x < hi))
+            if m.any():
+                cells.append(f"[{lo:.2f}, {hi:.2f}] {pe[m].mean():5.2f} cm / {oe[m].mean():5.2f} deg")
+        print(f"  {name}: worst 10 % {x[worst].mean():.2f}, the rest {x[~worst].mean():.2f}; by quartile: " + "; ".join(cells))
+
+
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else ""
     opts = dict(a.split("=", 1) for a in sys.argv[2:])
@@ -382,6 +434,8 @@ if __name__ == "__main__":
         probe_gains(policy, int(opts.get("num_envs", 32)))
     elif mode == "integral":
         probe_integral(policy, int(opts.get("num_envs", 96)))
+    elif mode == "tail":
+        probe_tail(policy, int(opts.get("num_envs", 64)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral [policy=<policy.pt>] [num_envs=<n>] "
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail [policy=<policy.pt>] [num_envs=<n>] "
                  "[noise_from=<checkpoint> (time)] [mass=<kg> (sag)]")
