@@ -6,7 +6,7 @@ no pushes or EE impulses, EE mass 1 kg):
     python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint>]
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
-    python scripts/probe_policy.py tail [policy=...] [num_envs=64]
+    python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -46,7 +46,8 @@ shifted target at its settled pose.
 tail: which commands make the mean: every completed command's window errors against what it
 asked for (target distance and height from the start frame's origin, its orientation away from
 q_def's EE orientation, how far the EE stood from it when it was drawn, its place in the
-episode), the errors in quartiles of each, and what the worst 10 % share of the mean.
+episode), the errors and the falls in quartiles of each, and what the worst 10 % share of the mean.
+A command that ends in a fall (a termination) counts in the falls, not in the errors.
 """
 
 import math
@@ -370,26 +371,34 @@ def probe_integral(policy: str, num_envs: int) -> None:
         print(f"  k={k:<5g}" + "; ".join(rows))
 
 
-def probe_tail(policy: str, num_envs: int) -> None:
-    env = make_env(num_envs)
+def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
+    env = make_env(num_envs, mass=mass)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    ends = env.termination_manager
     rows, start = [], torch.zeros(num_envs, 2)
 
     def live():
-        return cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, start, cmd.episode_commands
+        return (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, start,
+                cmd.episode_commands, cmd.time_in_command)
 
     held = [t.clone() for t in live()]
 
+    def rows_of(idx, pos_err, rot_err, fell):
+        tp, tq, bp, bq, st, k, t = (h[idx] for h in held)
+        pos_b, quat_b = quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq)
+        turn = quat_error_angle(quat_b, cmd.fallback_quat_b.expand_as(quat_b)).rad2deg()
+        rows.append(torch.stack((pos_err, rot_err, pos_b[:, :2].norm(dim=-1), pos_b[:, 2], turn, st[:, 0] * 100,
+                                 st[:, 1], k, torch.full_like(k, float(fell)), t), 1))
+
     def record():
-        # as in probe_joints: a command that ends in a step has its successor drawn in it, so its
-        # target and start frame are those the step before held
+        # as in probe_joints: a command that ends in a step has its successor drawn in it (and a
+        # world that falls is reset in it), so its target and start frame are those the step before held
         idx = cmd.just_completed.nonzero().flatten()
         if len(idx):
-            tp, tq, bp, bq, st, k = (t[idx] for t in held)
-            pos_b, quat_b = quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq)
-            turn = quat_error_angle(quat_b, cmd.fallback_quat_b.expand_as(quat_b)).rad2deg()
-            rows.append(torch.stack((cmd.last["pos_window"][idx] * 100, cmd.last["rot_window"][idx].rad2deg(),
-                                     pos_b[:, :2].norm(dim=-1), pos_b[:, 2], turn, st[:, 0] * 100, st[:, 1], k), 1))
+            rows_of(idx, cmd.last["pos_window"][idx] * 100, cmd.last["rot_window"][idx].rad2deg(), False)
+        idx = ends.terminated.nonzero().flatten()  # fallen: the command in progress, no errors
+        if len(idx):
+            rows_of(idx, torch.full((len(idx),), math.nan), torch.full((len(idx),), math.nan), True)
         fresh = cmd.time_in_command <= env.step_dt * 1.5  # drawn in this step: the EE's distance from it
         start[fresh, 0] = (cmd.target_pos_w - s.ee_pos_w)[fresh].norm(dim=-1)
         start[fresh, 1] = quat_error_angle(s.ee_quat_w, cmd.target_quat_w)[fresh].rad2deg()
@@ -398,11 +407,15 @@ def probe_tail(policy: str, num_envs: int) -> None:
 
     run.steps(2 * env.max_episode_length, record)
     r = torch.cat(rows)
-    pe, oe = r[:, 0], r[:, 1]
-    worst = pe >= pe.quantile(0.9)
-    print(f"{policy}, {num_envs} worlds x 2 episodes, {len(r)} commands: {pe.mean():.2f} cm (median {pe.median():.2f}) / "
-          f"{oe.mean():.2f} deg (median {oe.median():.2f}); the worst 10 % by position hold "
-          f"{pe[worst].sum() / pe.sum() * 100:.0f} % of the position sum, {oe[worst].sum() / oe.sum() * 100:.0f} % of the orientation sum")
+    fell = r[:, 8] > 0
+    pe, oe = r[~fell, 0], r[~fell, 1]
+    worst = torch.zeros_like(fell)
+    worst[~fell] = pe >= pe.quantile(0.9)
+    print(f"{policy}, {num_envs} worlds x 2 episodes, EE mass {mass} kg, {len(pe)} commands completed: "
+          f"{pe.mean():.2f} cm (median {pe.median():.2f}) / {oe.mean():.2f} deg (median {oe.median():.2f}); the worst "
+          f"10 % by position hold {pe[worst[~fell]].sum() / pe.sum() * 100:.0f} % of the position sum, "
+          f"{oe[worst[~fell]].sum() / oe.sum() * 100:.0f} % of the orientation sum; {int(fell.sum())} commands ended "
+          "in a fall" + (f", {r[fell, 9].mean():.2f} s into them on average" if fell.any() else ""))
     names = ("target xy distance (m)", "target height (m)", "target turn from q_def's EE (deg)",
              "EE's distance at the draw (cm)", "EE's angle at the draw (deg)", "commands before it in the episode")
     for j, name in enumerate(names, start=2):
@@ -411,9 +424,12 @@ def probe_tail(policy: str, num_envs: int) -> None:
         cells = []
         for lo, hi in zip(edges[:-1].tolist(), edges[1:].tolist()):
             m = (x >= lo) & ((x <= hi) if hi == edges[-1] else (x < hi))
-            if m.any():
-                cells.append(f"[{lo:.2f}, {hi:.2f}] {pe[m].mean():5.2f} cm / {oe[m].mean():5.2f} deg")
-        print(f"  {name}: worst 10 % {x[worst].mean():.2f}, the rest {x[~worst].mean():.2f}; by quartile: " + "; ".join(cells))
+            done = m & ~fell
+            if done.any():
+                cells.append(f"[{lo:.2f}, {hi:.2f}] {r[done, 0].mean():5.2f} cm / {r[done, 1].mean():5.2f} deg, "
+                             f"{int((m & fell).sum())} falls")
+        print(f"  {name}: worst 10 % {x[worst].mean():.2f}, the rest {x[~worst & ~fell].mean():.2f}"
+              + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + "; by quartile: " + "; ".join(cells))
 
 
 if __name__ == "__main__":
@@ -435,7 +451,7 @@ if __name__ == "__main__":
     elif mode == "integral":
         probe_integral(policy, int(opts.get("num_envs", 96)))
     elif mode == "tail":
-        probe_tail(policy, int(opts.get("num_envs", 64)))
+        probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
     else:
         sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail [policy=<policy.pt>] [num_envs=<n>] "
-                 "[noise_from=<checkpoint> (time)] [mass=<kg> (sag)]")
+                 "[noise_from=<checkpoint> (time)] [mass=<kg> (sag, tail)]")

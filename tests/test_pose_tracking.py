@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from wbpose.tasks.pose_tracking.mdp.commands import cube_keypoints
@@ -200,12 +201,21 @@ def test_tracking_reward_is_paid_only_in_the_last_two_seconds_of_a_command(pose_
 def test_a_world_whose_physics_goes_non_finite_is_reset_and_counted(pose_env):
     restart(pose_env)
     before = int(pose_env.unstable_count)
+    pose_env.step(torch.zeros(4, 18))  # one ordinary step into the episode sums
+    rm = pose_env.reward_manager
+    sums = {name: v[1].item() for name, v in rm.episode_sums.items()}
+    seconds = (int(pose_env.episode_length_buf[1]) + 1) * pose_env.step_dt
     pose_env.sim.qvel[1, 8] = float("nan")
     obs, rew, dones, extras = pose_env.step(torch.zeros(4, 18))
     assert dones.tolist() == [False, True, False, False]
     assert bool(extras["terminated"][1]) and not bool(extras["time_outs"][1])
     assert int(pose_env.unstable_count) == before + 1
     assert torch.isfinite(rew).all() and all(torch.isfinite(v).all() for v in obs.values())
+    assert rew[1] == 0.0
+    # the episode's log is its sums up to the step before: the diverged step adds nothing to it
+    assert any(v != 0.0 for v in sums.values())
+    for name, v in rm.last_episode.items():
+        assert v[1].item() * seconds == pytest.approx(sums[name], rel=1e-5, abs=1e-7), name
     assert torch.isfinite(pose_env.sim.qpos).all() and pose_env.episode_length_buf[1] == 0
 
 

@@ -166,8 +166,8 @@ class ManagerBasedRLEnv:
         dones = self.termination_manager.compute()
         time_outs = self.termination_manager.time_outs & ~unstable
         terminated = (self.termination_manager.terminated | unstable) & ~time_outs
-        rewards = self.reward_manager.compute(self.step_dt)
-        rewards = torch.where(unstable, torch.zeros_like(rewards), torch.nan_to_num(rewards))
+        # a diverged step earns nothing, and its terms stay out of the episode logs too
+        rewards = torch.nan_to_num(self.reward_manager.compute(self.step_dt, void=unstable))
         self.reset_buf = dones | unstable
         self.unstable_count += unstable.sum()
 

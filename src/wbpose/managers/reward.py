@@ -38,15 +38,18 @@ class RewardManager(Manager):
         self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
         self.reward_buf = torch.zeros(n, device=dev)
 
-    def compute(self, dt: float) -> torch.Tensor:
+    def compute(self, dt: float, void: torch.Tensor | None = None) -> torch.Tensor:
         """sum over terms of value x weight (x dt unless the term opts out); ``dt`` must be the
-        env's step dt, which the scales were built with."""
+        env's step dt, which the scales were built with. Worlds in ``void`` (a diverged step)
+        get 0 from every term, in the reward and in the episode sums alike."""
         if dt != self.env.step_dt:
             raise ValueError(f"RewardManager built for dt {self.env.step_dt}, called with {dt}")
         if not self.active:
             return self.reward_buf
         raw = torch.stack([self.terms[name](self.env) for name in self.active], dim=-1)
         weighted = raw * self._scales
+        if void is not None:
+            weighted = torch.where(void[:, None], 0.0, weighted)
         self._values[:, self._active_cols] = weighted
         torch.sum(weighted, dim=-1, out=self.reward_buf)
         self._sums += self._values
