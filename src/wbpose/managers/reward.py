@@ -2,7 +2,9 @@
 
 Per-term episode sums are kept per world. When a world's episode ends, its sums (divided by
 the episode's length in seconds) become that world's last finished episode; the log carries
-the mean over worlds that finished at least one, so logging needs no host sync.
+the mean over worlds that finished at least one, so logging needs no host sync. It also carries
+each term's peak: the largest |value x weight (x dt)| of any one world's step since the last
+log (``Reward_peak/<term>``), which finds the single steps that dwarf a PPO batch.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class RewardManager(Manager):
         self.last_episode = {name: self._last[:, j] for name, j in cols.items()}
         self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
         self.reward_buf = torch.zeros(n, device=dev)
+        self._peak = torch.zeros(len(self.active), device=dev)
 
     def compute(self, dt: float, void: torch.Tensor | None = None) -> torch.Tensor:
         """sum over terms of value x weight (x dt unless the term opts out); ``dt`` must be the
@@ -50,6 +53,7 @@ class RewardManager(Manager):
         weighted = raw * self._scales
         if void is not None:
             weighted = torch.where(void[:, None], 0.0, weighted)
+        torch.maximum(self._peak, weighted.abs().amax(0), out=self._peak)
         self._values[:, self._active_cols] = weighted
         torch.sum(weighted, dim=-1, out=self.reward_buf)
         self._sums += self._values
@@ -79,4 +83,8 @@ class RewardManager(Manager):
         return {}
 
     def log(self) -> dict[str, torch.Tensor]:
-        return {f"Episode_Reward/{name}": masked_mean(v, self.finished_once) for name, v in self.last_episode.items()}
+        """The episode means, and the terms' peaks since the last call (which restarts them)."""
+        log = {f"Episode_Reward/{name}": masked_mean(v, self.finished_once) for name, v in self.last_episode.items()}
+        log.update({f"Reward_peak/{name}": self._peak[j].clone() for j, name in enumerate(self.active)})
+        self._peak.zero_()
+        return log
