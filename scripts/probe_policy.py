@@ -374,13 +374,17 @@ def probe_integral(policy: str, num_envs: int) -> None:
 def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
     env = make_env(num_envs, mass=mass)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
-    ends = env.termination_manager
     rows, start = [], torch.zeros(num_envs, 2)
+
+    def note_start(mask):  # the EE's distance and angle from targets drawn in this step
+        start[mask, 0] = (cmd.target_pos_w - s.ee_pos_w)[mask].norm(dim=-1)
+        start[mask, 1] = quat_error_angle(s.ee_quat_w, cmd.target_quat_w)[mask].rad2deg()
 
     def live():
         return (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, start,
                 cmd.episode_commands, cmd.time_in_command)
 
+    note_start(torch.ones(num_envs, dtype=torch.bool))
     held = [t.clone() for t in live()]
 
     def rows_of(idx, pos_err, rot_err, fell):
@@ -388,48 +392,55 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
         pos_b, quat_b = quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq)
         turn = quat_error_angle(quat_b, cmd.fallback_quat_b.expand_as(quat_b)).rad2deg()
         rows.append(torch.stack((pos_err, rot_err, pos_b[:, :2].norm(dim=-1), pos_b[:, 2], turn, st[:, 0] * 100,
-                                 st[:, 1], k, torch.full_like(k, float(fell)), t), 1))
+                                 st[:, 1], k, torch.full_like(k, float(fell)), t + env.step_dt), 1))
 
     def record():
         # as in probe_joints: a command that ends in a step has its successor drawn in it (and a
-        # world that falls is reset in it), so its target and start frame are those the step before held
-        idx = cmd.just_completed.nonzero().flatten()
+        # world that falls is reset in it), so its target and start frame are those the step before
+        # held. A fall (a termination, diverged worlds included) takes the command in progress,
+        # even one that completed in the same step: it counts in the falls, with no errors.
+        fell = env.extras["terminated"]
+        idx = (cmd.just_completed & ~fell).nonzero().flatten()
         if len(idx):
             rows_of(idx, cmd.last["pos_window"][idx] * 100, cmd.last["rot_window"][idx].rad2deg(), False)
-        idx = ends.terminated.nonzero().flatten()  # fallen: the command in progress, no errors
+        idx = fell.nonzero().flatten()
         if len(idx):
             rows_of(idx, torch.full((len(idx),), math.nan), torch.full((len(idx),), math.nan), True)
-        fresh = cmd.time_in_command <= env.step_dt * 1.5  # drawn in this step: the EE's distance from it
-        start[fresh, 0] = (cmd.target_pos_w - s.ee_pos_w)[fresh].norm(dim=-1)
-        start[fresh, 1] = quat_error_angle(s.ee_quat_w, cmd.target_quat_w)[fresh].rad2deg()
+        note_start(cmd.time_in_command < 0.5 * env.step_dt)
         for h, t in zip(held, live()):
             h.copy_(t)
 
     run.steps(2 * env.max_episode_length, record)
     r = torch.cat(rows)
     fell = r[:, 8] > 0
+    bad = ~fell & ~r[:, :2].isfinite().all(1)
+    r, fell = r[~bad], fell[~bad]
     pe, oe = r[~fell, 0], r[~fell, 1]
     worst = torch.zeros_like(fell)
     worst[~fell] = pe >= pe.quantile(0.9)
-    print(f"{policy}, {num_envs} worlds x 2 episodes, EE mass {mass} kg, {len(pe)} commands completed: "
-          f"{pe.mean():.2f} cm (median {pe.median():.2f}) / {oe.mean():.2f} deg (median {oe.median():.2f}); the worst "
+    t_fall, window_opens = r[fell, 9], cmd.resampling_time_s - cmd.reward_window_s
+    print(f"{policy}, {num_envs} worlds x 2 episodes, EE mass {mass} kg, {len(pe)} commands completed"
+          + (f" ({int(bad.sum())} with non-finite errors left out)" if bad.any() else "")
+          + f": {pe.mean():.2f} cm (median {pe.median():.2f}) / {oe.mean():.2f} deg (median {oe.median():.2f}); the worst "
           f"10 % by position hold {pe[worst[~fell]].sum() / pe.sum() * 100:.0f} % of the position sum, "
-          f"{oe[worst[~fell]].sum() / oe.sum() * 100:.0f} % of the orientation sum; {int(fell.sum())} commands ended "
-          "in a fall" + (f", {r[fell, 9].mean():.2f} s into them on average" if fell.any() else ""))
+          f"{oe[worst[~fell]].sum() / oe.sum() * 100:.0f} % of the orientation sum; {int(fell.sum())} commands ended in a fall"
+          + (f", {t_fall.mean():.2f} s into them on average, {int((t_fall < window_opens).sum())} before the reward "
+             f"window opens at {window_opens:g} s" if fell.any() else ""))
     names = ("target xy distance (m)", "target height (m)", "target turn from q_def's EE (deg)",
-             "EE's distance at the draw (cm)", "EE's angle at the draw (deg)", "commands before it in the episode")
-    for j, name in enumerate(names, start=2):
-        x = r[:, j]
-        edges = x.quantile(torch.tensor([0.0, 0.25, 0.5, 0.75, 1.0])) if j < 7 else torch.tensor([0.0, 1.0, 2.0, 3.0])
+             "EE's distance at the draw (cm)", "EE's angle at the draw (deg)")
+    bins = [(name, r[:, j], r[:, j].quantile(torch.tensor([0.25, 0.5, 0.75])), "quartile") for j, name in enumerate(names, start=2)]
+    bins.append(("the command's place in the episode (commands before it)", r[:, 7], torch.tensor([0.5, 1.5]), "value"))
+    for name, x, inner, how in bins:
+        cell = torch.bucketize(x.contiguous(), inner, right=True)  # a bin index per row: ties land in one bin
         cells = []
-        for lo, hi in zip(edges[:-1].tolist(), edges[1:].tolist()):
-            m = (x >= lo) & ((x <= hi) if hi == edges[-1] else (x < hi))
+        for c in range(len(inner) + 1):
+            m = cell == c
             done = m & ~fell
             if done.any():
-                cells.append(f"[{lo:.2f}, {hi:.2f}] {r[done, 0].mean():5.2f} cm / {r[done, 1].mean():5.2f} deg, "
-                             f"{int((m & fell).sum())} falls")
+                label = f"[{x[m].min():.2f}, {x[m].max():.2f}]" if how == "quartile" else f"{c}"
+                cells.append(f"{label} {r[done, 0].mean():5.2f} cm / {r[done, 1].mean():5.2f} deg, {int((m & fell).sum())} falls")
         print(f"  {name}: worst 10 % {x[worst].mean():.2f}, the rest {x[~worst & ~fell].mean():.2f}"
-              + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + "; by quartile: " + "; ".join(cells))
+              + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + f"; by {how}: " + "; ".join(cells))
 
 
 if __name__ == "__main__":

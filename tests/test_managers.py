@@ -117,14 +117,15 @@ def test_episode_sums_accumulate_and_masked_reset_clears_only_those_worlds():
 
 
 def test_reward_peaks_hold_the_largest_step_since_the_last_log_and_skip_void_worlds():
-    env = fake_env(a=torch.tensor([1.0, -2.0, 0.5, 0.0]), b=torch.zeros(N))
+    env = fake_env(a=torch.tensor([1.0, -5.0, 0.5, 0.0]), b=torch.zeros(N))
     rm = RewardManager({"a": RewardTermCfg(read("a"), weight=3.0), "b": RewardTermCfg(read("b"), weight=-1.0),
                         "off": RewardTermCfg(never_called, weight=0.0)}, env)
     rm.compute(DT)
     env.a = torch.tensor([0.0, 1.0, 1e6, 4.0])  # world 2 diverges this step: void
     rm.compute(DT, void=worlds(2))
     log = rm.log()
-    assert log["Reward_peak/a"].item() == pytest.approx(3.0 * 4.0 * DT)  # world 3's step, not world 2's
+    # world 1's first step (|-5| x 3), not a later smaller one, nor world 2's void step
+    assert log["Reward_peak/a"].item() == pytest.approx(3.0 * 5.0 * DT)
     assert log["Reward_peak/b"].item() == 0.0 and "Reward_peak/off" not in log
     assert rm.episode_sums["a"][2].item() == pytest.approx(3.0 * 0.5 * DT)  # the void step added nothing
     env.a = torch.full((N,), 0.1)

@@ -4,7 +4,9 @@ Per-term episode sums are kept per world. When a world's episode ends, its sums 
 the episode's length in seconds) become that world's last finished episode; the log carries
 the mean over worlds that finished at least one, so logging needs no host sync. It also carries
 each term's peak: the largest |value x weight (x dt)| of any one world's step since the last
-log (``Reward_peak/<term>``), which finds the single steps that dwarf a PPO batch.
+log (``Reward_peak/<term>``), which finds the single steps that dwarf a PPO batch. The env logs
+every ``log_interval`` steps and rsl_rl averages what is logged within an iteration, so the
+figure is the iteration's peak where the two are equal (24 and 24 by default).
 """
 
 from __future__ import annotations
