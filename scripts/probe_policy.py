@@ -97,6 +97,29 @@ def quat_from_rotvec(v: torch.Tensor) -> torch.Tensor:
     return torch.cat((half.cos(), v / (2.0 * half).clamp_min(1e-9) * half.sin()), dim=-1)
 
 
+class StepBefore:
+    """Copies of ``live()``'s tensors as the step before left them. A command that ends in a step
+    has its successor drawn in that step, and a world that falls or times out is reset in it
+    (target, start frame, joints), so what ended is read from here; ``update()`` last in each
+    step's record."""
+
+    def __init__(self, live):
+        self._live = live
+        self.values = [t.clone() for t in live()]
+
+    def at(self, idx: torch.Tensor) -> list[torch.Tensor]:
+        return [h[idx] for h in self.values]
+
+    def update(self) -> None:
+        for h, t in zip(self.values, self._live()):
+            h.copy_(t)
+
+
+def in_start_frame(target_pos, target_quat, start_pos, start_quat) -> tuple[torch.Tensor, torch.Tensor]:
+    """A world-frame target pose in the frame of the episode's start (the command's frame)."""
+    return quat_apply_inverse(start_quat, target_pos - start_pos), quat_mul(quat_conj(start_quat), target_quat)
+
+
 class Rollout:
     def __init__(self, env, policy: str, action_std: torch.Tensor | None = None):
         self.env, self.jit, self.obs = env, torch.jit.load(policy), env.get_observations()
@@ -143,21 +166,16 @@ def probe_joints(policy: str, num_envs: int) -> None:
     ws_pos, ws_quat, ws_joints = (torch.as_tensor(ws[k]).float() for k in ("pos", "quat", "joint_pos"))
     legs = len(env.robot.leg_joint_names)
     rows = []
-    # what the step before left: a command that ends in a step has its successor drawn in the same
-    # step (after it, cmd.target_* hold the next target), and a time-out resets the world's joints
-    # and start frame in it too; the arm's joints of 20 ms before the end stand for those at it
-    def live():
-        return cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, s.joint_pos[:, legs:]
-
-    held = [t.clone() for t in live()]
+    # the arm's joints of 20 ms before the end stand for those at it
+    held = StepBefore(lambda: (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w,
+                               s.joint_pos[:, legs:]))
 
     def record():
         idx = cmd.just_completed.nonzero().flatten()
         if len(idx):
-            tp, tq, bp, bq, arm = (t[idx] for t in held)
-            match(idx, quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq), arm)
-        for h, t in zip(held, live()):
-            h.copy_(t)
+            *pose, arm = held.at(idx)
+            match(idx, *in_start_frame(*pose), arm)
+        held.update()
 
     def match(idx, pos_b, quat_b, arm):
         # the workspace pose each target is (flat ground: the start frame is the heading frame)
@@ -380,25 +398,20 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
         start[mask, 0] = (cmd.target_pos_w - s.ee_pos_w)[mask].norm(dim=-1)
         start[mask, 1] = quat_error_angle(s.ee_quat_w, cmd.target_quat_w)[mask].rad2deg()
 
-    def live():
-        return (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w, start,
-                cmd.episode_commands, cmd.time_in_command)
-
     note_start(torch.ones(num_envs, dtype=torch.bool))
-    held = [t.clone() for t in live()]
+    held = StepBefore(lambda: (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w,
+                               start, cmd.episode_commands, cmd.time_in_command))
 
     def rows_of(idx, pos_err, rot_err, fell):
-        tp, tq, bp, bq, st, k, t = (h[idx] for h in held)
-        pos_b, quat_b = quat_apply_inverse(bq, tp - bp), quat_mul(quat_conj(bq), tq)
+        *pose, st, k, t = held.at(idx)
+        pos_b, quat_b = in_start_frame(*pose)
         turn = quat_error_angle(quat_b, cmd.fallback_quat_b.expand_as(quat_b)).rad2deg()
         rows.append(torch.stack((pos_err, rot_err, pos_b[:, :2].norm(dim=-1), pos_b[:, 2], turn, st[:, 0] * 100,
                                  st[:, 1], k, torch.full_like(k, float(fell)), t + env.step_dt), 1))
 
     def record():
-        # as in probe_joints: a command that ends in a step has its successor drawn in it (and a
-        # world that falls is reset in it), so its target and start frame are those the step before
-        # held. A fall (a termination, diverged worlds included) takes the command in progress,
-        # even one that completed in the same step: it counts in the falls, with no errors.
+        # a fall (a termination, diverged worlds included) takes the command in progress, even one
+        # that completed in the same step: it counts in the falls, with no errors
         fell = env.extras["terminated"]
         idx = (cmd.just_completed & ~fell).nonzero().flatten()
         if len(idx):
@@ -407,8 +420,7 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
         if len(idx):
             rows_of(idx, torch.full((len(idx),), math.nan), torch.full((len(idx),), math.nan), True)
         note_start(cmd.time_in_command < 0.5 * env.step_dt)
-        for h, t in zip(held, live()):
-            h.copy_(t)
+        held.update()
 
     run.steps(2 * env.max_episode_length, record)
     r = torch.cat(rows)
