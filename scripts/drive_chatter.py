@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from wbpose.robots import get
-from wbpose.sim import build_model
+from wbpose.sim import build_model, torque_flips
 from wbpose.tasks.pose_tracking import workspace
 
 WRIST = ("FA_ROT", "WRIST_1", "WRIST_2")
@@ -40,7 +40,7 @@ def main(armature: tuple[float, float] | None, moves: int = 40, seconds: float =
         for _ in range(int(seconds / m.opt.timestep)):
             mujoco.mj_step(m, d)
             force = d.actuator_force[arm]
-            flips += (np.abs(force) > 0.999 * limit) & (np.abs(prev) > 0.999 * limit) & (np.sign(force) != np.sign(prev))
+            flips += torque_flips(force, prev, limit)
             prev = force.copy()
         short.append(np.abs(d.qpos[qadr] - target))
     short = np.array(short)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from wbpose.robots import available, get
-from wbpose.sim import ModelError, build_model, robot_contacts
+from wbpose.sim import ModelError, build_model, robot_contacts, torque_flips
 
 ORDER = ("LF_HAA", "LF_HFE", "LF_KFE", "RF_HAA", "RF_HFE", "RF_KFE", "LH_HAA", "LH_HFE", "LH_KFE",
          "RH_HAA", "RH_HFE", "RH_KFE", "SH_ROT", "SH_FLE", "EL_FLE", "FA_ROT", "WRIST_1", "WRIST_2")
@@ -153,9 +153,8 @@ def test_saturated_arm_drives_move_instead_of_chattering(alma_model, arm_targets
     for _ in range(int(3.0 / m.opt.timestep)):
         mujoco.mj_step(m, d)
         force = d.actuator_force[arm]
-        at_limit = np.abs(force) > 0.999 * limit
-        saturated += at_limit.any()
-        flips += int((at_limit & (np.abs(prev) > 0.999 * limit) & (np.sign(force) != np.sign(prev))).sum())
+        saturated += (np.abs(force) > 0.999 * limit).any()
+        flips += int(torque_flips(force, prev, limit).sum())
         prev = force.copy()
     assert saturated > 5  # the targets did saturate the drives (14-16 substeps with the fix)
     assert flips == 0

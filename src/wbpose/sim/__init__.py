@@ -1,6 +1,6 @@
 """The MuJoCo-Warp simulation core: model assembly (``model``) and N batched worlds (``simulation``)."""
 
-from wbpose.sim.model import ModelError, build_model, build_spec, compile_spec, load_spec, robot_contacts
+from wbpose.sim.model import ModelError, build_model, build_spec, compile_spec, load_spec, robot_contacts, torque_flips
 from wbpose.sim.simulation import SimCfg, Simulation, make_simulation, resolve_device, worlds_with
 
 __all__ = [

@@ -174,3 +174,12 @@ def robot_contacts(mjm: mujoco.MjModel, mjd: mujoco.MjData) -> list[tuple[str, s
             continue
         pairs.append((mjm.geom(c.geom1).name, mjm.geom(c.geom2).name))
     return pairs
+
+
+def torque_flips(force: np.ndarray, prev: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """Which drives chattered in one substep: torque at its limit (to 0.1 %) now and in the
+    substep before, with the sign flipped. A saturated PD drive on a joint with too little
+    inertia (below kv * timestep / 2) does this every substep and stalls (C MuJoCo, per drive)."""
+    at = np.abs(force) > 0.999 * limit
+    was = np.abs(prev) > 0.999 * limit
+    return at & was & (np.sign(force) != np.sign(prev))
