@@ -9,7 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from wbpose.cli import CliError
+from wbpose.config import check_output_path
 from wbpose.terrains.generator import TerrainCfg, TerrainGenerator
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")  # formats trimesh writes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,9 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     cfg = TerrainCfg(num_rows=args.rows, num_cols=args.cols, seed=args.seed, cell_size=args.cell_size,
                      horizontal_scale=args.horizontal_scale, border=args.border)
     try:
+        check_output_path(args.out, "--out", MESH_SUFFIXES)
         terrain = TerrainGenerator(cfg)
         path = terrain.export_mesh(args.out)
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, CliError) as exc:
         parser.error(str(exc))
     nx, ny = terrain.heights.shape
     print(f"wrote {path}: {nx} x {ny} samples, {terrain.size[0]:g} m x {terrain.size[1]:g} m, "

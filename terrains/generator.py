@@ -21,6 +21,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from wbpose.config import atomic_path
 from wbpose.sim.model import GROUND_CONTYPE
 from wbpose.terrains.types import TERRAIN_TYPES
 
@@ -230,6 +231,6 @@ class TerrainGenerator:
     def export_mesh(self, path: str | Path) -> Path:
         """Write the surface mesh; the format follows the extension (.obj, .stl, .ply, ...)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.mesh().export(str(path))
+        with atomic_path(path) as tmp:  # the temporary file keeps the extension, which picks the format
+            self.mesh().export(str(tmp))
         return path

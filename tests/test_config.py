@@ -156,3 +156,53 @@ def test_a_plus_key_gives_an_existing_term_another_function_and_params_keeping_i
 def test_bad_added_or_swapped_terms_are_clear_errors(args, hint):
     with pytest.raises(CliError, match=hint):
         build(*args)
+
+
+@pytest.mark.parametrize("arg, expected", [
+    ("env.events.ee_mass.params.mass_range=[1]", "expected 2 values"),  # by the function's annotation
+    ("agent.actor.hidden_dims=[64, a]", r"hidden_dims\[1\]: expected int"),
+    ("env.observations.policy.terms.joint_pos.clip=5", "expected a list"),
+    ("env.scene.robot=alma2", "unknown robot 'alma2'; did you mean 'alma'"),
+])
+def test_values_are_checked_against_the_annotations(arg, expected):
+    with pytest.raises(CliError, match=expected):
+        build(arg)
+
+
+def test_annotations_convert_and_a_flat_task_takes_no_terrain_name():
+    env, agent, _ = build("agent.actor.hidden_dims=[64, 32]", "env.observations.policy.terms.joint_pos.clip=[-5, 5]",
+                          "agent.critic.init_std=0.3")
+    assert agent.actor.hidden_dims == (64, 32)
+    assert env.observations["policy"].terms["joint_pos"].clip == (-5.0, 5.0)
+    assert agent.critic.init_std == 0.3
+    flat = tasks.get("pose_tracking_flat")
+    with pytest.raises(CliError, match="expected null or TerrainCfg"):
+        build_configs(flat, parse_overrides(["env.scene.terrain=stairs"]), EXTRA)
+    assert build_configs(flat, parse_overrides(["env.scene.terrain=null"]), EXTRA)[0].scene.terrain is None
+
+
+def test_an_unknown_activation_is_named_before_the_env_is_built():
+    _, agent, _ = build("agent.actor.activation=relu6")
+    with pytest.raises(CliError, match="agent.actor.activation=relu6"):
+        agent.to_rsl_rl()
+
+
+def test_atomic_writes_check_the_path_and_keep_the_old_file_on_failure(tmp_path):
+    import os
+    import stat
+
+    from wbpose.config import atomic_path, atomic_write_text
+
+    target = tmp_path / "report.json"
+    atomic_write_text(target, "old")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(os.stat(target).st_mode) == 0o666 & ~mask  # what open() gives, not mkstemp's 0600
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("interrupted")
+    assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["report.json"]
+    with pytest.raises(CliError, match="is a folder"):
+        atomic_write_text(tmp_path, "x")
+    with pytest.raises(CliError, match="is a file, not a folder"):
+        atomic_write_text(target / "sub.json", "x")

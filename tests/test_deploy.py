@@ -72,6 +72,34 @@ def test_sampled_targets_and_bad_input(exported, tmp_path):
     assert out.returncode == 2 and "display" in out.stderr
 
 
+def test_bad_deploy_input_is_named_before_the_run(exported, tmp_path):
+    from wbpose.cli import CliError
+    from wbpose.deploy import main
+
+    _, policy = exported
+    (tmp_path / "empty.yaml").write_text("[]\n")
+    (tmp_path / "bare.xml").write_text("<mujoco><worldbody/></mujoco>\n")
+    (tmp_path / "out").mkdir()
+    stripped = tmp_path / "stripped" / "policy.pt"  # the TorchScript with a policy.json missing keys
+    stripped.parent.mkdir()
+    stripped.write_bytes(policy.read_bytes())
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    stripped.with_suffix(".json").write_text(json.dumps({k: v for k, v in meta.items() if k not in ("sim_dt", "robot")}))
+    other = tmp_path / "other" / "policy.pt"  # ... and one naming a robot there is none of
+    other.parent.mkdir()
+    other.write_bytes(policy.read_bytes())
+    other.with_suffix(".json").write_text(json.dumps({**meta, "robot": "nope"}))
+    for args, message in (([f"targets={tmp_path / 'empty.yaml'}"], "not a non-empty list"),
+                          (["hold_s=0.01"], "shorter than one control step"),
+                          (["seed=-1"], "seed must be >= 0"),
+                          ([f"report={tmp_path / 'out'}"], "is a folder"),
+                          ([f"mjcf={tmp_path / 'bare.xml'}"], "does not fit the policy"),
+                          ([f"policy={stripped}"], "lacks robot, sim_dt"),
+                          ([f"policy={other}"], "unknown robot 'nope'")):
+        with pytest.raises(CliError, match=message):
+            main([f"policy={policy}", "num_targets=1", *args])
+
+
 def test_the_deploy_robot_applies_the_leg_motor_model_of_policy_json(exported, alma):
     from wbpose.deploy import Robot
 

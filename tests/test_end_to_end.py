@@ -117,6 +117,20 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr
 
 
+@pytest.mark.parametrize("script, args, message", [
+    ("play.py", ["task=nope"], "unknown task 'nope'"),
+    ("play.py", ["report=."], "is a folder"),
+    ("play.py", ["plot=true", "plot_file=errors.xyz"], "must end in .png"),
+    ("train.py", ["task=pose_tracking_flat", "max_iterations=0"], "max_iterations must be >= 1"),
+    ("train.py", ["task=pose_tracking_flat", "agent.actor.activation=nope"], "Invalid activation"),
+])
+def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
+    out = subprocess.run([sys.executable, str(ROOT / script), "device=cpu", "log_root=logs", *args], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
+    assert not (tmp_path / "logs").exists()  # no run folder, no report
+
+
 def test_play_renders_a_video_and_plots_histograms_or_says_why_not(trained, tmp_path):
     work, run_dir = trained
     gif, png = tmp_path / "roll.gif", tmp_path / "errors.png"
@@ -230,6 +244,21 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     assert meta["evaluation"]["deploy"]["targets"] == 1 and "per_target" not in meta["evaluation"]["deploy"]
     assert meta["evaluation"]["deploy"]["position_error_window_cm"] == deployed["position_error_window_cm"]
     assert "deploy.py, no added mass" in out.stdout
+
+    from wbpose.apps.ship import main as ship
+    from wbpose.cli import CliError
+
+    shipped = {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()}
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for bad, message in (({**report, "commands": 0}, "no commands evaluated"),
+                         ({k: v for k, v in report.items() if k != "position_error_final_cm"},
+                          "position_error_final_cm lacks"),
+                         ({k: v for k, v in report.items() if k != "per_command"}, "no per_command errors")):
+        (broken / "flat.json").write_text(json.dumps(bad))
+        with pytest.raises(CliError, match=message):
+            ship([f"exported={run_dir / 'exported'}", f"eval={broken}", f"out={tmp_path / 'policies'}", "plot=true"])
+    assert {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()} == shipped  # nothing replaced
 
 
 def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_path):

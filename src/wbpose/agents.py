@@ -69,11 +69,21 @@ class AgentCfg:
             algorithm["cuda_graph"] = graph
         for key in ("actor", "critic"):
             model = cfg[key]
+            _check_activation(f"agent.{key}.activation", model["activation"])
             std = model.pop("init_std")
             model["hidden_dims"] = list(model["hidden_dims"])
             if std is not None:
                 model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
         return cfg
+
+
+def _check_activation(key: str, name: str) -> None:
+    from rsl_rl.utils import resolve_nn_activation
+
+    try:
+        resolve_nn_activation(name)
+    except ValueError as exc:
+        raise CliError(f"{key}={name}: {exc}") from None
 
 
 def _is_sync_free(class_name: str) -> bool:

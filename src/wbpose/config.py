@@ -10,12 +10,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import inspect
 import json
 import os
 import tempfile
+import types
 import typing
 from pathlib import Path
 from typing import Any
@@ -100,9 +102,80 @@ def _coerce(path: str, value: Any, current: Any) -> Any:
     return check_value(path, value, current)
 
 
+_SCALARS = {bool: False, int: 0, float: 0.0, str: ""}
+
+
+def _by_hint(path: str, value: Any, hint: Any) -> Any:
+    """``value`` checked and converted against a type annotation (``float``, ``tuple[float,
+    float]``, ``tuple[int, ...]``, ``list[str]``, ``X | None``, a config dataclass); ``_UNCHECKED``
+    where the annotation says too little (``Any``, a callable, a dict)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:
+            return _by_hint(path, value, options[0])
+        return _UNCHECKED
+    if hint in _SCALARS:
+        if value is None:
+            raise CliError(f"{path}: expected {hint.__name__}, got null")
+        return check_value(path, value, _SCALARS[hint])
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise CliError(f"{path}: expected a list, got {type(value).__name__} {value!r}")
+        if not args:
+            kinds = [None] * len(value)
+        elif origin is list or args[-1] is Ellipsis:
+            kinds = [args[0]] * len(value)
+        elif len(value) != len(args):
+            raise CliError(f"{path}: expected {len(args)} values, got {len(value)}: {list(value)!r}")
+        else:
+            kinds = list(args)
+        items = []
+        for i, (v, kind) in enumerate(zip(value, kinds)):
+            out = _UNCHECKED if kind is None else _by_hint(f"{path}[{i}]", v, kind)
+            items.append(v if out is _UNCHECKED else out)
+        return items if origin is list else tuple(items)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        if isinstance(value, hint):
+            return value
+        raise CliError(f"{path}: expected null or {hint.__name__} fields ({path}.<field>=...), "
+                       f"got {type(value).__name__} {value!r}")
+    return _UNCHECKED
+
+
+_UNCHECKED = object()
+
+
+def _hint(node: Any, part: str, parent: Any) -> Any:
+    """The annotation of field ``part`` of dataclass ``node``, or of keyword ``part`` of the
+    function of the term whose ``params`` dict ``node`` is (``parent``); None if there is none."""
+    try:
+        if dataclasses.is_dataclass(node):
+            return typing.get_type_hints(type(node)).get(part)
+        if _is_term(parent) and node is parent.params and callable(parent.func):
+            func = parent.func.__init__ if isinstance(parent.func, type) else parent.func
+            return typing.get_type_hints(func).get(part)
+    except (NameError, TypeError):  # annotations that do not resolve here
+        pass
+    return None
+
+
+def _convert(path: str, value: Any, current: Any, hint: Any) -> Any:
+    """A new value for a config entry: by its annotation where that says enough, else like the
+    current value (a None current value takes anything then)."""
+    if hint is not None:
+        out = _by_hint(path, value, hint)
+        if out is not _UNCHECKED:
+            return out
+    return _coerce(path, value, current) if current is not None else value
+
+
 def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
     parts = key.split(".")
     node: Any = roots
+    parent: Any = None
     for depth, part in enumerate(parts):
         path = ".".join(parts[: depth + 1])
         names = list(roots) if depth == 0 else _children(node)
@@ -115,15 +188,15 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
         last = depth == len(parts) - 1
         if isinstance(node, dict):
             if last:
-                node[part] = _coerce(path, value, node[part]) if node[part] is not None else value
+                node[part] = _convert(path, value, node[part], _hint(node, part, parent))
             else:
-                node = node[part]
+                parent, node = node, node[part]
         else:
             current = getattr(node, part)
             if last:
-                setattr(node, part, _coerce(path, value, current) if current is not None else value)
+                setattr(node, part, _convert(path, value, current, _hint(node, part, parent)))
             else:
-                node = current
+                parent, node = node, current
             if not last and node is None:
                 raise CliError(f"{path} is not set; it has no fields to override")
 
@@ -293,16 +366,54 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 
 def _atomic_write(path: str | Path, data: str | bytes, mode: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, mode) as f:
+    with atomic_path(path) as tmp:
+        with open(tmp, mode) as f:
             f.write(data)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path):
+    """A temporary path beside ``path`` (same suffix, so writers that go by it still do) to
+    write to; renamed onto ``path`` when the block ends without error, removed otherwise. The
+    file gets the mode a plain ``open`` would give it. An unwritable ``path`` is a CliError."""
+    path = Path(path)
+    check_output_path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def check_output_path(path: str | Path, key: str = "", suffixes: tuple[str, ...] = ()) -> Path:
+    """``path`` as a file to be written, checked before any work is done: not a folder, no
+    file where a parent folder must be, and (when given) one of ``suffixes``; else CliError."""
+    path = Path(path)
+    name = f"{key}={path}" if key else str(path)
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise CliError(f"{name}: the file must end in {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise CliError(f"{name} is a folder; name a file to write")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise CliError(f"{name}: {parent} is a file, not a folder")
+            break
+    return path
 
 
 def dump_yaml(cfg: Any, path: str | Path) -> None:

@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_text, load_policy_metadata
+from wbpose.config import atomic_write_text, check_output_path, load_policy_metadata
 from wbpose.robot import dc_motor_limits
 from wbpose.utils.stats import percentiles
 
@@ -99,11 +99,14 @@ class Robot:
         self.model.opt.timestep = float(meta["sim_dt"])
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self.joint_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in meta["joint_names"]])
-        self.actuators = np.array([m.actuator(j).id for j in meta["joint_names"]])
-        self.ee_site = m.site(meta.get("ee_site", "ee")).id
-        self.sensor = {name: (int(m.sensor_adr[m.sensor(name).id]), int(m.sensor_dim[m.sensor(name).id]))
-                       for name in ("imu_quat", "imu_gyro", "imu_linvel")}
+        try:  # the policy's joints, drives, EE site and IMU sensors, by name
+            self.joint_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in meta["joint_names"]])
+            self.actuators = np.array([m.actuator(j).id for j in meta["joint_names"]])
+            self.ee_site = m.site(meta.get("ee_site", "ee")).id
+            self.sensor = {name: (int(m.sensor_adr[m.sensor(name).id]), int(m.sensor_dim[m.sensor(name).id]))
+                           for name in ("imu_quat", "imu_gyro", "imu_linvel")}
+        except KeyError as exc:
+            raise CliError(f"robot file {mjcf} does not fit the policy: {exc.args[0]}") from None
         sat = np.asarray(meta.get("motor_model", {}).get("saturation_effort") or [0.0], dtype=float)
         self.motors = np.nonzero(sat > 0)[0]  # joints (policy order) under the torque-speed line
         if len(self.motors):  # policy.json then also holds the joints' effort and velocity limits
@@ -205,6 +208,8 @@ def load_targets(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
         raise CliError(f"targets file not found: {path}")
     try:
         data = yaml.safe_load(path.read_text())  # JSON is YAML too
+        if not isinstance(data, list) or not data:
+            raise ValueError("not a non-empty list")
         out = [(np.asarray(t["pos"], dtype=float), np.asarray(t["quat"], dtype=float)) for t in data]
     except Exception as exc:
         raise CliError(f"malformed targets file {path}: expected a list of {{pos: [x, y, z], quat: [w, x, y, z]}} "
@@ -244,6 +249,21 @@ def sample_targets(meta: dict, n: int, seed: int) -> list[tuple[np.ndarray, np.n
 
 
 # ----------------------------------------------------------------------------- the loop
+# what deploy reads from policy.json (play.py export=true writes all of it)
+METADATA_KEYS = {"robot": (), "sim_dt": (), "control_dt": (), "joint_names": (), "action_scale": (),
+                 "default_joint_pos": (), "observation": ("layout", "dim"), "keypoints": ("offsets_ee",)}
+
+
+def _check_metadata(meta: dict, policy_path: Path) -> None:
+    missing = [k for k, sub in METADATA_KEYS.items() if k not in meta] + \
+              [f"{k}.{s}" for k, sub in METADATA_KEYS.items() if isinstance(meta.get(k), dict)
+               for s in sub if s not in meta[k]] + \
+              [k for k, sub in METADATA_KEYS.items() if sub and k in meta and not isinstance(meta[k], dict)]
+    if missing:
+        raise CliError(f"{policy_path.with_suffix('.json')} lacks {', '.join(missing)} "
+                       f"(re-export it: python play.py checkpoint=<model_N.pt> export=true)")
+
+
 def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
         viewer: bool, mjcf: str, episode_targets: int = -1) -> dict[str, Any]:
     import torch
@@ -251,6 +271,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     if not policy_path.is_file():
         raise CliError(f"policy file not found: {policy_path}")
     meta = load_policy_metadata(policy_path, required=True)
+    _check_metadata(meta, policy_path)
     try:
         policy = torch.jit.load(str(policy_path), map_location="cpu")
     except Exception as exc:
@@ -261,7 +282,10 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     if not mjcf:
         from wbpose.robots import get  # the shipped robot files (no env, no managers)
 
-        mjcf = str(get(meta["robot"]).mjcf)
+        try:
+            mjcf = str(get(meta["robot"]).mjcf)
+        except KeyError as exc:
+            raise CliError(f"{policy_path.with_suffix('.json')}: {exc.args[0]} (or pass mjcf=<robot.xml>)") from None
     robot = Robot(Path(mjcf), meta)
     build = ObservationBuilder(meta)
     decimation = int(round(float(meta["control_dt"]) / float(meta["sim_dt"])))
@@ -270,6 +294,8 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     window_s = float(meta.get("command", {}).get("reward_window_s", 2.0))
     hold_steps = int(round(hold_s / float(meta["control_dt"])))
     window_steps = int(round(window_s / float(meta["control_dt"])))
+    if hold_steps < 1:
+        raise CliError(f"hold_s={hold_s} is shorter than one control step ({meta['control_dt']} s)")
 
     if episode_targets < 0:  # sampled targets: episodes as in training; a file's: one run
         cmd = meta.get("command", {})
@@ -345,6 +371,10 @@ def main(argv: list[str]) -> int:
     targets = load_targets(Path(args["targets"])) if args["targets"] else None
     if args["num_targets"] < 1 or args["hold_s"] <= 0:
         raise CliError("num_targets must be >= 1 and hold_s > 0")
+    if args["seed"] < 0:
+        raise CliError(f"seed must be >= 0, got {args['seed']}")
+    if args["report"]:
+        check_output_path(args["report"], "report")
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
                  args["viewer"], args["mjcf"], args["episode_targets"])
     print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}")

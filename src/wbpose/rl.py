@@ -20,7 +20,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from wbpose.cli import CliError
-from wbpose.config import atomic_write_text, load_policy_metadata, to_dict
+from wbpose.config import atomic_path, atomic_write_text, load_policy_metadata, to_dict
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -36,15 +36,8 @@ class Runner(OnPolicyRunner):
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = infos
-        target = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.")
-        os.close(fd)
-        try:
+        with atomic_path(path) as tmp:
             torch.save(saved, tmp)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         self.logger.save_model(path, self.current_learning_iteration)
 
     def load_checkpoint(self, path: Path, actor_only: bool = False) -> int:

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -25,6 +23,7 @@ import mujoco
 import numpy as np
 import torch
 
+from wbpose.config import atomic_path
 from wbpose.robot import RobotCfg
 from wbpose.sim import robot_contacts
 
@@ -134,21 +133,9 @@ def model_key(mjm: mujoco.MjModel, robot: RobotCfg) -> str:
 
 def save_workspace(path: str | Path, data: dict[str, np.ndarray], meta: dict) -> None:
     """Write ``data`` and ``meta`` (as a JSON string) to an .npz; readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {k: np.asarray(data[k], dtype=np.float32) for k in _KEYS}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, meta=np.array([json.dumps(meta, sort_keys=True)]), **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp makes the file private (0600); the workspace is a shared package data file.
-        os.chmod(tmp, path.stat().st_mode & 0o777 if path.exists() else 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        np.savez(tmp, meta=np.array([json.dumps(meta, sort_keys=True)]), **arrays)
 
 
 def load_workspace(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:

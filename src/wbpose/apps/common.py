@@ -102,6 +102,11 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
     if env_cfg.scene.num_envs < 1:
         raise CliError("num_envs must be >= 1")
+    from wbpose import robots
+
+    if env_cfg.scene.robot not in robots.available():
+        raise CliError(f"env.scene.robot: unknown robot {env_cfg.scene.robot!r}"
+                       f"{closest(str(env_cfg.scene.robot), robots.available())} (available: {', '.join(robots.available())})")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
     return env_cfg, agent_cfg, own

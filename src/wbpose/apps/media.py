@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from wbpose.cli import CliError
+from wbpose.config import atomic_path
 
 _PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\".1\"/>"
           "</worldbody></mujoco>'); r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()")
@@ -76,7 +77,6 @@ class VideoRecorder:
     def save(self) -> Path:
         if not self.frames:
             raise CliError("no video frames were recorded")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         fps = round(1.0 / (self.env.step_dt * self.every))
         if self.path.suffix.lower() == ".mp4":
             try:
@@ -84,12 +84,14 @@ class VideoRecorder:
             except ImportError:
                 raise CliError("an .mp4 video needs imageio with ffmpeg (pip install imageio[ffmpeg]); "
                                "a .gif needs only pillow") from None
-            iio.imwrite(self.path, self.frames, fps=fps)
+            with atomic_path(self.path) as tmp:
+                iio.imwrite(tmp, self.frames, fps=fps)
         else:
             from PIL import Image
 
             images = [Image.fromarray(f) for f in self.frames]
-            images[0].save(self.path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+            with atomic_path(self.path) as tmp:
+                images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
         return self.path
 
 
@@ -115,7 +117,7 @@ def save_histograms(result: dict, records: dict, path: Path) -> Path:
             ax.set_title(f"mean {mean:.2f}, n={len(values)}", fontsize=9)
     fig.suptitle(f"{result['task']}: errors over the reward window ({result['policy']})", fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path

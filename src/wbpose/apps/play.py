@@ -27,7 +27,7 @@ from typing import Any
 
 from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
-from wbpose.config import atomic_write_text, load_policy_metadata
+from wbpose.config import atomic_write_text, check_output_path, load_policy_metadata
 from wbpose.utils.stats import percentiles
 
 def _shipped_dir() -> Path | None:
@@ -43,6 +43,7 @@ EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": ""}
 PLAY_NUM_ENVS = 16
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg")
 # playing the shipped policy with no arguments: a few hundred commands on flat ground
 SHIPPED_EVAL = {"task": "pose_tracking_flat", "num_envs": 64, "episodes": 2}
 # the paper's simulation figures, flat ground, added mass in [0, 2] kg, 10 000 commands (means)
@@ -163,6 +164,8 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
     task_name = overrides.get("task")
     log_root = Path(str(overrides.get("log_root") or EXTRA["log_root"]))
 
+    if task_name is not None:
+        load_task(task_name)  # an unknown task= is named before anything is looked up for it
     run_dir = ckpt = None
     policy_meta: dict = {}
     shipped = not policy_file and not checkpoint and task_name is None and shipped_policy() is not None
@@ -214,6 +217,9 @@ def main(argv: list[str]) -> int:
         raise CliError("episodes must be >= 1")
     if args["export"] and policy_file:
         raise CliError("export=true exports a checkpoint; policy= is already an exported policy")
+    for key, suffixes in (("report", ()), ("plot_file", PLOT_SUFFIXES), ("video_file", (".gif", ".mp4"))):
+        if args[key]:  # checked before the rollout, not after it
+            check_output_path(args[key], key, suffixes)
 
     import torch
 

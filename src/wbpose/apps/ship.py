@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_bytes, atomic_write_text, load_policy_metadata
+from wbpose.config import atomic_write_bytes, atomic_write_text, check_output_path, load_policy_metadata
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
          "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": ""}
@@ -30,14 +30,32 @@ FIGURES = ("position_error_window_cm", "orientation_error_window_deg", "position
            "orientation_error_final_deg")
 
 
-def _read_report(path: Path, tool: str = "play.py", needs: tuple[str, ...] = ("commands",)) -> dict[str, Any]:
+WINDOW = FIGURES[:2]  # what per-terrain entries hold
+
+
+def _read_report(path: Path, tool: str = "play.py", count: str = "commands") -> dict[str, Any]:
+    """A report whose figures are all there (mean, median and p90 of each) over at least one
+    command or target; else CliError, before anything is shipped."""
     try:
         data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:
         raise CliError(f"cannot read evaluation report {path}: {exc}") from None
-    if not isinstance(data, dict) or any(k not in data for k in needs):
-        raise CliError(f"{path} is not a {tool} report (no {' / '.join(repr(k) for k in needs)})")
+    if not isinstance(data, dict) or count not in data:
+        raise CliError(f"{path} is not a {tool} report (no {count!r})")
+    _check_figures(data, FIGURES, f"{path}", count)
+    for name, entry in (data.get("per_terrain") or {}).items():
+        _check_figures(entry, WINDOW, f"{path}: per_terrain {name!r}", count)
     return data
+
+
+def _check_figures(entry: Any, keys: tuple[str, ...], where: str, count: str) -> None:
+    if not isinstance(entry, dict) or not isinstance(entry.get(count), int) or entry[count] < 1:
+        raise CliError(f"{where}: no {count} evaluated (need at least one)")
+    for key in keys:
+        s = entry.get(key)
+        if not isinstance(s, dict) or any(not isinstance(s.get(k), (int, float)) or s[k] != s[k]
+                                          for k in ("mean", "median", "p90")):
+            raise CliError(f"{where}: {key} lacks its mean / median / p90")
 
 
 def summarise(report: dict[str, Any]) -> dict[str, Any]:
@@ -49,7 +67,7 @@ def summarise(report: dict[str, Any]) -> dict[str, Any]:
 
 def summarise_deploy(path: Path) -> dict[str, Any]:
     """deploy.py's report (the exported policy alone on C MuJoCo) without its per-target lists."""
-    report = _read_report(path, "deploy.py", ("targets", "backend"))
+    report = _read_report(path, "deploy.py", "targets")
     keys = ("backend", "targets", "episode_targets", "fallen_targets", *FIGURES, "inference_latency_ms")
     return {k: report[k] for k in keys if k in report}
 
@@ -118,7 +136,7 @@ def markdown_table(evaluation: dict[str, Any]) -> str:
                         f"{fmt(r, 'orientation_error_window_deg')} | |")
     if "deploy" in evaluation:
         r = evaluation["deploy"]
-        rows.append(f"| {r['backend']}, deploy.py, no added mass ({r.get('fallen_targets', 0)} fallen) | "
+        rows.append(f"| {r.get('backend', 'C MuJoCo')}, deploy.py, no added mass ({r.get('fallen_targets', 0)} fallen) | "
                     f"{r['targets']} | {fmt(r, 'position_error_window_cm')} | {fmt(r, 'orientation_error_window_deg')} | |")
     return "\n".join(rows)
 
@@ -133,23 +151,42 @@ def main(argv: list[str]) -> int:
     meta = load_policy_metadata(policy, required=True)
     if not args["eval"]:
         raise CliError("eval=<folder of play.py reports> is required (scripts/evaluate.sh writes one)")
+    _check_torchscript(policy)
+    # everything is read and checked before the first file in out/ is replaced
     meta["evaluation"] = collect_evaluation(Path(str(args["eval"])))
     meta["training"] = {"iterations": int(args["iterations"]), "gpu_minutes": float(args["gpu_minutes"]),
                         "card": str(args["card"]), "recipe": str(args["recipe"])}
+    table = markdown_table(meta["evaluation"])
+    flat = Path(str(args["eval"])) / "flat.json"
+    histograms = None
+    if args["plot"] and flat.is_file():
+        histograms = _read_report(flat)
+        if not isinstance(histograms.get("per_command"), dict) or \
+                any(k not in histograms["per_command"] for k in ("pos_window_cm", "rot_window_deg")):
+            raise CliError(f"plot=true: {flat} has no per_command errors (play.py writes them)")
     out = Path(str(args["out"]))
     name = str(args["name"])
+    for suffix in (".pt", ".json", "_errors.png"):
+        check_output_path(out / f"{name}{suffix}")
     atomic_write_bytes(out / f"{name}.pt", policy.read_bytes())
     atomic_write_text(out / f"{name}.json", json.dumps(meta, indent=2) + "\n")
     print(f"shipped {out / (name + '.pt')} and {out / (name + '.json')}")
-    print(markdown_table(meta["evaluation"]))
-    flat = Path(str(args["eval"])) / "flat.json"
-    if args["plot"] and flat.is_file():
+    print(table)
+    if histograms is not None:
         from wbpose.apps.media import save_histograms
 
-        report = _read_report(flat)
-        png = save_histograms(report, report["per_command"], out / f"{name}_errors.png")
+        png = save_histograms(histograms, histograms["per_command"], out / f"{name}_errors.png")
         print(f"histograms written to {png}")
     return 0
+
+
+def _check_torchscript(policy: Path) -> None:
+    import torch
+
+    try:
+        torch.jit.load(str(policy), map_location="cpu")
+    except Exception as exc:
+        raise CliError(f"{policy} is not a TorchScript policy: {exc}") from None
 
 
 if __name__ == "__main__":

@@ -58,6 +58,9 @@ def main(argv: list[str]) -> int:
     check_arguments(overrides, EXTRA)
     task = load_task(overrides.get("task"))
     env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA)
+    if int(agent_cfg.max_iterations) < 1:
+        raise CliError("max_iterations must be >= 1")
+    runner_cfg = agent_cfg.to_rsl_rl()  # checks the algorithm and the networks before the env is built
     import os
 
     dist = distributed_settings(args["distributed"], dict(os.environ), env_cfg.device, agent_cfg.seed)
@@ -92,7 +95,7 @@ def main(argv: list[str]) -> int:
     env = ManagerBasedRLEnv(env_cfg)
     env.set_training(True)
     vec = RslRlVecEnv(env)
-    runner = Runner(vec, agent_cfg.to_rsl_rl(), log_dir=str(run_dir), device=str(env.device))
+    runner = Runner(vec, runner_cfg, log_dir=str(run_dir), device=str(env.device))
     if resume_from is not None:
         start = runner.load_checkpoint(resume_from)
         if lead:
@@ -134,8 +137,6 @@ def main(argv: list[str]) -> int:
     # both end training through the KeyboardInterrupt handler below, which saves.
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
-    if iterations < 1:
-        raise CliError("max_iterations must be >= 1")
     try:
         runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
     except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save

@@ -31,6 +31,7 @@ import torch
 import warp as wp
 
 from wbpose.cli import CliError, parse_overrides
+from wbpose.config import atomic_write_text, check_output_path
 from wbpose.robots import get
 from wbpose.sim import SimCfg, make_simulation
 
@@ -360,6 +361,27 @@ def _table(head: list[str], body: list[list[str]], markdown: bool) -> str:
     return "\n".join([fmt.format(*head)] + [fmt.format(*b) for b in body])
 
 
+def _check_arguments(args) -> None:
+    """Tasks, robot, counts and the Markdown file, before anything is built or timed."""
+    from wbpose import robots
+    from wbpose.apps.common import load_task
+
+    tasks_ = getattr(args, "task", None)
+    for name in [tasks_] if isinstance(tasks_, str) else tasks_ or []:
+        load_task(name)
+    robot = getattr(args, "robot", None)
+    if robot is not None and robot not in robots.available():
+        raise CliError(f"unknown robot {robot!r} (available: {', '.join(robots.available())})")
+    worlds = args.worlds if isinstance(args.worlds, list) else [args.worlds] if args.worlds is not None else []
+    for key in ("steps", "iterations", "decimation"):
+        if getattr(args, key, None) is not None and getattr(args, key) < 1:
+            raise CliError(f"--{key} must be >= 1")
+    if any(w < 1 for w in worlds):
+        raise CliError("--worlds must be >= 1")
+    if getattr(args, "markdown", None):
+        check_output_path(args.markdown, "--markdown")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m wbpose.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -402,7 +424,8 @@ def main(argv: list[str] | None = None) -> int:
         from wbpose.sim import resolve_device
 
         device = resolve_device(args.device)
-    except ValueError as exc:
+        _check_arguments(args)
+    except (ValueError, CliError) as exc:
         parser.exit(2, f"error: {exc}\n")
     cuda = device.startswith("cuda")
     if args.command in ("ppo", "all"):
@@ -425,9 +448,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"# {title}  (python -m wbpose.bench {args.command}, {_device_name(device)})")
             print(fmt(rows))
         if args.markdown:
-            with open(args.markdown, "w") as f:
-                for title, fmt, rows in sections:
-                    f.write(f"### {title}\n\n{fmt(rows, markdown=True)}\n\n")
+            atomic_write_text(args.markdown, "".join(f"### {title}\n\n{fmt(rows, markdown=True)}\n\n"
+                                                     for title, fmt, rows in sections))
         return 0
     if args.command == "profile":
         print(bench_profile(args.task, args.worlds or (4096 if cuda else 64), args.steps or (50 if cuda else 5), device))
@@ -439,8 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"# python -m wbpose.bench env  ({steps} steps per row, random actions)")
         print(format_env_table(rows))
         if args.markdown:
-            with open(args.markdown, "w") as f:
-                f.write(format_env_table(rows, markdown=True) + "\n")
+            atomic_write_text(args.markdown, format_env_table(rows, markdown=True) + "\n")
         return 0
     worlds = args.worlds or ([1024, 4096, 8192] if cuda else [64])
     steps = args.steps or (200 if cuda else 20)
@@ -449,8 +470,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{steps} policy steps per row, dt {SimCfg.timestep})")
     print(format_table(rows))
     if args.markdown:
-        with open(args.markdown, "w") as f:
-            f.write(format_table(rows, markdown=True) + "\n")
+        atomic_write_text(args.markdown, format_table(rows, markdown=True) + "\n")
     return 0
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 from wbpose.managers.terms import (
     CommandTermCfg,
@@ -14,14 +13,15 @@ from wbpose.managers.terms import (
     RewardTermCfg,
     TerminationTermCfg,
 )
+from wbpose.terrains.generator import TerrainCfg
 
 
 @dataclasses.dataclass
 class SceneCfg:
     robot: str = "alma"
     num_envs: int = 4096
-    terrain: Any = None
-    """A ``wbpose.terrains.TerrainCfg`` (a grid of terrain cells), or None for a flat plane."""
+    terrain: TerrainCfg | None = None
+    """A grid of terrain cells, or None for a flat plane."""
 
 
 @dataclasses.dataclass

@@ -23,11 +23,12 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from wbpose.config import atomic_path
 
 CACHE_VERSION = 1
 
@@ -98,15 +99,8 @@ def dataset_key(robot, terrain, params: dict) -> str:
 
 
 def save(path: Path, data: dict[str, np.ndarray], meta: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         np.savez(tmp, qpos=data["qpos"], valid=data["valid"], meta=np.array(json.dumps(meta)))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load(path: Path) -> tuple[dict[str, np.ndarray], dict]:

@@ -5,5 +5,5 @@ from wbpose.sim.simulation import SimCfg, Simulation, make_simulation, resolve_d
 
 __all__ = [
     "ModelError", "SimCfg", "Simulation", "build_model", "build_spec", "compile_spec", "load_spec",
-    "make_simulation", "resolve_device", "robot_contacts", "worlds_with",
+    "make_simulation", "resolve_device", "robot_contacts", "torque_flips", "worlds_with",
 ]
