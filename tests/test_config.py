@@ -206,3 +206,15 @@ def test_atomic_writes_check_the_path_and_keep_the_old_file_on_failure(tmp_path)
         atomic_write_text(tmp_path, "x")
     with pytest.raises(CliError, match="is a file, not a folder"):
         atomic_write_text(target / "sub.json", "x")
+
+
+def test_reports_of_no_commands_are_valid_json():
+    import json
+    import math
+
+    from wbpose.utils.stats import json_ready, percentiles
+
+    empty = {"commands": 0, "position_error_window_cm": percentiles([])}
+    assert math.isnan(empty["position_error_window_cm"]["mean"])
+    text = json.dumps(json_ready(empty), allow_nan=False)
+    assert json.loads(text)["position_error_window_cm"] == {"mean": None, "median": None, "p90": None}
