@@ -160,13 +160,15 @@ def test_bad_added_or_swapped_terms_are_clear_errors(args, hint):
 
 @pytest.mark.parametrize("arg, expected", [
     ("env.events.ee_mass.params.mass_range=[1]", "expected 2 values"),  # by the function's annotation
-    ("agent.actor.hidden_dims=[64, a]", r"hidden_dims\[1\]: expected int"),
+    ("agent.actor.hidden_dims=[64,a]", r"hidden_dims\[1\]: expected int"),
     ("env.observations.policy.terms.joint_pos.clip=5", "expected a list"),
     ("env.scene.robot=alma2", "unknown robot 'alma2'; did you mean 'alma'"),
+    ("+env.events.payload.func=wbpose.tasks.pose_tracking.mdp.events:RandomizeEEMass "
+     "+env.events.payload.params.mass_range=[0,1,2]", "payload.params.mass_range: expected 2 values"),  # a new term
 ])
 def test_values_are_checked_against_the_annotations(arg, expected):
     with pytest.raises(CliError, match=expected):
-        build(arg)
+        build(*arg.split(" "))
 
 
 def test_annotations_convert_and_a_flat_task_takes_no_terrain_name():

@@ -148,17 +148,24 @@ def _by_hint(path: str, value: Any, hint: Any) -> Any:
 _UNCHECKED = object()
 
 
+def _annotations(obj: Any) -> dict[str, Any]:
+    """The resolved annotations of a dataclass instance's fields, of a function's keywords or of
+    a class's ``__init__`` (a term class); {} where they do not resolve."""
+    try:
+        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            return typing.get_type_hints(type(obj))
+        return typing.get_type_hints(obj.__init__ if isinstance(obj, type) else obj)
+    except (NameError, TypeError, AttributeError):
+        return {}
+
+
 def _hint(node: Any, part: str, parent: Any) -> Any:
     """The annotation of field ``part`` of dataclass ``node``, or of keyword ``part`` of the
     function of the term whose ``params`` dict ``node`` is (``parent``); None if there is none."""
-    try:
-        if dataclasses.is_dataclass(node):
-            return typing.get_type_hints(type(node)).get(part)
-        if _is_term(parent) and node is parent.params and callable(parent.func):
-            func = parent.func.__init__ if isinstance(parent.func, type) else parent.func
-            return typing.get_type_hints(func).get(part)
-    except (NameError, TypeError):  # annotations that do not resolve here
-        pass
+    if dataclasses.is_dataclass(node):
+        return _annotations(node).get(part)
+    if _is_term(parent) and node is parent.params and callable(parent.func):
+        return _annotations(parent.func).get(part)
     return None
 
 
@@ -300,8 +307,8 @@ def _new_params(prefix: str, rest: dict[str, Any], func: Any) -> dict[str, Any]:
             params.update(value)
         else:
             params[k[len(prefix + "params."):]] = value
-    return {n: _coerce(f"{prefix}params.{n}", v, defaults[n]) if defaults.get(n) is not None else v
-            for n, v in params.items()}
+    hints = _annotations(func)
+    return {n: _convert(f"{prefix}params.{n}", v, defaults.get(n), hints.get(n)) for n, v in params.items()}
 
 
 def _check_terms(node: Any, path: str = "") -> None:
