@@ -124,10 +124,14 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("train.py", ["task=pose_tracking_flat", "max_iterations=0"], "max_iterations must be >= 1"),
     ("train.py", ["task=pose_tracking_flat", "agent.actor.activation=nope"], "Invalid activation"),
 ])
-def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
-    out = subprocess.run([sys.executable, str(ROOT / script), "device=cpu", "log_root=logs", *args], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
+def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, monkeypatch, capsys, script, args, message):
+    from wbpose.apps import play, train
+    from wbpose.cli import run as run_cli
+
+    monkeypatch.chdir(tmp_path)  # in-process: what play.py / train.py run, without a new interpreter each
+    rc = run_cli({"play.py": play.main, "train.py": train.main}[script], ["device=cpu", "log_root=logs", *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err, err[-2000:]
     assert not (tmp_path / "logs").exists()  # no run folder, no report
 
 
