@@ -103,6 +103,7 @@ def _coerce(path: str, value: Any, current: Any) -> Any:
 
 
 _SCALARS = {bool: False, int: 0, float: 0.0, str: ""}
+_UNCHECKED = object()  # _by_hint's answer where an annotation says too little
 
 
 def _by_hint(path: str, value: Any, hint: Any) -> Any:
@@ -143,9 +144,6 @@ def _by_hint(path: str, value: Any, hint: Any) -> Any:
         raise CliError(f"{path}: expected null or {hint.__name__} fields ({path}.<field>=...), "
                        f"got {type(value).__name__} {value!r}")
     return _UNCHECKED
-
-
-_UNCHECKED = object()
 
 
 def _annotations(obj: Any) -> dict[str, Any]:

@@ -255,10 +255,12 @@ METADATA_KEYS = {"robot": (), "sim_dt": (), "control_dt": (), "joint_names": (),
 
 
 def _check_metadata(meta: dict, policy_path: Path) -> None:
-    missing = [k for k, sub in METADATA_KEYS.items() if k not in meta] + \
-              [f"{k}.{s}" for k, sub in METADATA_KEYS.items() if isinstance(meta.get(k), dict)
-               for s in sub if s not in meta[k]] + \
-              [k for k, sub in METADATA_KEYS.items() if sub and k in meta and not isinstance(meta[k], dict)]
+    missing = []
+    for key, inner in METADATA_KEYS.items():
+        if key not in meta or inner and not isinstance(meta[key], dict):
+            missing.append(key)
+        else:
+            missing += [f"{key}.{s}" for s in inner if s not in meta[key]]
     if missing:
         raise CliError(f"{policy_path.with_suffix('.json')} lacks {', '.join(missing)} "
                        f"(re-export it: python play.py checkpoint=<model_N.pt> export=true)")

@@ -28,6 +28,15 @@ def load_task(name: Any):
         raise CliError(exc.args[0]) from None
 
 
+def check_robot(name: Any, key: str) -> None:
+    """CliError unless ``name`` is a registered robot (``key``: where the name came from)."""
+    from wbpose import robots
+
+    names = robots.available()
+    if name not in names:
+        raise CliError(f"{key}: unknown robot {name!r}{closest(str(name), names)} (available: {', '.join(names)})")
+
+
 def config_file_overrides(path: str) -> dict[str, Any]:
     """Dotted overrides from ``config=``: a run's params/ folder, env.yaml, agent.yaml, or a
     file with top-level ``env:`` and/or ``agent:`` sections."""
@@ -102,11 +111,7 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
     if env_cfg.scene.num_envs < 1:
         raise CliError("num_envs must be >= 1")
-    from wbpose import robots
-
-    if env_cfg.scene.robot not in robots.available():
-        raise CliError(f"env.scene.robot: unknown robot {env_cfg.scene.robot!r}"
-                       f"{closest(str(env_cfg.scene.robot), robots.available())} (available: {', '.join(robots.available())})")
+    check_robot(env_cfg.scene.robot, "env.scene.robot")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
     return env_cfg, agent_cfg, own

@@ -16,6 +16,7 @@ window errors, commands, failures) and
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 from pathlib import Path
@@ -53,7 +54,7 @@ def _check_figures(entry: Any, keys: tuple[str, ...], where: str, count: str) ->
         raise CliError(f"{where}: no {count} evaluated (need at least one)")
     for key in keys:
         s = entry.get(key)
-        if not isinstance(s, dict) or any(not isinstance(s.get(k), (int, float)) or s[k] != s[k]
+        if not isinstance(s, dict) or any(not isinstance(s.get(k), (int, float)) or math.isnan(s[k])
                                           for k in ("mean", "median", "p90")):
             raise CliError(f"{where}: {key} lacks its mean / median / p90")
 

@@ -363,21 +363,17 @@ def _table(head: list[str], body: list[list[str]], markdown: bool) -> str:
 
 def _check_arguments(args) -> None:
     """Tasks, robot, counts and the Markdown file, before anything is built or timed."""
-    from wbpose import robots
-    from wbpose.apps.common import load_task
+    from wbpose.apps.common import check_robot, load_task
 
     tasks_ = getattr(args, "task", None)
     for name in [tasks_] if isinstance(tasks_, str) else tasks_ or []:
         load_task(name)
-    robot = getattr(args, "robot", None)
-    if robot is not None and robot not in robots.available():
-        raise CliError(f"unknown robot {robot!r} (available: {', '.join(robots.available())})")
-    worlds = args.worlds if isinstance(args.worlds, list) else [args.worlds] if args.worlds is not None else []
-    for key in ("steps", "iterations", "decimation"):
-        if getattr(args, key, None) is not None and getattr(args, key) < 1:
+    if getattr(args, "robot", None) is not None:
+        check_robot(args.robot, "--robot")
+    for key in ("worlds", "steps", "iterations", "decimation"):  # --worlds: one count or a list
+        value = getattr(args, key, None)
+        if any(v < 1 for v in (value if isinstance(value, list) else [value] if value is not None else [])):
             raise CliError(f"--{key} must be >= 1")
-    if any(w < 1 for w in worlds):
-        raise CliError("--worlds must be >= 1")
     if getattr(args, "markdown", None):
         check_output_path(args.markdown, "--markdown")
 
