@@ -5,10 +5,13 @@ same model; simulations that a test mutates are built per test (cheap once compi
 """
 
 import copy
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
-
 from wbpose.robots import get
+
 from wbpose.sim import SimCfg, Simulation, build_model
 
 
@@ -42,3 +45,34 @@ def pose_env():
     cfg.scene.num_envs = 4
     cfg.device = "cpu"
     return ManagerBasedRLEnv(cfg)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(script, *args, cwd):
+    out = subprocess.run([sys.executable, str(ROOT / script), *map(str, args)], cwd=cwd, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+    return out
+
+
+@pytest.fixture(scope="session")
+def flat_run(tmp_path_factory):
+    """A two-iteration pose_tracking_flat run of train.py (8 worlds, CPU): (work folder, run folder).
+    Shared by the end-to-end and deploy tests; tests may add checkpoints or re-export it."""
+    work = tmp_path_factory.mktemp("flat_run")
+    _script("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs",
+            cwd=work)
+    runs = list((work / "logs" / "pose_tracking_flat").iterdir())
+    assert len(runs) == 1
+    return work, runs[0]
+
+
+@pytest.fixture(scope="session")
+def exported_flat_run(flat_run):
+    """flat_run with its export (play.py export=true) under <run>/exported."""
+    work, run_dir = flat_run
+    if not (run_dir / "exported" / "policy.pt").is_file():
+        _script("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=5", "export=true", "device=cpu", cwd=work)
+    return work, run_dir

@@ -1,7 +1,6 @@
 """deploy.py: the exported policy alone on C MuJoCo, with an observation built from sensors."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,16 +19,9 @@ def sh(*args, cwd, env=None):
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    work = tmp_path_factory.mktemp("deploy")
-    out = sh(ROOT / "train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu",
-             "log_root=logs", cwd=work)
-    assert out.returncode == 0, out.stderr[-2000:]
-    out = sh(ROOT / "play.py", "task=pose_tracking_flat", "num_envs=2", "max_steps=2", "export=true", "device=cpu",
-             "log_root=logs", cwd=work)
-    assert out.returncode == 0, out.stderr[-2000:]
-    policy = next((work / "logs" / "pose_tracking_flat").glob("*/exported/policy.pt"))
-    return work, policy
+def exported(exported_flat_run):
+    work, run_dir = exported_flat_run
+    return work, run_dir / "exported" / "policy.pt"
 
 
 def test_deploy_runs_the_exported_policy_without_the_training_stack(exported, tmp_path):
@@ -52,7 +44,7 @@ def test_deploy_runs_the_exported_policy_without_the_training_stack(exported, tm
     assert "inference latency" in out.stdout
 
 
-def test_sampled_targets_and_bad_input(exported, tmp_path):
+def test_sampled_targets_and_bad_input(exported, tmp_path, monkeypatch):
     work, policy = exported
     out = sh(ROOT / "deploy.py", f"policy={policy}", "num_targets=2", "hold_s=0.5", f"report={tmp_path / 'r.json'}",
              cwd=work)
@@ -62,14 +54,18 @@ def test_sampled_targets_and_bad_input(exported, tmp_path):
     assert data["targets"] == 2 and data["episode_targets"] == 3
     bad = tmp_path / "bad.yaml"
     bad.write_text("- {pos: [1, 2], quat: [1, 0, 0, 0]}\n")
-    for args, message in ((["policy=nope.pt"], "policy file not found"),
-                          ([f"policy={policy}", f"targets={bad}"], "malformed targets file"),
-                          ([f"policy={policy}", "num_target=3"], "did you mean 'num_targets'")):
-        out = sh(ROOT / "deploy.py", *args, cwd=work)
-        assert out.returncode == 2 and message in out.stderr, out.stderr
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    out = sh(ROOT / "deploy.py", f"policy={policy}", "viewer=true", "num_targets=1", cwd=work, env=env)
-    assert out.returncode == 2 and "display" in out.stderr
+    out = sh(ROOT / "deploy.py", "policy=nope.pt", cwd=work)  # the script: a one-line error, exit 2
+    assert out.returncode == 2 and "policy file not found" in out.stderr and "Traceback" not in out.stderr
+    from wbpose.cli import CliError
+    from wbpose.deploy import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    for args, message in (([f"targets={bad}"], "malformed targets file"),
+                          (["num_target=3"], "did you mean 'num_targets'"),
+                          (["viewer=true", "num_targets=1"], "display")):
+        with pytest.raises(CliError, match=message):
+            main([f"policy={policy}", *args])
 
 
 def test_bad_deploy_input_is_named_before_the_run(exported, tmp_path):

@@ -20,12 +20,8 @@ def run(script, *args, cwd):
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    work = tmp_path_factory.mktemp("e2e")
-    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs", cwd=work)
-    runs = list((work / "logs" / "pose_tracking_flat").iterdir())
-    assert len(runs) == 1
-    return work, runs[0]
+def trained(flat_run):
+    return flat_run
 
 
 def test_training_writes_checkpoints_and_resolved_configs(trained):
@@ -39,7 +35,7 @@ def test_training_writes_checkpoints_and_resolved_configs(trained):
 
 def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
     work, run_dir = trained
-    out = run("play.py", "task=pose_tracking_flat", "num_envs=4", "episodes=1", "export=true", "device=cpu",
+    out = run("play.py", "task=pose_tracking_flat", "num_envs=4", "max_steps=205", "export=true", "device=cpu",
               "log_root=logs", cwd=work)
     assert "position_error_window_cm" in out.stdout
     report = json.loads((run_dir / "play_report.json").read_text())
@@ -100,7 +96,7 @@ def test_a_checkpoint_plays_after_the_critic_inputs_changed(trained, tmp_path):
     for key in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer._std", "mlp.0.weight"):
         critic[key] = critic[key][..., :-4].clone()  # as before command_phase + keypoint_best_dist
     torch.save(ckpt, old / "model_1.pt")
-    out = run("play.py", f"checkpoint={old / 'model_1.pt'}", "num_envs=2", "episodes=1", "device=cpu",
+    out = run("play.py", f"checkpoint={old / 'model_1.pt'}", "num_envs=2", "max_steps=5", "device=cpu",
               f"report={tmp_path / 'r.json'}", cwd=work)
     assert "position_error_window_cm" in out.stdout and (tmp_path / "r.json").is_file()
 
@@ -161,12 +157,8 @@ def test_a_video_file_of_another_kind_is_refused(trained):
 
 
 @pytest.fixture(scope="module")
-def exported_run(trained):
-    """The trained run with its export (not left to another test's side effect)."""
-    work, run_dir = trained
-    if not (run_dir / "exported" / "policy.pt").is_file():
-        run("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=5", "export=true", "device=cpu", cwd=work)
-    return work, run_dir
+def exported_run(exported_flat_run):
+    return exported_flat_run
 
 
 def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(exported_run, tmp_path):
@@ -298,7 +290,10 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     (["init_policy={other}"], "observation layout"),
     (["init_policy={odd_std}"], "action_std must be 18 positive numbers"),
 ])
-def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, args, message):
+def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, monkeypatch, capsys, args, message):
+    from wbpose.apps import train
+    from wbpose.cli import run as run_cli
+
     bad = tmp_path / "policy.pt"
     bad.write_text("not a model")
     shipped = ROOT / "policies" / "pose_tracking_alma.pt"
@@ -312,11 +307,11 @@ def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, args, message):
         (tmp_path / name / "policy.json").write_text(json.dumps(changed))
     args = [a.format(shipped=shipped, bad=bad, other=tmp_path / "other" / "policy.pt",
                      odd_std=tmp_path / "odd_std" / "policy.pt") for a in args]
-    out = subprocess.run([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=2",
-                          "max_iterations=1", "device=cpu", "log_root=logs", *args], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
-    assert "Traceback" not in out.stderr
+    monkeypatch.chdir(tmp_path)  # in-process, as the bad play/train input above
+    rc = run_cli(train.main, ["task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu",
+                              "log_root=logs", *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err, err[-2000:]
     assert not (tmp_path / "logs").exists()  # a refused start writes no run
 
 

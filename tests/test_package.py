@@ -74,14 +74,11 @@ def test_train_rejects_unknown_and_mistyped_arguments_with_exit_2():
 def test_the_benchmarks_run_and_print_their_tables(tmp_path):
     md = tmp_path / "bench.md"
     out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--task", "pose_tracking_flat", "--worlds", "4",
-                          "--iterations", "1", "--device", "cpu", "--markdown", str(md)], capture_output=True, text=True,
-                         timeout=300, cwd=tmp_path)
+                          "--iterations", "1", "--device", "cpu", "--agent", "algorithm.num_mini_batches=2",
+                          "--markdown", str(md)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "samples/s" in out.stdout and "| pose_tracking_flat | 4 |" in md.read_text()
-    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--task", "pose_tracking_flat", "--worlds", "4",
-                          "--iterations", "1", "--device", "cpu", "--agent", "algorithm.num_mini_batches=2"],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert out.returncode == 0 and "algorithm.num_mini_batches=2" in out.stdout, out.stderr[-2000:]
+    assert "algorithm.num_mini_batches=2" in out.stdout  # the override is applied and named
     out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--device", "cpu", "--agent",
                           "algorithm.num_mini_batch=2"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 2 and "did you mean 'num_mini_batches'" in out.stderr

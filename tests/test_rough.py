@@ -82,7 +82,7 @@ def test_stepping_the_rough_env_is_stable(rough_env):
     assert int(rough_env.unstable_count) == 0
 
 
-def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(tmp_path):
+def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(tmp_path, monkeypatch, capsys):
     args = ["task=pose_tracking", "num_envs=12", "device=cpu", "log_root=logs",
             *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=2"]
     env = {**os.environ, "WBPOSE_CACHE": str(tmp_path / "cache")}
@@ -103,14 +103,18 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(tmp_pa
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads((run / "play_report.json").read_text())
     assert report["num_envs"] == 6
-    bad = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking", "device=cpu", "log_root=logs",
-                          "terrain=lava"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert bad.returncode == 2 and "available" in bad.stderr
+    from wbpose.apps import play
+    from wbpose.cli import run as run_cli
+
+    monkeypatch.chdir(tmp_path)  # in-process: a new interpreter only to be refused costs seconds
+    monkeypatch.setenv("WBPOSE_CACHE", env["WBPOSE_CACHE"])
+    capsys.readouterr()
+    assert run_cli(play.main, ["task=pose_tracking", "device=cpu", "log_root=logs", "terrain=lava"]) == 2
+    assert "available" in capsys.readouterr().err
 
 
 def test_the_resampling_kernels_ground_lookup_is_the_height_maps(rough_env):
     import warp as wp
-
     from wbpose.tasks.pose_tracking.mdp import kernels
 
     @wp.kernel
