@@ -82,10 +82,10 @@ def test_stepping_the_rough_env_is_stable(rough_env):
     assert int(rough_env.unstable_count) == 0
 
 
-def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(tmp_path, monkeypatch, capsys):
+def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_env, tmp_path, monkeypatch, capsys):
     args = ["task=pose_tracking", "num_envs=12", "device=cpu", "log_root=logs",
-            *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=2"]
-    env = {**os.environ, "WBPOSE_CACHE": str(tmp_path / "cache")}
+            *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=3"]
+    env = dict(os.environ)  # rough_env's WBPOSE_CACHE: the same grid and reset params load its settled states
     for extra in (["max_iterations=1"], ["max_iterations=1", "resume=true"]):
         out = subprocess.run([sys.executable, str(ROOT / "train.py"), *args, *extra], cwd=tmp_path, env=env,
                              capture_output=True, text=True, timeout=600)
