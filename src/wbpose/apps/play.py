@@ -14,7 +14,8 @@
 
 Every completed command contributes its position error |dp| and orientation error (angle of
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
-median and 90th percentile next to the paper's figures.
+median and 90th percentile next to the paper's figures. The task's events stay on (EE payload,
+EE impulses, base pushes); observation noise is off.
 """
 
 from __future__ import annotations
