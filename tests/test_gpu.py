@@ -107,3 +107,25 @@ def test_a_reward_weight_ramp_advances_inside_the_graph():
     expected = 0.2 + 0.8 * ((steps - 4) / 8).clamp(0, 1)
     assert seen[-1] != 0.0
     torch.testing.assert_close(torch.tensor(seen, dtype=torch.float64) / seen[-1], expected, rtol=1e-5, atol=1e-6)
+
+
+def test_reward_peaks_are_taken_inside_the_graph_and_restart_at_each_log():
+    """Reward_peak/<term> is a device buffer the captured step maximises into; the log after a
+    replay reads and restarts it (tests/test_managers.py checks the eager semantics)."""
+    env = make_env(True)
+    every = env.cfg.log_interval
+    scale = abs(env.reward_manager.scale("action_rate").item())
+    hold = torch.zeros(64, 18, device="cuda")
+    logs = []
+    for step in range(2 * every + 1):
+        # constant actions while eager, then +-0.1 on every joint, alternating, for replays only
+        flip = 0.1 * (1 if step % 2 else -1) if 5 <= step < every else None
+        action = hold if flip is None else torch.full((64, 18), flip, device="cuda")
+        if flip is not None:
+            hold = action
+        _, _, _, extras = env.step(action)
+        if "Reward_peak/action_rate" in extras["log"]:
+            logs.append(extras["log"]["Reward_peak/action_rate"].item())
+    assert env._graph is not None and len(logs) == 3  # at steps 0, every and 2 every
+    assert logs[1] == pytest.approx(18 * 0.2 ** 2 * scale, rel=1e-4)  # a full swing of 0.2, in a replay
+    assert logs[2] == 0.0  # held still since: restarted by the previous log
