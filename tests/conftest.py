@@ -50,9 +50,11 @@ def pose_env():
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _script(script, *args, cwd):
-    out = subprocess.run([sys.executable, str(ROOT / script), *map(str, args)], cwd=cwd, capture_output=True,
-                         text=True, timeout=600)
+def run_script(script, *args, cwd):
+    """A script of the repo (or ``-m <module>``) in a new interpreter; asserts it succeeded."""
+    head = ["-m"] if script == "-m" else [str(ROOT / script)]
+    out = subprocess.run([sys.executable, *head, *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                         timeout=600)
     assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
     return out
 
@@ -62,7 +64,7 @@ def flat_run(tmp_path_factory):
     """A two-iteration pose_tracking_flat run of train.py (8 worlds, CPU): (work folder, run folder).
     Shared by the end-to-end and deploy tests; tests may add checkpoints or re-export it."""
     work = tmp_path_factory.mktemp("flat_run")
-    _script("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs",
+    run_script("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs",
             cwd=work)
     runs = list((work / "logs" / "pose_tracking_flat").iterdir())
     assert len(runs) == 1
@@ -74,5 +76,5 @@ def exported_flat_run(flat_run):
     """flat_run with its export (play.py export=true) under <run>/exported."""
     work, run_dir = flat_run
     if not (run_dir / "exported" / "policy.pt").is_file():
-        _script("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=5", "export=true", "device=cpu", cwd=work)
+        run_script("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=5", "export=true", "device=cpu", cwd=work)
     return work, run_dir

@@ -8,15 +8,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import run_script as run
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def run(script, *args, cwd):
-    head = ["-m"] if script == "-m" else [str(ROOT / script)]  # a script of the repo, or -m <module>
-    out = subprocess.run([sys.executable, *head, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
-    return out
 
 
 @pytest.fixture(scope="module")

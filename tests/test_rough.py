@@ -85,9 +85,9 @@ def test_stepping_the_rough_env_is_stable(rough_env):
 def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_env, tmp_path, monkeypatch, capsys):
     args = ["task=pose_tracking", "num_envs=12", "device=cpu", "log_root=logs",
             *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=3"]
-    env = dict(os.environ)  # rough_env's WBPOSE_CACHE: the same grid and reset params load its settled states
+    # rough_env set WBPOSE_CACHE: the same grid and reset params load its settled states
     for extra in (["max_iterations=1"], ["max_iterations=1", "resume=true"]):
-        out = subprocess.run([sys.executable, str(ROOT / "train.py"), *args, *extra], cwd=tmp_path, env=env,
+        out = subprocess.run([sys.executable, str(ROOT / "train.py"), *args, *extra], cwd=tmp_path,
                              capture_output=True, text=True, timeout=600)
         assert out.returncode == 0, out.stderr[-3000:]
     run = next((tmp_path / "logs" / "pose_tracking").iterdir())
@@ -98,7 +98,7 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_
     # (fresh ones would be redrawn at random)
     assert torch.equal(first["terrain_levels"]["levels"], second["terrain_levels"]["levels"])
     out = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking", "num_envs=6", "device=cpu",
-                          "log_root=logs", "terrain=stairs_up", "level=1", "max_steps=20"], cwd=tmp_path, env=env,
+                          "log_root=logs", "terrain=stairs_up", "level=1", "max_steps=20"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads((run / "play_report.json").read_text())
@@ -107,7 +107,6 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_
     from wbpose.cli import run as run_cli
 
     monkeypatch.chdir(tmp_path)  # in-process: a new interpreter only to be refused costs seconds
-    monkeypatch.setenv("WBPOSE_CACHE", env["WBPOSE_CACHE"])
     capsys.readouterr()
     assert run_cli(play.main, ["task=pose_tracking", "device=cpu", "log_root=logs", "terrain=lava"]) == 2
     assert "available" in capsys.readouterr().err

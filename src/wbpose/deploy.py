@@ -31,7 +31,6 @@ averaged over the last ``reward_window_s`` (2 s), like play.py.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -42,9 +41,9 @@ import mujoco
 import numpy as np
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_text, check_output_path, load_policy_metadata
+from wbpose.config import check_output_path, load_policy_metadata
 from wbpose.robot import dc_motor_limits
-from wbpose.utils.stats import json_ready, percentiles
+from wbpose.utils.stats import percentiles, write_report
 
 FALL_TILT_DEG = 60.0
 """A target at whose end the base is tilted more than this counts as fallen (reported)."""
@@ -388,6 +387,6 @@ def main(argv: list[str]) -> int:
     lat = result["inference_latency_ms"]
     print(f"inference latency (CPU, batch 1, 1 thread): mean {lat['mean']:.3f} ms, p99 {lat['p99']:.3f} ms")
     report = Path(args["report"]) if args["report"] else Path("logs/deploy") / (Path(args["policy"]).stem + "_report.json")
-    atomic_write_text(report, json.dumps(json_ready(result), indent=2, allow_nan=False) + "\n")
+    write_report(report, result)
     print(f"report written to {report}")
     return 0

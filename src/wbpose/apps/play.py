@@ -20,7 +20,6 @@ EE impulses, base pushes); observation noise is off.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -28,8 +27,8 @@ from typing import Any
 
 from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
-from wbpose.config import atomic_write_text, check_output_path, load_policy_metadata
-from wbpose.utils.stats import json_ready, percentiles
+from wbpose.config import check_output_path, load_policy_metadata
+from wbpose.utils.stats import percentiles, write_report
 
 def _shipped_dir() -> Path | None:
     import importlib.util
@@ -272,7 +271,7 @@ def main(argv: list[str]) -> int:
         report = run_dir / "play_report.json"
     else:
         report = Path("logs/play") / (Path(source).stem + "_report.json")
-    atomic_write_text(report, json.dumps(json_ready(result), indent=2, allow_nan=False) + "\n")
+    write_report(report, result)
     print(f"report written to {report}")
     if recorder is not None:
         print(f"video written to {recorder.save()}")

@@ -372,7 +372,7 @@ def _check_arguments(args) -> None:
         check_robot(args.robot, "--robot")
     for key in ("worlds", "steps", "iterations", "decimation"):  # --worlds: one count or a list
         value = getattr(args, key, None)
-        if any(v < 1 for v in (value if isinstance(value, list) else [value] if value is not None else [])):
+        if any(v is not None and v < 1 for v in (value if isinstance(value, list) else [value])):
             raise CliError(f"--{key} must be >= 1")
     if getattr(args, "markdown", None):
         check_output_path(args.markdown, "--markdown")

@@ -16,6 +16,15 @@ def json_ready(data):
     return None if isinstance(data, float) and math.isnan(data) else data
 
 
+def write_report(path, data) -> None:
+    """A play / deploy report as indented JSON, NaN written as null, atomically."""
+    import json
+
+    from wbpose.config import atomic_write_text
+
+    atomic_write_text(path, json.dumps(json_ready(data), indent=2, allow_nan=False) + "\n")
+
+
 def percentiles(values) -> dict[str, float]:
     """mean, median and 90th percentile (NaN when there are no values)."""
     if len(values) == 0:
