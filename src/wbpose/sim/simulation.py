@@ -42,7 +42,7 @@ _DERIVED_FIELDS = {
 
 _DATA_VIEWS = (
     "qpos", "qvel", "qacc", "ctrl", "act", "qfrc_actuator", "actuator_force", "xpos", "xquat",
-    "xipos", "site_xpos", "site_xmat", "sensordata", "xfrc_applied", "qfrc_applied", "time",
+    "xipos", "site_xpos", "sensordata", "xfrc_applied", "qfrc_applied", "time",
 )
 
 
