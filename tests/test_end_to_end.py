@@ -250,6 +250,19 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
             ship([f"exported={run_dir / 'exported'}", f"eval={broken}", f"out={tmp_path / 'policies'}", "plot=true"])
     assert {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()} == shipped  # nothing replaced
 
+    # a ship stopped between its two files: the new .pt beside the old .json is refused by name
+    import hashlib
+
+    from wbpose.apps import play
+    from wbpose.deploy import main as deploy
+
+    pt = tmp_path / "policies" / "pose_tracking_alma.pt"
+    assert meta["policy_sha256"] == hashlib.sha256(pt.read_bytes()).hexdigest()
+    pt.write_bytes((run_dir / "exported" / "policy.onnx").read_bytes())
+    for main, args in ((play.main, ["device=cpu", "max_steps=1"]), (deploy, ["num_targets=1"])):
+        with pytest.raises(CliError, match="describes another policy than .*pose_tracking_alma.pt"):
+            main([f"policy={pt}", *args])
+
 
 def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_path):
     """init_policy=: the actor (weights and normaliser) of the TorchScript file, the critic alone

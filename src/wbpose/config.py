@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import importlib
 import inspect
 import json
@@ -342,11 +343,22 @@ def load_yaml(path: str | Path) -> Any:
         raise CliError(f"malformed YAML in {path}: {exc}") from None
 
 
+def file_sha256(path: str | Path) -> str:
+    """The hex SHA-256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def load_policy_metadata(policy: str | Path, required: bool = False) -> dict:
     """The metadata an export writes beside its TorchScript policy, ``<stem>.json``
     (exported/policy.json, policies/<name>.json), parsed; ``{}`` when there is none and it is
-    not ``required``."""
-    path = Path(policy).with_suffix(".json")
+    not ``required``.
+
+    Policy and metadata are two files, each replaced atomically but not both at once: the
+    metadata names its policy's ``policy_sha256``, and a policy file that does not match it (an
+    export or ship stopped between the two, or one file copied without the other) is refused.
+    """
+    policy = Path(policy)
+    path = policy.with_suffix(".json")
     if not path.is_file():
         if required:
             raise CliError(f"policy metadata not found: {path} (export writes it beside policy.pt)")
@@ -357,6 +369,10 @@ def load_policy_metadata(policy: str | Path, required: bool = False) -> dict:
         raise CliError(f"malformed policy metadata {path}: {exc}") from None
     if not isinstance(meta, dict):
         raise CliError(f"malformed policy metadata {path}: not a JSON object")
+    expected = meta.get("policy_sha256")
+    if expected is not None and policy.is_file() and file_sha256(policy) != expected:
+        raise CliError(f"{path} describes another policy than {policy} (policy_sha256 differs): the two "
+                       f"files must come from one export or ship; export or ship again")
     return meta
 
 

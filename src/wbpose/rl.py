@@ -20,7 +20,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from wbpose.cli import CliError
-from wbpose.config import atomic_path, atomic_write_text, load_policy_metadata, to_dict
+from wbpose.config import atomic_path, atomic_write_text, file_sha256, load_policy_metadata, to_dict
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -187,6 +187,7 @@ def export_policy(runner: Runner, env, out_dir: Path, metadata: dict[str, Any]) 
         std = action_std(runner.alg.actor)
         if std is not None:  # the policy runs deterministic; this is for fine-tuning from it
             metadata = {**metadata, "action_std": std}
+        metadata = {**metadata, "policy_sha256": file_sha256(tmp / "policy.pt")}
         (tmp / "policy.json").write_text(json.dumps(metadata, indent=2) + "\n")
         written = {}
         for name in ("policy.pt", "policy.onnx", "policy.json"):

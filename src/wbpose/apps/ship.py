@@ -15,6 +15,7 @@ window errors, commands, failures) and
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -169,7 +170,9 @@ def main(argv: list[str]) -> int:
     name = str(args["name"])
     for suffix in (".pt", ".json", "_errors.png"):
         check_output_path(out / f"{name}{suffix}")
-    atomic_write_bytes(out / f"{name}.pt", policy.read_bytes())
+    policy_bytes = policy.read_bytes()
+    meta["policy_sha256"] = hashlib.sha256(policy_bytes).hexdigest()
+    atomic_write_bytes(out / f"{name}.pt", policy_bytes)
     atomic_write_text(out / f"{name}.json", json.dumps(meta, indent=2) + "\n")
     print(f"shipped {out / (name + '.pt')} and {out / (name + '.json')}")
     print(table)
