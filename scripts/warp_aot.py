@@ -20,6 +20,7 @@ Which loads hit is in the GPU log: Warp prints "(cached)" or "(compiled)" per mo
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tarfile
 import tempfile
@@ -61,6 +62,7 @@ def main(argv: list[str]) -> int:
     with tarfile.open(tmp, "w:xz") as tar:
         tar.add(gpu_dir, arcname=wp.config.version)
     os.replace(tmp, out)
+    shutil.rmtree(cache, ignore_errors=True)
     print(f"{out}: {out.stat().st_size / 1e6:.1f} MB (warp {wp.config.version})")
     return 0
 

@@ -15,7 +15,6 @@ window errors, commands, failures) and
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
@@ -24,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from wbpose.cli import CliError, parse_overrides, resolve
-from wbpose.config import atomic_write_bytes, atomic_write_text, check_output_path, load_policy_metadata
+from wbpose.config import atomic_write_bytes, atomic_write_text, check_output_path, file_sha256, load_policy_metadata
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
          "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": ""}
@@ -170,9 +169,8 @@ def main(argv: list[str]) -> int:
     name = str(args["name"])
     for suffix in (".pt", ".json", "_errors.png"):
         check_output_path(out / f"{name}{suffix}")
-    policy_bytes = policy.read_bytes()
-    meta["policy_sha256"] = hashlib.sha256(policy_bytes).hexdigest()
-    atomic_write_bytes(out / f"{name}.pt", policy_bytes)
+    meta["policy_sha256"] = file_sha256(policy)
+    atomic_write_bytes(out / f"{name}.pt", policy.read_bytes())
     atomic_write_text(out / f"{name}.json", json.dumps(meta, indent=2) + "\n")
     print(f"shipped {out / (name + '.pt')} and {out / (name + '.json')}")
     print(table)
