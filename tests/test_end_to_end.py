@@ -296,6 +296,7 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     (["init_policy={shipped}", "agent.actor.hidden_dims=[64]"], "does not fit this task's actor"),
     (["init_policy={other}"], "observation layout"),
     (["init_policy={odd_std}"], "action_std must be 18 positive numbers"),
+    (["init_policy={stale}"], "describes another policy than"),
 ])
 def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, monkeypatch, capsys, args, message):
     from wbpose.apps import train
@@ -306,14 +307,16 @@ def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, monkeypatch, capsys
     shipped = ROOT / "policies" / "pose_tracking_alma.pt"
     meta = json.loads(shipped.with_suffix(".json").read_text())
     for name, change in (("other", lambda m: m["observation"]["layout"].reverse()),
-                         ("odd_std", lambda m: m.update(action_std=0.3))):
+                         ("odd_std", lambda m: m.update(action_std=0.3)),
+                         ("stale", lambda m: m.update(policy_sha256="0" * 64))):
         (tmp_path / name).mkdir()
         (tmp_path / name / "policy.pt").write_bytes(shipped.read_bytes())
         changed = json.loads(json.dumps(meta))
         change(changed)
         (tmp_path / name / "policy.json").write_text(json.dumps(changed))
     args = [a.format(shipped=shipped, bad=bad, other=tmp_path / "other" / "policy.pt",
-                     odd_std=tmp_path / "odd_std" / "policy.pt") for a in args]
+                     odd_std=tmp_path / "odd_std" / "policy.pt", stale=tmp_path / "stale" / "policy.pt")
+            for a in args]
     monkeypatch.chdir(tmp_path)  # in-process, as the bad play/train input above
     rc = run_cli(train.main, ["task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu",
                               "log_root=logs", *args])
