@@ -2,7 +2,6 @@
 targets, curriculum placement, and training end to end."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,17 +17,20 @@ SMALL = {"num_rows": 2, "num_cols": 6, "cell_size": 4.0}
 
 @pytest.fixture(scope="module")
 def rough_env(tmp_path_factory):
-    os.environ["WBPOSE_CACHE"] = str(tmp_path_factory.mktemp("cache"))
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
-    cfg = tasks.get("pose_tracking").env_cfg()
-    cfg.scene.num_envs = 12
-    cfg.device = "cpu"
-    for key, value in SMALL.items():
-        setattr(cfg.scene.terrain, key, value)
-    cfg.events["reset_robot"].params["per_cell"] = 3
-    return ManagerBasedRLEnv(cfg)
+    # this module's own dataset cache, also for the train.py and play.py it starts; the tests
+    # after it see the environment as it was
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("WBPOSE_CACHE", str(tmp_path_factory.mktemp("cache")))
+        cfg = tasks.get("pose_tracking").env_cfg()
+        cfg.scene.num_envs = 12
+        cfg.device = "cpu"
+        for key, value in SMALL.items():
+            setattr(cfg.scene.terrain, key, value)
+        cfg.events["reset_robot"].params["per_cell"] = 3
+        yield ManagerBasedRLEnv(cfg)
 
 
 def test_the_small_grid_holds_every_terrain_type(rough_env):
