@@ -248,6 +248,11 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
         (broken / "flat.json").write_text(json.dumps(bad))
         with pytest.raises(CliError, match=message):
             ship([f"exported={run_dir / 'exported'}", f"eval={broken}", f"out={tmp_path / 'policies'}", "plot=true"])
+    stale = tmp_path / "stale_export"  # an export stopped between its two files
+    shutil.copytree(run_dir / "exported", stale)
+    (stale / "policy.pt").write_bytes((stale / "policy.onnx").read_bytes())
+    with pytest.raises(CliError, match="describes another policy than"):
+        ship([f"exported={stale}", f"eval={evals}", f"out={tmp_path / 'policies'}"])
     assert {p.name: p.read_bytes() for p in (tmp_path / "policies").iterdir()} == shipped  # nothing replaced
 
     # a ship stopped between its two files: the new .pt beside the old .json is refused by name
