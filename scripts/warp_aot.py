@@ -20,7 +20,6 @@ Which loads hit is in the GPU log: Warp prints "(cached)" or "(compiled)" per mo
 from __future__ import annotations
 
 import os
-import shutil
 import sys
 import tarfile
 import tempfile
@@ -31,41 +30,38 @@ from pathlib import Path
 def main(argv: list[str]) -> int:
     out = Path(argv[0] if argv and argv[0].endswith(".tar.xz") else ".devkit/warp-cache.tar.xz").resolve()
     overrides = [a for a in argv if not a.endswith(".tar.xz")]
-    cache = Path(tempfile.mkdtemp(prefix="warp-aot-"))
-    os.environ["WARP_CACHE_PATH"] = str(cache / "cpu")  # the CPU run's own kernels stay out of the tarball
-    import warp as wp
+    with tempfile.TemporaryDirectory(prefix="warp-aot-") as scratch:
+        cache = Path(scratch)
+        os.environ["WARP_CACHE_PATH"] = str(cache / "cpu")  # the CPU run's own kernels stay out of the tarball
+        import warp as wp
 
-    from wbpose.apps import train
-    from wbpose.cli import run
+        from wbpose.apps import train
+        from wbpose.cli import run
+        from wbpose.config import atomic_path
 
-    with tempfile.TemporaryDirectory() as logs:
         rc = run(train.main, ["task=pose_tracking", "device=cpu", "num_envs=16", "max_iterations=1",
-                              f"log_root={logs}", *overrides])
-    if rc:
-        return rc
-    from warp._src import context
+                              f"log_root={cache / 'logs'}", *overrides])
+        if rc:
+            return rc
+        from warp._src import context
 
-    loaded = [m for m in context.user_modules.values() if m.execs]
-    gpu_dir = cache / "gpu" / wp.config.version
-    gpu_dir.mkdir(parents=True)
-    start, done, failed = time.time(), 0, []
-    for module in loaded:
-        try:
-            wp.compile_aot_module(module, arch=90, module_dir=gpu_dir / module.get_module_identifier())
-            done += 1
-        except RuntimeError as exc:  # a module AOT cannot take (no kernel but generic ones): skip it
-            failed.append(f"{module.name}: {type(exc).__name__}")
-    print(f"compiled {done} of {len(loaded)} modules for sm_90 in {time.time() - start:.0f} s")
-    for line in failed:
-        print("  skipped", line)
-    tmp = out.with_suffix(".tmp")
-    with tarfile.open(tmp, "w:xz") as tar:
-        tar.add(gpu_dir, arcname=wp.config.version)
-    os.replace(tmp, out)
-    shutil.rmtree(cache, ignore_errors=True)
+        loaded = [m for m in context.user_modules.values() if m.execs]
+        gpu_dir = cache / "gpu" / wp.config.version
+        gpu_dir.mkdir(parents=True)
+        start, done, failed = time.time(), 0, []
+        for module in loaded:
+            try:
+                wp.compile_aot_module(module, arch=90, module_dir=gpu_dir / module.get_module_identifier())
+                done += 1
+            except RuntimeError as exc:  # a module AOT cannot take (no kernel but generic ones): skip it
+                failed.append(f"{module.name}: {type(exc).__name__}")
+        print(f"compiled {done} of {len(loaded)} modules for sm_90 in {time.time() - start:.0f} s")
+        for line in failed:
+            print("  skipped", line)
+        with atomic_path(out) as tmp, tarfile.open(tmp, "w:xz") as tar:
+            tar.add(gpu_dir, arcname=wp.config.version)
     print(f"{out}: {out.stat().st_size / 1e6:.1f} MB (warp {wp.config.version})")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
