@@ -88,3 +88,22 @@ def test_the_benchmarks_run_and_print_their_tables(tmp_path):
     out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--device", "tpu"], capture_output=True, text=True,
                          timeout=60, cwd=tmp_path)
     assert out.returncode == 2 and "valid choices" in out.stderr
+
+
+def test_help_prints_each_commands_usage_and_exits_0_without_running_it(capsys, monkeypatch):
+    import importlib
+
+    from wbpose.cli import run
+
+    def refuse(argv):
+        raise AssertionError(f"main ran with {argv}")
+
+    for module, words in (("wbpose.apps.train", "task=pose_tracking"), ("wbpose.apps.play", "export=true"),
+                          ("wbpose.deploy", "policy=<exported/policy.pt>"), ("wbpose.apps.ship", "exported=")):
+        mod = importlib.import_module(module)
+        assert words in mod.__doc__
+        for flag in ("--help", "-h", "help"):
+            monkeypatch.setattr(refuse, "__module__", module)
+            assert run(refuse, ["num_envs=3", flag]) == 0
+            assert words in capsys.readouterr().out
+    assert run(lambda argv: None, ["num_envs=3"]) == 0  # no flag: main runs

@@ -1,6 +1,7 @@
 """``key=value`` command lines: values parsed as YAML, keys checked, errors exit 2.
 
-Shared by train.py and play.py. A mistyped key is named with the closest valid one; a value
+Shared by train.py, play.py, deploy.py and ship; ``-h``/``--help`` prints the command's module
+docstring. A mistyped key is named with the closest valid one; a value
 of the wrong type names the expected type. ``CliError`` carries the message; ``run`` turns it
 into ``error: ...`` on stderr and exit status 2.
 """
@@ -75,9 +76,24 @@ def resolve(overrides: dict[str, Any], defaults: dict[str, Any]) -> dict[str, An
     return out
 
 
+HELP_FLAGS = ("-h", "--help", "help")
+
+
+def usage(main: Callable[..., Any]) -> str:
+    """The help text of a command: the docstring of the module that defines its ``main``."""
+    doc = getattr(sys.modules.get(main.__module__), "__doc__", None) or main.__doc__ or ""
+    return doc.strip() or f"{main.__module__}: key=value arguments"
+
+
 def run(main: Callable[[list[str]], int | None], argv: Sequence[str] | None = None) -> int:
+    """``main(argv)`` as a command: ``-h``/``--help``/``help`` print its usage (exit 0), a CliError
+    prints ``error: ...`` (exit 2)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if any(a in HELP_FLAGS for a in args):
+        print(usage(main))
+        return 0
     try:
-        return int(main(list(sys.argv[1:] if argv is None else argv)) or 0)
+        return int(main(args) or 0)
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
