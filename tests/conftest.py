@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from wbpose.robots import get
+
 from wbpose.sim import SimCfg, Simulation, build_model
 
 
@@ -49,13 +49,58 @@ def pose_env():
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# what each script of the repo runs: ``python <script> args`` is ``sys.exit(run(main))`` of these
+MAINS = {"train.py": "wbpose.apps.train", "play.py": "wbpose.apps.play", "deploy.py": "wbpose.deploy",
+         "wbpose.apps.ship": "wbpose.apps.ship", "wbpose.bench": "wbpose.bench.__main__"}
 
-def run_script(script, *args, cwd):
-    """A script of the repo (or ``-m <module>``) in a new interpreter; asserts it succeeded."""
-    head = ["-m"] if script == "-m" else [str(ROOT / script)]
-    out = subprocess.run([sys.executable, *head, *map(str, args)], cwd=cwd, capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+
+def run_script(script, *args, cwd, env=None, check=True):
+    """``python <script> args`` (``script="-m"``: ``python -m args[0] args[1:]``), as a CompletedProcess.
+
+    The scripts of ``MAINS`` run in this interpreter, in ``cwd`` with ``env`` as os.environ and
+    stdout / stderr captured: torch, warp and the compiled kernels stay loaded, so a short play
+    takes about a second instead of 15-20 s. cwd, os.environ and torch's thread count are put
+    back afterwards; an exception other than CliError fails the test with its traceback. What
+    needs a process of its own (signals, what a script imports, the interpreter's exit) uses
+    subprocess. ``WBPOSE_TEST_SUBPROCESS=1`` runs every script in a new interpreter instead.
+    ``check``: assert exit status 0."""
+    import importlib
+    import io
+    import os
+    from contextlib import redirect_stderr, redirect_stdout
+
+    argv = [str(a) for a in args]
+    name, argv = (argv[0], argv[1:]) if script == "-m" else (script, argv)
+    if name not in MAINS or os.environ.get("WBPOSE_TEST_SUBPROCESS"):
+        head = ["-m", name] if script == "-m" else [str(ROOT / script)]
+        out = subprocess.run([sys.executable, *head, *argv], cwd=cwd, capture_output=True, text=True, timeout=600,
+                             env=env)
+    else:
+        import torch
+
+        from wbpose.cli import run
+
+        main = importlib.import_module(MAINS[name]).main
+        saved_cwd, saved_env, threads = os.getcwd(), dict(os.environ), torch.get_num_threads()
+        stdout, stderr = io.StringIO(), io.StringIO()
+        try:
+            os.chdir(cwd)
+            if env is not None:
+                os.environ.clear()
+                os.environ.update(env)
+            with redirect_stdout(stdout), redirect_stderr(stderr):
+                try:
+                    rc = run(main, argv)
+                except SystemExit as exc:  # argparse (the benchmarks) exits on bad input
+                    rc = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        finally:
+            os.chdir(saved_cwd)
+            os.environ.clear()
+            os.environ.update(saved_env)
+            torch.set_num_threads(threads)
+        out = subprocess.CompletedProcess([name, *argv], rc, stdout.getvalue(), stderr.getvalue())
+    if check:
+        assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
     return out
 
 

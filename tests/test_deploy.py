@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import run_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,9 +47,7 @@ def test_deploy_runs_the_exported_policy_without_the_training_stack(exported, tm
 
 def test_sampled_targets_and_bad_input(exported, tmp_path, monkeypatch):
     work, policy = exported
-    out = sh(ROOT / "deploy.py", f"policy={policy}", "num_targets=2", "hold_s=0.5", f"report={tmp_path / 'r.json'}",
-             cwd=work)
-    assert out.returncode == 0, out.stderr[-2000:]
+    run_script("deploy.py", f"policy={policy}", "num_targets=2", "hold_s=0.5", f"report={tmp_path / 'r.json'}", cwd=work)
     data = json.loads((tmp_path / "r.json").read_text())
     # sampled targets come in episodes as in training: 12 s / 4 s per command
     assert data["targets"] == 2 and data["episode_targets"] == 3

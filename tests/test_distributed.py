@@ -1,11 +1,10 @@
 """Multi-GPU settings of train.py (torchrun): rank, seed and device handling, checked on the CPU."""
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_script
 
 from wbpose.apps.train import distributed_settings
 from wbpose.cli import CliError
@@ -39,6 +38,6 @@ def test_inconsistent_settings_are_clear_errors(distributed, environ, device, me
 
 def test_the_cli_rejects_distributed_on_the_cpu_with_exit_2(tmp_path):
     env = {**os.environ, **TORCHRUN}
-    out = subprocess.run([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "distributed=true",
-                          "device=cpu"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    out = run_script("train.py", "task=pose_tracking_flat", "distributed=true", "device=cpu", cwd=tmp_path, env=env,
+                     check=False)
     assert out.returncode == 2 and "not a GPU" in out.stderr

@@ -1,4 +1,7 @@
-"""train.py -> play.py export -> the exported TorchScript alone, as subprocesses on the CPU."""
+"""train.py -> play.py export -> the exported TorchScript alone, on the CPU.
+
+The scripts run in this interpreter (conftest.run_script); the interrupted training and the
+video run in new ones (tests/test_package.py runs the scripts themselves for their exit status)."""
 
 import json
 import os
@@ -69,9 +72,8 @@ def test_a_refused_resume_leaves_the_run_as_it_was(trained):
     work, run_dir = trained
     before = {p: p.read_bytes() for p in (run_dir / "params").iterdir()}
     checkpoints = sorted(run_dir.glob("model_*.pt"))
-    out = subprocess.run([sys.executable, str(ROOT / "train.py"), "task=pose_tracking_flat", "num_envs=4",
-                          "max_iterations=1", "device=cpu", "log_root=logs", "resume=true",
-                          "agent.critic.hidden_dims=[64]"], cwd=work, capture_output=True, text=True, timeout=600)
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=4", "max_iterations=1", "device=cpu", "log_root=logs",
+              "resume=true", "agent.critic.hidden_dims=[64]", cwd=work, check=False)
     assert out.returncode == 2 and "cannot load checkpoint" in out.stderr, out.stderr[-2000:]
     assert "do not fit this config" in out.stderr  # says why, not only torch's shape list
     assert {p: p.read_bytes() for p in (run_dir / "params").iterdir()} == before  # num_envs=4 not written
@@ -96,14 +98,12 @@ def test_a_checkpoint_plays_after_the_critic_inputs_changed(trained, tmp_path):
 
 
 def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
-    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "checkpoint=nope/model_3.pt"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
+    out = run("play.py", "checkpoint=nope/model_3.pt", cwd=tmp_path, check=False)
     assert out.returncode == 2 and "checkpoint not found" in out.stderr
     nothing_shipped = tmp_path / "no_policies"
     nothing_shipped.mkdir()
-    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "log_root=empty"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120,
-                         env={**os.environ, "WBPOSE_POLICIES": str(nothing_shipped)})
+    out = run("play.py", "log_root=empty", cwd=tmp_path, env={**os.environ, "WBPOSE_POLICIES": str(nothing_shipped)},
+              check=False)
     assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr
 
 
@@ -144,9 +144,8 @@ def test_play_renders_a_video_and_plots_histograms_or_says_why_not(trained, tmp_
 
 def test_a_video_file_of_another_kind_is_refused(trained):
     work, _ = trained
-    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking_flat", "num_envs=2", "device=cpu",
-                          "log_root=logs", "max_steps=2", "video=true", "video_file=x.avi"], cwd=work,
-                         capture_output=True, text=True, timeout=600)
+    out = run("play.py", "task=pose_tracking_flat", "num_envs=2", "device=cpu", "log_root=logs", "max_steps=2",
+              "video=true", "video_file=x.avi", cwd=work, check=False)
     assert out.returncode == 2 and ("gif or .mp4" in out.stderr or "offscreen OpenGL" in out.stderr)
 
 
@@ -164,10 +163,8 @@ def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(e
     for suffix in (".pt", ".json"):
         shutil.copy(run_dir / "exported" / f"policy{suffix}", shipped / f"pose_tracking_alma{suffix}")
     env = {**os.environ, "WBPOSE_POLICIES": str(shipped)}
-    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "device=cpu", "num_envs=2", "max_steps=10",
-                          f"report={tmp_path / 'r.json'}"], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
+    out = run("play.py", "device=cpu", "num_envs=2", "max_steps=10", f"report={tmp_path / 'r.json'}", cwd=tmp_path,
+              env=env)
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["task"] == "pose_tracking_flat" and report["policy"].endswith("pose_tracking_alma.pt")
     assert "paper mean" in out.stdout

@@ -5,6 +5,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+from conftest import run_script
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -40,6 +42,7 @@ def test_installed_package_finds_its_robot_files_from_any_directory(tmp_path):
 
 
 def _cli(script, *args, cwd=ROOT):
+    """The script itself in a new interpreter (its exit status); the other refusals run in-process."""
     return subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True,
                           text=True, timeout=300)
 
@@ -51,10 +54,10 @@ def test_play_rejects_a_mistyped_key_with_a_suggestion_and_exit_2():
     assert "Traceback" not in out.stderr
 
 
-def test_play_rejects_a_value_of_the_wrong_type_and_an_unknown_device():
-    out = _cli("play.py", "episodes=many")
+def test_play_rejects_a_value_of_the_wrong_type_and_an_unknown_device(tmp_path):
+    out = run_script("play.py", "episodes=many", cwd=tmp_path, check=False)
     assert out.returncode == 2 and "expected int" in out.stderr
-    out = _cli("play.py", "device=tpu")
+    out = run_script("play.py", "device=tpu", cwd=tmp_path, check=False)
     assert out.returncode == 2 and "valid choices" in out.stderr
 
 
@@ -64,27 +67,25 @@ def test_train_with_an_unknown_task_exits_2_listing_the_tasks():
     assert "unknown task 'no_such_task'" in out.stderr and "registered tasks" in out.stderr
 
 
-def test_train_rejects_unknown_and_mistyped_arguments_with_exit_2():
-    out = _cli("train.py", "task=pose_tracking", "max_iteration=3")
+def test_train_rejects_unknown_and_mistyped_arguments_with_exit_2(tmp_path):
+    out = run_script("train.py", "task=pose_tracking", "max_iteration=3", cwd=tmp_path, check=False)
     assert out.returncode == 2 and "did you mean 'max_iterations'" in out.stderr
-    out = _cli("train.py", "task=pose_tracking", "env.episode_length_s=long")
+    out = run_script("train.py", "task=pose_tracking", "env.episode_length_s=long", cwd=tmp_path, check=False)
     assert out.returncode == 2 and "expected float" in out.stderr and "Traceback" not in out.stderr
 
 
 def test_the_benchmarks_run_and_print_their_tables(tmp_path):
     md = tmp_path / "bench.md"
-    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--task", "pose_tracking_flat", "--worlds", "4",
-                          "--iterations", "1", "--device", "cpu", "--agent", "algorithm.num_mini_batches=2",
-                          "--markdown", str(md)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-2000:]
+    out = run_script("-m", "wbpose.bench", "ppo", "--task", "pose_tracking_flat", "--worlds", "4", "--iterations", "1",
+                     "--device", "cpu", "--agent", "algorithm.num_mini_batches=2", "--markdown", md, cwd=tmp_path)
     assert "samples/s" in out.stdout and "| pose_tracking_flat | 4 |" in md.read_text()
     assert "algorithm.num_mini_batches=2" in out.stdout  # the override is applied and named
-    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "ppo", "--device", "cpu", "--agent",
-                          "algorithm.num_mini_batch=2"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    out = run_script("-m", "wbpose.bench", "ppo", "--device", "cpu", "--agent", "algorithm.num_mini_batch=2",
+                     cwd=tmp_path, check=False)
     assert out.returncode == 2 and "did you mean 'num_mini_batches'" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--worlds", "2", "--steps", "2", "--device", "cpu"],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert out.returncode == 0 and "physics steps/s" in out.stdout
+    out = run_script("-m", "wbpose.bench", "sim", "--worlds", "2", "--steps", "2", "--device", "cpu", cwd=tmp_path)
+    assert "physics steps/s" in out.stdout
+    # python -m wbpose.bench itself, in a new interpreter: its exit status
     out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--device", "tpu"], capture_output=True, text=True,
                          timeout=60, cwd=tmp_path)
     assert out.returncode == 2 and "valid choices" in out.stderr

@@ -2,12 +2,11 @@
 targets, curriculum placement, and training end to end."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import run_script
 
 from wbpose.envs.initial_states import tilt_deg
 
@@ -89,9 +88,7 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_
             *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=3"]
     # rough_env set WBPOSE_CACHE: the same grid and reset params load its settled states
     for extra in (["max_iterations=1"], ["max_iterations=1", "resume=true"]):
-        out = subprocess.run([sys.executable, str(ROOT / "train.py"), *args, *extra], cwd=tmp_path,
-                             capture_output=True, text=True, timeout=600)
-        assert out.returncode == 0, out.stderr[-3000:]
+        run_script("train.py", *args, *extra, cwd=tmp_path)
     run = next((tmp_path / "logs" / "pose_tracking").iterdir())
     first = torch.load(run / "model_0.pt", weights_only=False)["infos"]["env_state"]["curriculum"]
     second = torch.load(run / "model_1.pt", weights_only=False)["infos"]["env_state"]["curriculum"]
@@ -99,10 +96,8 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_
     # 24 steps complete no command, so no level moves: the resumed run kept the saved levels
     # (fresh ones would be redrawn at random)
     assert torch.equal(first["terrain_levels"]["levels"], second["terrain_levels"]["levels"])
-    out = subprocess.run([sys.executable, str(ROOT / "play.py"), "task=pose_tracking", "num_envs=6", "device=cpu",
-                          "log_root=logs", "terrain=stairs_up", "level=1", "max_steps=20"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
+    run_script("play.py", "task=pose_tracking", "num_envs=6", "device=cpu", "log_root=logs", "terrain=stairs_up",
+               "level=1", "max_steps=20", cwd=tmp_path)
     report = json.loads((run / "play_report.json").read_text())
     assert report["num_envs"] == 6
     from wbpose.apps import play

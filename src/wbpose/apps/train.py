@@ -135,8 +135,8 @@ def main(argv: list[str]) -> int:
         raise KeyboardInterrupt
     # Ctrl-C and `timeout` (TERM, or INT: ignored by default in background jobs of a script)
     # both end training through the KeyboardInterrupt handler below, which saves.
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    # (put back at the end: main called from Python leaves the caller's handlers as they were)
+    handlers = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
     except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save
@@ -145,6 +145,10 @@ def main(argv: list[str]) -> int:
             runner.save(str(last))
             print(f"interrupted: saved {last}")
         return 130
+    finally:
+        for sig, handler in handlers.items():
+            if handler is not None:  # None: installed outside Python, cannot be put back from it
+                signal.signal(sig, handler)
     if lead:
         print(f"run folder: {run_dir}")
     return 0
