@@ -32,7 +32,7 @@ actor:
   - 128
   activation: elu
   obs_normalization: true
-  init_std: 0.2
+  init_std: 0.5
 critic:
   class_name: MLPModel
   hidden_dims:

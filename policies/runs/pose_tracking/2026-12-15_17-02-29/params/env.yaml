@@ -225,7 +225,7 @@ rewards:
   joint_acc:
     func: wbpose.tasks.pose_tracking.mdp.rewards:joint_acc_l2
     params: {}
-    weight: -3.0e-07
+    weight: -3.0e-06
     scale_by_dt: true
   action_rate:
     func: wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2
@@ -297,7 +297,7 @@ curriculum:
     params:
       reward: keypoint_tracking
       command: ee_pose
-      start: 0.05
+      start: 0.25
       final: 0.05
       ratio: 0.5
       rate: 0.05
