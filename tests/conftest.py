@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from wbpose.robots import get
 
+from wbpose.robots import get
 from wbpose.sim import SimCfg, Simulation, build_model
 
 

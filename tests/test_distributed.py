@@ -1,7 +1,6 @@
 """Multi-GPU settings of train.py (torchrun): rank, seed and device handling, checked on the CPU."""
 
 import os
-from pathlib import Path
 
 import pytest
 from conftest import run_script
@@ -9,7 +8,6 @@ from conftest import run_script
 from wbpose.apps.train import distributed_settings
 from wbpose.cli import CliError
 
-ROOT = Path(__file__).resolve().parents[1]
 TORCHRUN = {"WORLD_SIZE": "4", "RANK": "2", "LOCAL_RANK": "2"}
 
 

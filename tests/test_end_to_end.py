@@ -114,14 +114,9 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("train.py", ["task=pose_tracking_flat", "max_iterations=0"], "max_iterations must be >= 1"),
     ("train.py", ["task=pose_tracking_flat", "agent.actor.activation=nope"], "Invalid activation"),
 ])
-def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, monkeypatch, capsys, script, args, message):
-    from wbpose.apps import play, train
-    from wbpose.cli import run as run_cli
-
-    monkeypatch.chdir(tmp_path)  # in-process: what play.py / train.py run, without a new interpreter each
-    rc = run_cli({"play.py": play.main, "train.py": train.main}[script], ["device=cpu", "log_root=logs", *args])
-    err = capsys.readouterr().err
-    assert rc == 2 and message in err, err[-2000:]
+def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
+    out = run(script, "device=cpu", "log_root=logs", *args, cwd=tmp_path, check=False)
+    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
     assert not (tmp_path / "logs").exists()  # no run folder, no report
 
 
@@ -300,10 +295,7 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     (["init_policy={odd_std}"], "action_std must be 18 positive numbers"),
     (["init_policy={stale}"], "describes another policy than"),
 ])
-def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, monkeypatch, capsys, args, message):
-    from wbpose.apps import train
-    from wbpose.cli import run as run_cli
-
+def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, args, message):
     bad = tmp_path / "policy.pt"
     bad.write_text("not a model")
     shipped = ROOT / "policies" / "pose_tracking_alma.pt"
@@ -319,11 +311,9 @@ def test_init_policy_refuses_bad_input_with_exit_2(tmp_path, monkeypatch, capsys
     args = [a.format(shipped=shipped, bad=bad, other=tmp_path / "other" / "policy.pt",
                      odd_std=tmp_path / "odd_std" / "policy.pt", stale=tmp_path / "stale" / "policy.pt")
             for a in args]
-    monkeypatch.chdir(tmp_path)  # in-process, as the bad play/train input above
-    rc = run_cli(train.main, ["task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu",
-                              "log_root=logs", *args])
-    err = capsys.readouterr().err
-    assert rc == 2 and message in err, err[-2000:]
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
+              *args, cwd=tmp_path, check=False)
+    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
     assert not (tmp_path / "logs").exists()  # a refused start writes no run
 
 

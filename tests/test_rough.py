@@ -2,7 +2,6 @@
 targets, curriculum placement, and training end to end."""
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
@@ -10,7 +9,6 @@ from conftest import run_script
 
 from wbpose.envs.initial_states import tilt_deg
 
-ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"num_rows": 2, "num_cols": 6, "cell_size": 4.0}
 
 
@@ -83,7 +81,7 @@ def test_stepping_the_rough_env_is_stable(rough_env):
     assert int(rough_env.unstable_count) == 0
 
 
-def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_env, tmp_path, monkeypatch, capsys):
+def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_env, tmp_path):
     args = ["task=pose_tracking", "num_envs=12", "device=cpu", "log_root=logs",
             *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=3"]
     # rough_env set WBPOSE_CACHE: the same grid and reset params load its settled states
@@ -100,13 +98,9 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_
                "level=1", "max_steps=20", cwd=tmp_path)
     report = json.loads((run / "play_report.json").read_text())
     assert report["num_envs"] == 6
-    from wbpose.apps import play
-    from wbpose.cli import run as run_cli
-
-    monkeypatch.chdir(tmp_path)  # in-process: a new interpreter only to be refused costs seconds
-    capsys.readouterr()
-    assert run_cli(play.main, ["task=pose_tracking", "device=cpu", "log_root=logs", "terrain=lava"]) == 2
-    assert "available" in capsys.readouterr().err
+    out = run_script("play.py", "task=pose_tracking", "device=cpu", "log_root=logs", "terrain=lava", cwd=tmp_path,
+                     check=False)
+    assert out.returncode == 2 and "available" in out.stderr
 
 
 def test_the_resampling_kernels_ground_lookup_is_the_height_maps(rough_env):
