@@ -8,6 +8,8 @@
 #   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|nobench] [key=value ... for train.py]
 # With B_ARGS="key=value ..." set, a second chunk (.runs/b, those options plus the ppoab fallback)
 # trains at the same time on the same GPU: an A/B by iteration, not a throughput figure.
+# NO_TESTS=1 skips the GPU tests (the chunk has the GPU to itself: ~1320 iterations per 560 s
+# against ~860 beside the tests).
 # NO_CACHE=1 leaves the warp cache out (a later call on the same machine compiled nothing new).
 # EVAL_S=<seconds> keeps that much of the call for scripts/evaluate.sh on .runs/a's newest
 # checkpoint after the chunk (flat, mass sweep, terrains at 4096 worlds; reports in $OUT/eval).
@@ -35,7 +37,7 @@ if [ "$bench" = ppoab ]; then
 fi
 # gpu_tests (device_env.sh), not gpu_check.sh: that re-sources device_env.sh, which rebuilds the
 # package the training imports
-gpu_tests "$OUT/tests.log" &
+[ -z "${NO_TESTS:-}" ] && gpu_tests "$OUT/tests.log" &
 left=$((deadline - SECONDS - 25 - ${EVAL_S:-0}))
 # shellcheck disable=SC2086  # B_ARGS is a list of key=value words
 [ -n "${B_ARGS:-}" ] && bash scripts/train_chunk.sh .runs/b pose_tracking "$left" $B_ARGS &
