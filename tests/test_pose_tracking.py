@@ -292,3 +292,20 @@ def test_the_step_joint_acceleration_is_the_velocity_change_over_the_policy_step
     dt = pose_env.step_dt
     assert torch.allclose(value[0], ((s.joint_vel[0] - now[0]) / dt).square().sum(), rtol=1e-5)
     assert torch.allclose(value[1:], ((s.joint_vel[1:] - two_ago[1:]) / dt).square().sum(-1), rtol=1e-5)
+
+
+def test_feet_contact_pays_only_with_all_feet_down_and_max_force_caps_each_foot():
+    from types import SimpleNamespace
+
+    from wbpose.tasks.pose_tracking.mdp.rewards import feet_contact_force
+
+    # world 0: a stance; 1: one foot in the air; 2: one foot with a solver spike of 700 kN
+    forces = torch.zeros(3, 4, 3)
+    forces[..., 2] = torch.tensor([[150.0, 160.0, 170.0, 180.0],
+                                   [150.0, 160.0, 0.5, 180.0],
+                                   [150.0, 160.0, 170.0, 7.0e5]])
+    env = SimpleNamespace(state=SimpleNamespace(foot_forces_w=forces))
+    paper = feet_contact_force(env, threshold=1.0)
+    assert torch.allclose(paper, torch.tensor([656.0, 0.0, 477.0 + 7.0e5 - 1.0]))
+    capped = feet_contact_force(env, threshold=1.0, max_force=1000.0)
+    assert torch.allclose(capped, torch.tensor([656.0, 0.0, 477.0 + 999.0]))

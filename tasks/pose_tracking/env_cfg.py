@@ -80,7 +80,10 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             # metre closed outweighed what standing earns over gamma's ~2 s horizon, and robots
             # lunged at the target and fell on a knee (docs/training.md, CPU runs)
             "keypoint_progress": RewardTermCfg(rewards.keypoint_progress, weight=80.0, params=c),
-            "feet_contact": RewardTermCfg(rewards.feet_contact_force, weight=0.015, params={"threshold": 1.0}),
+            # max_force (N per foot) None: the paper's term, no cap (its single-step solver spikes:
+            # docs/training.md, seventeenth session)
+            "feet_contact": RewardTermCfg(rewards.feet_contact_force, weight=0.015,
+                                          params={"threshold": 1.0, "max_force": None}),
             "initial_leg_joints": RewardTermCfg(rewards.initial_leg_joints, weight=0.4, params={"std": 0.05}),
             "joint_torque": RewardTermCfg(rewards.joint_torque_l2, weight=-3e-5),
             # the paper's weight again since the arm's armature fix (eleventh session): the wrist's

@@ -23,10 +23,15 @@ def keypoint_progress(env, command: str = "ee_pose") -> torch.Tensor:
     return env.command(command).progress
 
 
-def feet_contact_force(env, threshold: float = 1.0) -> torch.Tensor:
-    """sum_i max(F_i - threshold, 0) over the feet, only while all feet touch the ground."""
+def feet_contact_force(env, threshold: float = 1.0, max_force: float | None = None) -> torch.Tensor:
+    """sum_i max(F_i - threshold, 0) over the feet, only while all feet touch the ground.
+
+    ``max_force`` (N, not the paper's: it has none) caps each foot's force first, so that a
+    contact-solver spike of a single step (hundreds of kN) pays no more than a firm stance."""
     force = env.state.foot_forces_w.norm(dim=-1)
     all_down = (force > threshold).all(dim=-1)
+    if max_force is not None:
+        force = force.clamp(max=max_force)
     return (force - threshold).clamp(min=0.0).sum(-1) * all_down.float()
 
 
