@@ -209,6 +209,7 @@ rewards:
     func: wbpose.tasks.pose_tracking.mdp.rewards:feet_contact_force
     params:
       threshold: 1.0
+      max_force: null
     weight: 0.015
     scale_by_dt: true
   initial_leg_joints:
