@@ -44,6 +44,7 @@ def pose_env():
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs = 4
     cfg.device = "cpu"
+    cfg.sim.max_speed = 500.0  # not the default, so that a test sees it reach the simulation
     return ManagerBasedRLEnv(cfg)
 
 

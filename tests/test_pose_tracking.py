@@ -219,6 +219,17 @@ def test_a_world_whose_physics_goes_non_finite_is_reset_and_counted(pose_env):
     assert torch.isfinite(pose_env.sim.qpos).all() and pose_env.episode_length_buf[1] == 0
 
 
+def test_a_world_flying_faster_than_the_configured_speed_bound_is_unstable(pose_env):
+    restart(pose_env)
+    assert pose_env.sim.cfg.max_speed == 500.0  # the fixture's env.sim.max_speed
+    pose_env.sim.qvel[2, 0] = 600.0  # the base, finite but ejected
+    assert pose_env.sim.unstable().tolist() == [False, False, True, False]
+    before = int(pose_env.unstable_count)
+    _, rew, dones, _ = pose_env.step(torch.zeros(4, 18))
+    assert dones[2] and rew[2] == 0.0 and int(pose_env.unstable_count) == before + 1
+    restart(pose_env)
+
+
 def test_the_state_kernel_matches_the_torch_formulas(pose_env):
     """RobotState.update() (one Warp kernel) against the same quantities written in torch."""
     from wbpose.utils.math import normalize

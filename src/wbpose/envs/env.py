@@ -50,7 +50,8 @@ class ManagerBasedRLEnv:
             self.robot,
             SimCfg(num_worlds=cfg.scene.num_envs, device=cfg.device or None, timestep=s.timestep,
                    decimation=s.decimation, nconmax=s.nconmax, njmax=s.njmax, iterations=s.iterations,
-                   ls_iterations=s.ls_iterations, cuda_graph=None if s.cuda_graph else False),
+                   ls_iterations=s.ls_iterations, max_speed=s.max_speed,
+                   cuda_graph=None if s.cuda_graph else False),
         )
         self.num_envs = cfg.scene.num_envs
         self.device = self.sim.torch_device

@@ -33,6 +33,8 @@ class SimSettingsCfg:
     njmax: int = 160
     iterations: int = 10
     ls_iterations: int = 20
+    max_speed: float = 1000.0
+    """A world with any |qvel| entry (m/s, rad/s) above this is reset and counted as diverged."""
     cuda_graph: bool = True
     """Capture the physics step in a CUDA graph (CUDA devices only)."""
     graph_env_step: bool = True
