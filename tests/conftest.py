@@ -44,7 +44,7 @@ def pose_env():
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs = 4
     cfg.device = "cpu"
-    cfg.sim.max_speed = 500.0  # not the default, so that a test sees it reach the simulation
+    cfg.sim.max_speed, cfg.sim.max_base_speed = 500.0, 15.0  # not the defaults: a test sees them arrive
     return ManagerBasedRLEnv(cfg)
 
 

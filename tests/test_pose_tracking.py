@@ -219,14 +219,18 @@ def test_a_world_whose_physics_goes_non_finite_is_reset_and_counted(pose_env):
     assert torch.isfinite(pose_env.sim.qpos).all() and pose_env.episode_length_buf[1] == 0
 
 
-def test_a_world_flying_faster_than_the_configured_speed_bound_is_unstable(pose_env):
+def test_worlds_past_the_configured_speed_bounds_are_unstable(pose_env):
     restart(pose_env)
-    assert pose_env.sim.cfg.max_speed == 500.0  # the fixture's env.sim.max_speed
-    pose_env.sim.qvel[2, 0] = 600.0  # the base, finite but ejected
-    assert pose_env.sim.unstable().tolist() == [False, False, True, False]
+    # the fixture's env.sim.max_speed 500 and max_base_speed 15
+    qvel = pose_env.sim.qvel
+    qvel[0, :3] = torch.tensor([10.0, 0.0, -10.0])  # the base at 14.1 m/s: under
+    qvel[1, :3] = torch.tensor([0.0, 12.0, 10.0])  # 15.6 m/s: thrown
+    qvel[2, 10] = 600.0  # a joint, finite but diverging
+    assert pose_env.sim.unstable().tolist() == [False, True, True, False]
     before = int(pose_env.unstable_count)
     _, rew, dones, _ = pose_env.step(torch.zeros(4, 18))
-    assert dones[2] and rew[2] == 0.0 and int(pose_env.unstable_count) == before + 1
+    assert dones[1] and dones[2] and rew[1] == 0.0 and rew[2] == 0.0
+    assert int(pose_env.unstable_count) == before + 2
     restart(pose_env)
 
 

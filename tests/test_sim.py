@@ -93,6 +93,15 @@ def test_a_diverging_world_is_unstable_before_it_turns_non_finite(make_sim):
     assert not sim.nonfinite().any()
 
 
+def test_a_base_thrown_faster_than_max_base_speed_is_unstable_a_joint_as_fast_is_not(make_sim):
+    sim = make_sim(num_worlds=3)
+    limit = sim.cfg.max_base_speed
+    sim.qvel[0, 0:3] = torch.tensor([0.8, 0.0, 0.6]) * (1.01 * limit)  # thrown up and forward
+    sim.qvel[1, 0:3] = torch.tensor([0.8, 0.0, 0.6]) * (0.99 * limit)
+    sim.qvel[2, 12] = 1.5 * limit  # a joint, far under max_speed
+    assert sim.unstable().tolist() == [True, False, False]
+
+
 def test_leg_drives_follow_the_dc_motor_torque_speed_line(make_sim, alma):
     """Each substep bounds a leg's torque by RobotCfg.torque_limits at the joint's speed; the arm
     keeps its constant clamp."""

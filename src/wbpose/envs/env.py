@@ -50,7 +50,7 @@ class ManagerBasedRLEnv:
             self.robot,
             SimCfg(num_worlds=cfg.scene.num_envs, device=cfg.device or None, timestep=s.timestep,
                    decimation=s.decimation, nconmax=s.nconmax, njmax=s.njmax, iterations=s.iterations,
-                   ls_iterations=s.ls_iterations, max_speed=s.max_speed,
+                   ls_iterations=s.ls_iterations, max_speed=s.max_speed, max_base_speed=s.max_base_speed,
                    cuda_graph=None if s.cuda_graph else False),
         )
         self.num_envs = cfg.scene.num_envs

@@ -35,6 +35,8 @@ class SimSettingsCfg:
     ls_iterations: int = 20
     max_speed: float = 1000.0
     """A world with any |qvel| entry (m/s, rad/s) above this is reset and counted as diverged."""
+    max_base_speed: float = 20.0
+    """The same for the base's speed (m/s): a world the contact solver threw (SimCfg)."""
     cuda_graph: bool = True
     """Capture the physics step in a CUDA graph (CUDA devices only)."""
     graph_env_step: bool = True

@@ -66,6 +66,11 @@ class SimCfg:
     ls_iterations: int = 20
     max_speed: float = 1000.0
     """A world any of whose qvel entries (m/s, rad/s) exceeds this has diverged: unstable()."""
+    max_base_speed: float = 20.0
+    """A world whose base moves faster than this (m/s) was thrown by the contact solver:
+    unstable(). No fall the terrains allow comes near it (a 2 m drop lands at 6.3 m/s; the
+    shipped policy's training-like rollouts peak at 0.7 m/s), but a world thrown at 30-50 m/s
+    stays under max_speed and flies for a whole episode (docs/training.md, eighteenth session)."""
 
 
 @wp.kernel
@@ -328,9 +333,10 @@ class Simulation:
         return (self._overflow & _FAILURE_OVERFLOW) != 0
 
     def unstable(self) -> torch.Tensor:
-        """Worlds to reset and count: non-finite or diverging state, or capacity overflow."""
-        # one pass over qvel: a NaN or inf speed fails the bound as a diverging one does
+        """Worlds to reset and count: non-finite, diverging or thrown state, or capacity overflow."""
+        # a NaN or inf speed fails the bounds as a diverging one does
         speeds_ok = (self.qvel.abs() <= self.cfg.max_speed).all(1)
+        speeds_ok &= self.qvel[:, :3].square().sum(1) <= self.cfg.max_base_speed ** 2  # the free base's
         return ~(speeds_ok & self._finite_pos_acc()) | self.overflowed()
 
     # ---------------------------------------------------------------- helpers
