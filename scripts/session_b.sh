@@ -14,11 +14,14 @@
 # EVAL_S=<seconds> keeps that much of the call for scripts/evaluate.sh on .runs/a's newest
 # checkpoint after the chunk (flat, mass sweep, terrains at 4096 worlds; reports in $OUT/eval).
 # FROM_KEPT=1: a machine without .runs/a/pose_tracking starts it from the run kept in git
-# (policies/runs/pose_tracking, docs/training.md "Chunked training"), so the chunk resumes it.
+# (policies/runs/pose_tracking, docs/training.md "Chunked training"), so the chunk resumes it;
+# with B_ARGS, .runs/b too: an A/B of B_ARGS from the same checkpoint.
 . scripts/device_env.sh
-if [ -n "${FROM_KEPT:-}" ] && [ ! -d .runs/a/pose_tracking ]; then
-  mkdir -p .runs/a && cp -r policies/runs/pose_tracking .runs/a/ && echo "from the kept run: $(ls .runs/a/pose_tracking)"
-fi
+for r in a ${B_ARGS:+b}; do
+  if [ -n "${FROM_KEPT:-}" ] && [ ! -d ".runs/$r/pose_tracking" ]; then
+    mkdir -p ".runs/$r" && cp -r policies/runs/pose_tracking ".runs/$r/" && echo "[$r] from the kept run: $(ls ".runs/$r/pose_tracking")"
+  fi
+done
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
 deadline=${1:-560}; bench=${2:-bench}; shift $(($# < 2 ? $# : 2))
 if [ "$bench" = bench ]; then
