@@ -7,6 +7,7 @@ no pushes or EE impulses, EE mass 1 kg):
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
     python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0]
+    python scripts/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -48,6 +49,10 @@ asked for (target distance and height from the start frame's origin, its orienta
 q_def's EE orientation, how far the EE stood from it when it was drawn, its place in the
 episode), the errors and the falls in quartiles of each, and what the worst 10 % share of the mean.
 A command that ends in a fall (a termination) counts in the falls, not in the errors.
+
+speeds: unlike the others, the rough mix with pushes, EE impulses and PPO-like action noise, one
+episode: the largest base speed, base angular speed and joint speed reached (median, p99.9, max
+over worlds and steps), which the unstable-world bounds must stay clear of.
 """
 
 import math
@@ -455,6 +460,30 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
               + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + f"; by {how}: " + "; ".join(cells))
 
 
+def probe_speeds(policy: str, num_envs: int, action_std: float) -> None:
+    """The largest speeds of training-like rollouts (the rough mix with its pushes, EE impulses
+    and curriculum levels, Gaussian action noise of ``action_std``), one episode: what the
+    unstable-world bounds (SimCfg.max_speed, max_base_speed) must stay clear of."""
+    cfg = tasks.get("pose_tracking").env_cfg()
+    cfg.scene.num_envs, cfg.device = num_envs, "cpu"
+    env = ManagerBasedRLEnv(cfg)
+    run = Rollout(env, policy, action_std=torch.full((18,), action_std))
+    qvel, peaks = env.sim.qvel, []
+
+    def record():
+        v = qvel.abs()
+        peaks.append(torch.stack((qvel[:, :3].norm(dim=-1), v[:, 3:6].amax(-1), v[:, 6:].amax(-1)), -1))
+
+    torch.manual_seed(0)
+    run.steps(env.max_episode_length, record)
+    p = torch.stack(peaks)
+    print(f"{num_envs} worlds x {len(peaks)} steps, action noise std {action_std:g}, "
+          f"{int(env.unstable_count)} unstable")
+    for j, name in enumerate(("base speed (m/s)", "base angular, largest axis (rad/s)", "joints, largest (rad/s)")):
+        x = p[..., j].flatten()
+        print(f"  {name}: median {x.median():.2f}, p99.9 {x.quantile(0.999):.2f}, max {x.max():.2f}")
+
+
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else ""
     opts = dict(a.split("=", 1) for a in sys.argv[2:])
@@ -475,6 +504,9 @@ if __name__ == "__main__":
         probe_integral(policy, int(opts.get("num_envs", 96)))
     elif mode == "tail":
         probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
+    elif mode == "speeds":
+        probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail [policy=<policy.pt>] [num_envs=<n>] "
-                 "[noise_from=<checkpoint> (time)] [mass=<kg> (sag, tail)]")
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|speeds "
+                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> (time)] [mass=<kg> (sag, tail)] "
+                 "[action_std=<std> (speeds)]")
