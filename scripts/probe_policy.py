@@ -7,6 +7,7 @@ no pushes or EE impulses, EE mass 1 kg):
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
     python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0]
+    python scripts/probe_policy.py stuck [policy=...] [num_envs=64]
     python scripts/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
@@ -49,6 +50,9 @@ asked for (target distance and height from the start frame's origin, its orienta
 q_def's EE orientation, how far the EE stood from it when it was drawn, its place in the
 episode), the errors and the falls in quartiles of each, and what the worst 10 % share of the mean.
 A command that ends in a fall (a termination) counts in the falls, not in the errors.
+
+stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis against
+the rest: how often each arm joint is at its range's end, aims beyond it, or saturates its drive.
 
 speeds: unlike the others, the rough mix with pushes, EE impulses and PPO-like action noise, one
 episode: the largest base speed, base angular speed and joint speed reached (median, p99.9, max
@@ -460,6 +464,43 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
               + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + f"; by {how}: " + "; ".join(cells))
 
 
+def probe_stuck(policy: str, num_envs: int) -> None:
+    """In the last 0.25 s of each command (deterministic actions, as probe_time), the samples
+    with a large rotation error about one EE axis against the rest: how often each arm joint
+    sits within 0.05 rad of its range's end, its PD target lies beyond it, or its torque is
+    within 5 % of the drive's limit. Whether a stuck error is a joint at a limit or a saturated drive."""
+    env = make_env(num_envs)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    legs, t_cmd = 12, cmd.resampling_time_s
+    lower, upper = s.joint_lower[legs:], s.joint_upper[legs:]
+    effort = torch.as_tensor(env.robot.effort_limit[legs:], dtype=torch.float32)
+    rows = []
+
+    def record():
+        idx = (cmd.time_in_command > t_cmd - 0.25).nonzero().flatten()
+        if len(idx):
+            axis = rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx])).rad2deg()
+            q, q_star = s.joint_pos[idx, legs:], env.action_manager.targets[idx, legs:]
+            at_limit = torch.minimum(q - lower, upper - q) < 0.05
+            beyond = (q_star > upper) | (q_star < lower)
+            saturated = s.joint_torque[idx, legs:].abs() > 0.95 * effort
+            rows.append(torch.cat((axis.abs(), at_limit.float(), beyond.float(), saturated.float()), -1))
+
+    run.steps(2 * env.max_episode_length, record)
+    r = torch.cat(rows)
+    names = env.robot.joint_names[legs:]
+    print(f"{policy}, {num_envs} worlds, 2 episodes, deterministic: {len(r)} samples of the last 0.25 s")
+    for a, axis in enumerate("xyz"):
+        big = r[:, a] > 20.0
+        if not big.any():
+            continue
+        print(f"  |rotation about EE {axis}| > 20 deg: {int(big.sum())} samples ({big.float().mean() * 100:.1f} %)")
+        for what, col in (("within 0.05 rad of a limit", 3), ("target beyond its range", 9), ("torque at 95 % of peak", 15)):
+            cells = ", ".join(f"{n} {r[big, col + j].mean() * 100:.0f} / {r[~big, col + j].mean() * 100:.0f} %"
+                              for j, n in enumerate(names))
+            print(f"    {what} (these / the rest): {cells}")
+
+
 def probe_speeds(policy: str, num_envs: int, action_std: float) -> None:
     """The largest speeds of training-like rollouts (the rough mix with its pushes, EE impulses
     and curriculum levels, Gaussian action noise of ``action_std``), one episode: what the
@@ -504,9 +545,11 @@ if __name__ == "__main__":
         probe_integral(policy, int(opts.get("num_envs", 96)))
     elif mode == "tail":
         probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
+    elif mode == "stuck":
+        probe_stuck(policy, int(opts.get("num_envs", 64)))
     elif mode == "speeds":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|speeds "
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|stuck|speeds "
                  "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> (time)] [mass=<kg> (sag, tail)] "
                  "[action_std=<std> (speeds)]")
