@@ -51,8 +51,8 @@ q_def's EE orientation, how far the EE stood from it when it was drawn, its plac
 episode), the errors and the falls in quartiles of each, and what the worst 10 % share of the mean.
 A command that ends in a fall (a termination) counts in the falls, not in the errors.
 
-stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis against
-the rest: how often each arm joint is at its range's end, aims beyond it, or saturates its drive.
+stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis (or a
+position error over 10 cm) against the rest, and their share of the error sums: how often each arm joint is at its range's end, aims beyond it, or saturates its drive.
 
 speeds: unlike the others, the rough mix with pushes, EE impulses and PPO-like action noise, one
 episode: the largest base speed, base angular speed and joint speed reached (median, p99.9, max
@@ -484,17 +484,22 @@ def probe_stuck(policy: str, num_envs: int) -> None:
             at_limit = torch.minimum(q - lower, upper - q) < 0.05
             beyond = (q_star > upper) | (q_star < lower)
             saturated = s.joint_torque[idx, legs:].abs() > 0.95 * effort
-            rows.append(torch.cat((axis.abs(), at_limit.float(), beyond.float(), saturated.float()), -1))
+            rows.append(torch.cat((axis.abs(), at_limit.float(), beyond.float(), saturated.float(),
+                                   cmd.pos_error[idx, None] * 100.0, cmd.rot_error[idx, None].rad2deg()), -1))
 
     run.steps(2 * env.max_episode_length, record)
     r = torch.cat(rows)
     names = env.robot.joint_names[legs:]
     print(f"{policy}, {num_envs} worlds, 2 episodes, deterministic: {len(r)} samples of the last 0.25 s")
-    for a, axis in enumerate("xyz"):
-        big = r[:, a] > 20.0
+    pos, rot = r[:, 21], r[:, 22]
+    groups = [(f"|rotation about EE {axis}| > 20 deg", r[:, a] > 20.0) for a, axis in enumerate("xyz")]
+    groups.append(("position error > 10 cm", pos > 10.0))
+    for label, big in groups:
         if not big.any():
             continue
-        print(f"  |rotation about EE {axis}| > 20 deg: {int(big.sum())} samples ({big.float().mean() * 100:.1f} %)")
+        print(f"  {label}: {int(big.sum())} samples ({big.float().mean() * 100:.1f} %), "
+              f"{pos[big].sum() / pos.sum() * 100:.0f} % of the position error sum, "
+              f"{rot[big].sum() / rot.sum() * 100:.0f} % of the orientation error sum")
         for what, col in (("within 0.05 rad of a limit", 3), ("target beyond its range", 9), ("torque at 95 % of peak", 15)):
             cells = ", ".join(f"{n} {r[big, col + j].mean() * 100:.0f} / {r[~big, col + j].mean() * 100:.0f} %"
                               for j, n in enumerate(names))
