@@ -1,5 +1,5 @@
-"""Three probes of where an exported tracking policy's error comes from (CPU, pose_tracking_flat,
-no pushes or EE impulses, EE mass 1 kg):
+"""Probes of where an exported tracking policy's error comes from (CPU, pose_tracking_flat,
+no pushes or EE impulses, EE mass 1 kg; speeds excepted):
 
     python scripts/probe_policy.py shift [policy=policies/pose_tracking_alma.pt] [num_envs=96]
     python scripts/probe_policy.py joints [policy=...] [num_envs=64]
@@ -52,7 +52,8 @@ episode), the errors and the falls in quartiles of each, and what the worst 10 %
 A command that ends in a fall (a termination) counts in the falls, not in the errors.
 
 stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis (or a
-position error over 10 cm) against the rest, and their share of the error sums: how often each arm joint is at its range's end, aims beyond it, or saturates its drive.
+position error over 10 cm) against the rest, and their share of the error sums: how often each
+arm joint is at its range's end, aims beyond it, or saturates its drive.
 
 speeds: unlike the others, the rough mix with pushes, EE impulses and PPO-like action noise, one
 episode: the largest base speed, base angular speed and joint speed reached (median, p99.9, max
@@ -490,8 +491,9 @@ def probe_stuck(policy: str, num_envs: int) -> None:
     run.steps(2 * env.max_episode_length, record)
     r = torch.cat(rows)
     names = env.robot.joint_names[legs:]
+    arm = len(names)  # the columns: 3 axes, then arm-wide blocks of at_limit, beyond, saturated, then pos, rot
     print(f"{policy}, {num_envs} worlds, 2 episodes, deterministic: {len(r)} samples of the last 0.25 s")
-    pos, rot = r[:, 21], r[:, 22]
+    pos, rot = r[:, 3 + 3 * arm], r[:, 4 + 3 * arm]
     groups = [(f"|rotation about EE {axis}| > 20 deg", r[:, a] > 20.0) for a, axis in enumerate("xyz")]
     groups.append(("position error > 10 cm", pos > 10.0))
     for label, big in groups:
@@ -500,7 +502,8 @@ def probe_stuck(policy: str, num_envs: int) -> None:
         print(f"  {label}: {int(big.sum())} samples ({big.float().mean() * 100:.1f} %), "
               f"{pos[big].sum() / pos.sum() * 100:.0f} % of the position error sum, "
               f"{rot[big].sum() / rot.sum() * 100:.0f} % of the orientation error sum")
-        for what, col in (("within 0.05 rad of a limit", 3), ("target beyond its range", 9), ("torque at 95 % of peak", 15)):
+        blocks = ("within 0.05 rad of a limit", "target beyond its range", "torque at 95 % of peak")
+        for what, col in zip(blocks, range(3, 3 + 3 * arm, arm)):
             cells = ", ".join(f"{n} {r[big, col + j].mean() * 100:.0f} / {r[~big, col + j].mean() * 100:.0f} %"
                               for j, n in enumerate(names))
             print(f"    {what} (these / the rest): {cells}")
