@@ -324,3 +324,21 @@ def test_feet_contact_pays_only_with_all_feet_down_and_max_force_caps_each_foot(
     assert torch.allclose(paper, torch.tensor([656.0, 0.0, 477.0 + 7.0e5 - 1.0]))
     capped = feet_contact_force(env, threshold=1.0, max_force=1000.0)
     assert torch.allclose(capped, torch.tensor([656.0, 0.0, 477.0 + 999.0]))
+
+
+def test_the_logged_medians_ignore_a_far_off_world_that_moves_the_means(pose_env):
+    cmd = pose_env.command("ee_pose")
+    saved = (cmd._last.clone(), cmd.has_completed.clone())
+    try:
+        cmd.has_completed[:] = torch.tensor([True, True, True, False])
+        cmd.last["pos_window"][:] = torch.tensor([0.02, 0.03, 400.0, 0.01])  # world 2 was thrown
+        cmd.last["rot_window"][:] = torch.tensor([0.1, 0.2, 3.0, 0.0])
+        log = cmd.log()
+        assert log["Metrics/position_error_window_m"].item() == pytest.approx(400.05 / 3)
+        assert log["Metrics/position_error_window_median_m"].item() == pytest.approx(0.03)
+        assert log["Metrics/orientation_error_window_median_deg"].item() == pytest.approx(math.degrees(0.2))
+        cmd.has_completed[:] = False
+        assert cmd.log()["Metrics/position_error_window_median_m"].item() == 0.0  # none completed yet
+    finally:
+        cmd._last.copy_(saved[0])
+        cmd.has_completed.copy_(saved[1])

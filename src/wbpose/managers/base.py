@@ -70,3 +70,9 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean of ``values`` over the worlds in ``mask`` (0 when empty), with no host sync."""
     m = mask.to(values.dtype)
     return (values * m).sum() / m.sum().clamp(min=1.0)
+
+
+def masked_median(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Median of ``values`` over the worlds in ``mask`` (the lower of the middle two; 0 when
+    empty), with no host sync: a log that one far-off world cannot move."""
+    return torch.where(mask, values, torch.nan).nanmedian().nan_to_num(0.0)

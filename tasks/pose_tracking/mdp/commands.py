@@ -18,7 +18,7 @@ import mujoco
 import torch
 import warp as wp
 
-from wbpose.managers.base import masked_mean
+from wbpose.managers.base import masked_mean, masked_median
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
     quat_apply_inverse,
@@ -203,5 +203,9 @@ class KeypointPoseCommand:
             "Metrics/orientation_error_window_deg": masked_mean(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/position_error_final_m": masked_mean(self.last["pos_final"], done),
             "Metrics/orientation_error_final_deg": masked_mean(self.last["rot_final"], done) * (180.0 / math.pi),
+            # the means move by 0.1 m when one world of 4096 ends a command 400 m off (docs/training.md,
+            # eighteenth session); the medians over worlds do not
+            "Metrics/position_error_window_median_m": masked_median(self.last["pos_window"], done),
+            "Metrics/orientation_error_window_median_deg": masked_median(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/fallback_targets_total": self.fallbacks.float().sum(),
         }
