@@ -226,6 +226,13 @@ def action_std(checkpoint: str) -> torch.Tensor:
     return std[0].float()
 
 
+def settling(cmd, s) -> tuple[torch.Tensor, torch.Tensor]:
+    """The worlds in their command's last 0.25 s (still the same target), and for each the
+    rotation from the EE to the target in the EE frame, as axis x angle (rad)."""
+    idx = (cmd.time_in_command > cmd.resampling_time_s - 0.25).nonzero().flatten()
+    return idx, rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx]))
+
+
 def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
     env = make_env(num_envs)
     std = action_std(noise_from) if noise_from else None
@@ -243,10 +250,9 @@ def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
         pos_sum.index_add_(0, b[live], cmd.pos_error[live])
         rot_sum.index_add_(0, b[live], cmd.rot_error[live])
         count.index_add_(0, b[live], torch.ones(int(live.sum())))
-        idx = (cmd.time_in_command > t_cmd - 0.25).nonzero().flatten()  # the last bin, same target
+        idx, axis = settling(cmd, s)
         if len(idx):
-            # the rotation from the EE to the target, in the EE frame: axis x angle
-            axes.append(rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx])))
+            axes.append(axis)
 
     run.steps(2 * env.max_episode_length, record)
     how = f"actions sampled with the std of {noise_from}" if noise_from else "deterministic actions"
@@ -472,15 +478,15 @@ def probe_stuck(policy: str, num_envs: int) -> None:
     within 5 % of the drive's limit. Whether a stuck error is a joint at a limit or a saturated drive."""
     env = make_env(num_envs)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
-    legs, t_cmd = 12, cmd.resampling_time_s
+    legs = 12
     lower, upper = s.joint_lower[legs:], s.joint_upper[legs:]
     effort = torch.as_tensor(env.robot.effort_limit[legs:], dtype=torch.float32)
     rows = []
 
     def record():
-        idx = (cmd.time_in_command > t_cmd - 0.25).nonzero().flatten()
+        idx, axis = settling(cmd, s)
         if len(idx):
-            axis = rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx])).rad2deg()
+            axis = axis.rad2deg()
             q, q_star = s.joint_pos[idx, legs:], env.action_manager.targets[idx, legs:]
             at_limit = torch.minimum(q - lower, upper - q) < 0.05
             beyond = (q_star > upper) | (q_star < lower)

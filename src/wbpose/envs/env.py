@@ -12,6 +12,7 @@ zeroed, and counted in the log; training goes on.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 
@@ -45,13 +46,14 @@ class ManagerBasedRLEnv:
             from wbpose.terrains import TerrainGenerator
 
             self.terrain = TerrainGenerator(cfg.scene.terrain)
+        # the settings SimCfg shares by name pass through as they are; cuda_graph True means "where CUDA is"
+        shared = {f.name: getattr(s, f.name) for f in dataclasses.fields(SimCfg)
+                  if f.name != "cuda_graph" and hasattr(s, f.name)}
         self.sim = Simulation(
             build_model(self.robot, self.terrain),
             self.robot,
-            SimCfg(num_worlds=cfg.scene.num_envs, device=cfg.device or None, timestep=s.timestep,
-                   decimation=s.decimation, nconmax=s.nconmax, njmax=s.njmax, iterations=s.iterations,
-                   ls_iterations=s.ls_iterations, max_speed=s.max_speed, max_base_speed=s.max_base_speed,
-                   cuda_graph=None if s.cuda_graph else False),
+            SimCfg(num_worlds=cfg.scene.num_envs, device=cfg.device or None,
+                   cuda_graph=None if s.cuda_graph else False, **shared),
         )
         self.num_envs = cfg.scene.num_envs
         self.device = self.sim.torch_device

@@ -26,6 +26,8 @@ class SceneCfg:
 
 @dataclasses.dataclass
 class SimSettingsCfg:
+    """What an env sets of ``wbpose.sim.SimCfg``: fields of the same name pass through to it."""
+
     timestep: float = 0.005
     decimation: int = 4
     """Policy at 1 / (timestep * decimation) Hz: 50 Hz by default."""
