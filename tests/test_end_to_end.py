@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from conftest import run_script as run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,6 +67,59 @@ def test_resume_continues_the_run_at_the_next_iteration(trained):
         "resume=true", cwd=work)
     assert (run_dir / "model_2.pt").is_file()
     assert torch.load(run_dir / "model_2.pt", weights_only=False)["iter"] == 2
+
+
+def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
+    """action_std= after resume=: the loaded checkpoint's std replaced for every action (its
+    first update moves it by about the learning rate), the change written into params/."""
+    import shutil
+
+    work, run_dir = trained
+    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
+    shutil.copytree(run_dir / "params", copy / "params")
+    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    before = torch.load(copy / "model_1.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+    assert before.min() > 0.3  # still near the 0.5 it started at
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+              "resume=true", "action_std=0.1", cwd=tmp_path)
+    assert "action std set to 0.1" in out.stdout
+    after = torch.load(copy / "model_2.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+    torch.testing.assert_close(after, torch.full_like(after, 0.1), atol=0.03, rtol=0)
+    record = yaml.safe_load((copy / "params" / "action_std.yaml").read_text())
+    assert record["action_std"] == 0.1 and record["from_iteration"] == 2  # the first iteration it trains
+    assert record["was"] == pytest.approx(before.tolist(), rel=1e-6)
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["action_std=0"], "action_std must be > 0"),
+    (["action_std=-0.1"], "action_std must be > 0"),
+    (["action_std=0.1", "agent.actor.init_std=0.2"], "pass one"),
+    (["action_std=lots"], "action_std"),
+])
+def test_train_refuses_a_bad_action_std_with_exit_2(tmp_path, args, message):
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
+              *args, cwd=tmp_path, check=False)
+    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
+    assert not (tmp_path / "logs").exists()
+
+
+def test_set_action_std_replaces_every_std_and_refuses_what_the_actor_cannot_take():
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    from wbpose.rl import action_std, set_action_std
+
+    obs = TensorDict({"policy": torch.zeros(1, 5)}, batch_size=[1])
+    for kind in ("scalar", "log"):
+        actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 3, hidden_dims=[8],
+                         distribution_cfg={"class_name": "GaussianDistribution", "init_std": 0.5, "std_type": kind})
+        assert set_action_std(actor, 0.1) == pytest.approx([0.5] * 3)
+        assert action_std(actor) == pytest.approx([0.1] * 3)
+        with pytest.raises(ValueError, match="std range"):
+            set_action_std(actor, 1e7)
+    plain = MLPModel(obs, {"actor": ["policy"]}, "actor", 3, hidden_dims=[8])
+    with pytest.raises(ValueError, match="no Gaussian std"):
+        set_action_std(plain, 0.1)
 
 
 def test_a_refused_resume_leaves_the_run_as_it_was(trained):

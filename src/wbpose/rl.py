@@ -129,6 +129,20 @@ def _set_action_std(actor, std: list[float]) -> None:
             dist.log_std_param.copy_(value.log().to(dist.log_std_param.device))
 
 
+def set_action_std(actor, std: float) -> list[float]:
+    """Set every action's exploration std of an rsl_rl Gaussian actor (in place, so optimiser
+    and CUDA graph keep their tensor); returns the std it had. ValueError for another
+    distribution, or a std outside its clamp range."""
+    old = action_std(actor)
+    if old is None:
+        raise ValueError("the actor has no Gaussian std to set")
+    low, high = actor.distribution.std_range
+    if not low <= std <= high:
+        raise ValueError(f"outside the distribution's std range [{low}, {high}]")
+    _set_action_std(actor, [float(std)] * len(old))
+    return old
+
+
 def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True) -> str:
     """Start the actor (weights and observation normaliser) from an exported TorchScript policy
     (``export_policy``'s policy.pt, or a shipped one in policies/); the critic and the optimiser

@@ -8,6 +8,8 @@
                         and, where its policy.json has one, action_std (agent.actor.init_std=
                         overrides it); critic and optimiser fresh
     critic_warmup=50    with init_policy: the first N iterations train the critic alone
+    action_std=0.1      set the actor's exploration std (every action) after resume= or
+                        init_policy= load it: fine-tuning at less noise (params/action_std.yaml)
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
@@ -28,7 +30,7 @@ from wbpose.apps.common import build_configs, check_arguments, load_task
 from wbpose.cli import CliError, parse_overrides
 
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
-         "init_policy": "", "critic_warmup": 50}
+         "init_policy": "", "critic_warmup": 50, "action_std": 0.0}
 
 
 def distributed_settings(distributed: bool, environ: dict, device: str, seed: int) -> dict:
@@ -76,6 +78,10 @@ def main(argv: list[str]) -> int:
         raise CliError(f"init_policy not found: {args['init_policy']}")
     if args["critic_warmup"] < 0:
         raise CliError(f"critic_warmup must be >= 0, got {args['critic_warmup']}")
+    if "action_std" in overrides and not args["action_std"] > 0:
+        raise CliError(f"action_std must be > 0, got {args['action_std']}")
+    if "action_std" in overrides and "agent.actor.init_std" in overrides:
+        raise CliError("action_std= and agent.actor.init_std= both set the std: pass one")
     resume_from = None
     if args["resume"] or args["checkpoint"]:
         from wbpose.rl import resolve_checkpoint
@@ -117,6 +123,15 @@ def main(argv: list[str]) -> int:
         if lead:
             print(f"actor from {args['init_policy']} (action std from {std_from}); the critic alone trains for "
                   f"the first {warmup} iterations")
+    if "action_std" in overrides:
+        from wbpose.rl import set_action_std
+
+        try:
+            old = set_action_std(runner.alg.actor, args["action_std"])
+        except ValueError as exc:
+            raise CliError(f"action_std={args['action_std']}: {exc}") from None
+        if lead:
+            print(f"action std set to {args['action_std']} (was {', '.join(f'{x:.3f}' for x in old)})")
     if lead:  # only rank 0 writes to the run folder; after the load, so a refused one changes nothing
         run_dir.mkdir(parents=True, exist_ok=True)
         dump_params(run_dir, env_cfg, agent_cfg)
@@ -128,6 +143,14 @@ def main(argv: list[str]) -> int:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
                 {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
                  "action_std_from": std_from}, sort_keys=False))
+        if "action_std" in overrides:  # the record of a set std (agent.yaml has the init_std)
+            import yaml
+
+            from wbpose.config import atomic_write_text
+
+            atomic_write_text(run_dir / "params" / "action_std.yaml", yaml.safe_dump(
+                {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
+                 "was": old}, sort_keys=False))
     iterations = int(agent_cfg.max_iterations)
     import signal
 
