@@ -85,9 +85,13 @@ def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     assert "action std set to 0.1" in out.stdout
     after = torch.load(copy / "model_2.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
     torch.testing.assert_close(after, torch.full_like(after, 0.1), atol=0.03, rtol=0)
-    record = yaml.safe_load((copy / "params" / "action_std.yaml").read_text())
+    (record,) = yaml.safe_load((copy / "params" / "action_std.yaml").read_text())
     assert record["action_std"] == 0.1 and record["from_iteration"] == 2  # the first iteration it trains
     assert record["was"] == pytest.approx(before.tolist(), rel=1e-6)
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+        "resume=true", "action_std=0.2", cwd=tmp_path)  # a second chunk: its record is added, not swapped in
+    first, second = yaml.safe_load((copy / "params" / "action_std.yaml").read_text())
+    assert first == record and second["action_std"] == 0.2 and second["from_iteration"] == 3
 
 
 @pytest.mark.parametrize(("args", "message"), [

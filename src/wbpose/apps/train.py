@@ -9,7 +9,7 @@
                         overrides it); critic and optimiser fresh
     critic_warmup=50    with init_policy: the first N iterations train the critic alone
     action_std=0.1      set the actor's exploration std (every action) after resume= or
-                        init_policy= load it: fine-tuning at less noise (params/action_std.yaml)
+                        init_policy= load it: fine-tuning at less noise (appended to params/action_std.yaml)
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
@@ -143,14 +143,16 @@ def main(argv: list[str]) -> int:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
                 {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
                  "action_std_from": std_from}, sort_keys=False))
-        if "action_std" in overrides:  # the record of a set std (agent.yaml has the init_std)
+        if "action_std" in overrides:  # each set std, appended (agent.yaml has only the init_std)
             import yaml
 
             from wbpose.config import atomic_write_text
 
-            atomic_write_text(run_dir / "params" / "action_std.yaml", yaml.safe_dump(
+            record = run_dir / "params" / "action_std.yaml"
+            earlier = yaml.safe_load(record.read_text()) if record.is_file() else None
+            atomic_write_text(record, yaml.safe_dump((earlier if isinstance(earlier, list) else []) + [
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
-                 "was": old}, sort_keys=False))
+                 "was": old}], sort_keys=False))
     iterations = int(agent_cfg.max_iterations)
     import signal
 
