@@ -3,11 +3,11 @@ no pushes or EE impulses, EE mass 1 kg; speeds excepted):
 
     python scripts/probe_policy.py shift [policy=policies/pose_tracking_alma.pt] [num_envs=96]
     python scripts/probe_policy.py joints [policy=...] [num_envs=64]
-    python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint>]
+    python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
     python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0]
-    python scripts/probe_policy.py stuck [policy=...] [num_envs=64]
+    python scripts/probe_policy.py stuck [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
@@ -24,7 +24,8 @@ time: the errors against the time since the command (0.25 s bins over the 4 s), 
 command's last 0.25 s, the orientation error as a rotation vector in the EE frame, per axis: whether
 the policy is still converging when the command ends, and about which axis it is off. With
 noise_from=<checkpoint>, the actions get the Gaussian noise of that checkpoint's action std (PPO's
-sampling in the training rollouts): how far the noise moves the errors the training sees.
+sampling in the training rollouts): how far the noise moves the errors the training sees;
+action_std=<std> gives every action that std instead (e.g. a fine-tuning's train.py action_std=).
 
 sag: in each command's last 0.25 s, the EE pose the arm would have at its PD targets (forward
 kinematics in C MuJoCo with the arm's joints set to the policy's targets, base and legs as they
@@ -53,7 +54,8 @@ A command that ends in a fall (a termination) counts in the falls, not in the er
 
 stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis (or a
 position error over 10 cm) against the rest, and their share of the error sums: how often each
-arm joint is at its range's end, aims beyond it, or saturates its drive.
+arm joint is at its range's end, aims beyond it, or saturates its drive. noise_from= / action_std=
+as for time: whether the training rollouts' noise meets the stuck states the deterministic policy does.
 
 speeds: unlike the others, the rough mix with pushes, EE impulses and PPO-like action noise, one
 episode: the largest base speed, base angular speed and joint speed reached (median, p99.9, max
@@ -233,9 +235,22 @@ def settling(cmd, s) -> tuple[torch.Tensor, torch.Tensor]:
     return idx, rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx]))
 
 
-def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
+def noise(opts: dict) -> tuple[torch.Tensor | None, str]:
+    """The action noise a probe's rollout gets (noise_from=<checkpoint> or action_std=<std>;
+    neither: deterministic) and its description."""
+    if "noise_from" in opts and "action_std" in opts:
+        sys.exit("noise_from= and action_std= both set the action noise: pass one")
+    if opts.get("noise_from"):
+        return action_std(opts["noise_from"]), f"actions sampled with the std of {opts['noise_from']}"
+    if "action_std" in opts:
+        std = float(opts["action_std"])
+        return (torch.full((18,), std), f"actions sampled with std {std:g}") if std > 0 else (None, "deterministic")
+    return None, "deterministic actions"
+
+
+def probe_time(policy: str, num_envs: int, opts: dict) -> None:
     env = make_env(num_envs)
-    std = action_std(noise_from) if noise_from else None
+    std, how = noise(opts)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std)
     t_cmd = cmd.resampling_time_s
     bins = int(round(t_cmd / 0.25))
@@ -255,7 +270,6 @@ def probe_time(policy: str, num_envs: int, noise_from: str = "") -> None:
             axes.append(axis)
 
     run.steps(2 * env.max_episode_length, record)
-    how = f"actions sampled with the std of {noise_from}" if noise_from else "deterministic actions"
     print(f"{policy}, {num_envs} worlds, 2 episodes, {how}: error against the time in the command")
     for i in range(bins):
         if count[i] > 0:
@@ -471,13 +485,14 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
               + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + f"; by {how}: " + "; ".join(cells))
 
 
-def probe_stuck(policy: str, num_envs: int) -> None:
-    """In the last 0.25 s of each command (deterministic actions, as probe_time), the samples
+def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
+    """In the last 0.25 s of each command (actions as in probe_time), the samples
     with a large rotation error about one EE axis against the rest: how often each arm joint
     sits within 0.05 rad of its range's end, its PD target lies beyond it, or its torque is
     within 5 % of the drive's limit. Whether a stuck error is a joint at a limit or a saturated drive."""
     env = make_env(num_envs)
-    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    std, how = noise(opts)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std)
     legs = 12
     lower, upper = s.joint_lower[legs:], s.joint_upper[legs:]
     effort = torch.as_tensor(env.robot.effort_limit[legs:], dtype=torch.float32)
@@ -498,8 +513,9 @@ def probe_stuck(policy: str, num_envs: int) -> None:
     r = torch.cat(rows)
     names = env.robot.joint_names[legs:]
     arm = len(names)  # the columns: 3 axes, then arm-wide blocks of at_limit, beyond, saturated, then pos, rot
-    print(f"{policy}, {num_envs} worlds, 2 episodes, deterministic: {len(r)} samples of the last 0.25 s")
     pos, rot = r[:, 3 + 3 * arm], r[:, 4 + 3 * arm]
+    print(f"{policy}, {num_envs} worlds, 2 episodes, {how}: {len(r)} samples of the last 0.25 s, "
+          f"position mean {pos.mean():.2f} cm, orientation mean {rot.mean():.2f} deg")
     groups = [(f"|rotation about EE {axis}| > 20 deg", r[:, a] > 20.0) for a, axis in enumerate("xyz")]
     groups.append(("position error > 10 cm", pos > 10.0))
     for label, big in groups:
@@ -548,7 +564,7 @@ if __name__ == "__main__":
     elif mode == "joints":
         probe_joints(policy, int(opts.get("num_envs", 64)))
     elif mode == "time":
-        probe_time(policy, int(opts.get("num_envs", 64)), opts.get("noise_from", ""))
+        probe_time(policy, int(opts.get("num_envs", 64)), opts)
     elif mode == "sag":
         probe_sag(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
     elif mode == "transform":
@@ -560,10 +576,10 @@ if __name__ == "__main__":
     elif mode == "tail":
         probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
     elif mode == "stuck":
-        probe_stuck(policy, int(opts.get("num_envs", 64)))
+        probe_stuck(policy, int(opts.get("num_envs", 64)), opts)
     elif mode == "speeds":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
         sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|stuck|speeds "
-                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> (time)] [mass=<kg> (sag, tail)] "
-                 "[action_std=<std> (speeds)]")
+                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] "
+                 "[mass=<kg> (sag, tail)] [action_std=<std> (speeds)]")
