@@ -25,7 +25,10 @@ command's last 0.25 s, the orientation error as a rotation vector in the EE fram
 the policy is still converging when the command ends, and about which axis it is off. With
 noise_from=<checkpoint>, the actions get the Gaussian noise of that checkpoint's action std (PPO's
 sampling in the training rollouts): how far the noise moves the errors the training sees;
-action_std=<std> gives every action that std instead (e.g. a fine-tuning's train.py action_std=).
+action_std=<std> gives every action that std instead (e.g. a fine-tuning's train.py action_std=);
+noise_on=seen puts that noise on the observed last action alone, the actions applied staying the
+policy's (whether noise helps through what the arm does or through what the policy is shown);
+seed=<n> reseeds torch once the env is built (other noise and other commands).
 
 sag: in each command's last 0.25 s, the EE pose the arm would have at its PD targets (forward
 kinematics in C MuJoCo with the arm's joints set to the policy's targets, base and legs as they
@@ -133,15 +136,26 @@ def in_start_frame(target_pos, target_quat, start_pos, start_quat) -> tuple[torc
 
 
 class Rollout:
-    def __init__(self, env, policy: str, action_std: torch.Tensor | None = None):
+    """The policy stepping the env; ``action_std``: Gaussian noise on the actions (PPO's
+    sampling), or, with ``seen_only``, only on the last action the policy observes (the actions
+    applied stay the policy's own): whether noise helps through what it does or what it shows."""
+
+    def __init__(self, env, policy: str, action_std: torch.Tensor | None = None, seen_only: bool = False):
         self.env, self.jit, self.obs = env, torch.jit.load(policy), env.get_observations()
-        self.action_std = action_std
+        self.action_std, self.seen = action_std, None
+        if seen_only and action_std is not None:
+            (row,) = [r for r in env.observation_manager.layout("policy") if r["name"] == "last_action"]
+            self.seen = slice(*row["slice"])
 
     def steps(self, n: int, each=None) -> None:
         with torch.inference_mode():
             for _ in range(n):
-                action = self.jit(self.obs["policy"])
-                if self.action_std is not None:  # PPO's sampling noise, as in the training rollouts
+                obs = self.obs["policy"]
+                if self.seen is not None:
+                    obs = obs.clone()
+                    obs[:, self.seen] += torch.randn_like(obs[:, self.seen]) * self.action_std
+                action = self.jit(obs)
+                if self.action_std is not None and self.seen is None:  # as in the training rollouts
                     action = action + torch.randn_like(action) * self.action_std
                 self.obs, *_ = self.env.step(action)
                 if each is not None:
@@ -240,18 +254,21 @@ def noise(opts: dict) -> tuple[torch.Tensor | None, str]:
     neither: deterministic) and its description."""
     if "noise_from" in opts and "action_std" in opts:
         sys.exit("noise_from= and action_std= both set the action noise: pass one")
+    if "seed" in opts:  # after the env is built (which seeds torch): other noise, other commands
+        torch.manual_seed(int(opts["seed"]))
+    where = " (on the observed last action only)" if opts.get("noise_on") == "seen" else ""
     if opts.get("noise_from"):
-        return action_std(opts["noise_from"]), f"actions sampled with the std of {opts['noise_from']}"
+        return action_std(opts["noise_from"]), f"actions sampled with the std of {opts['noise_from']}{where}"
     if "action_std" in opts:
         std = float(opts["action_std"])
-        return (torch.full((18,), std), f"actions sampled with std {std:g}") if std > 0 else (None, "deterministic")
+        return (torch.full((18,), std), f"actions sampled with std {std:g}{where}") if std > 0 else (None, "deterministic")
     return None, "deterministic actions"
 
 
 def probe_time(policy: str, num_envs: int, opts: dict) -> None:
     env = make_env(num_envs)
     std, how = noise(opts)
-    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std, opts.get("noise_on") == "seen")
     t_cmd = cmd.resampling_time_s
     bins = int(round(t_cmd / 0.25))
     pos_sum, rot_sum, count = torch.zeros(bins), torch.zeros(bins), torch.zeros(bins)
@@ -492,7 +509,7 @@ def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
     within 5 % of the drive's limit. Whether a stuck error is a joint at a limit or a saturated drive."""
     env = make_env(num_envs)
     std, how = noise(opts)
-    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std, opts.get("noise_on") == "seen")
     legs = 12
     lower, upper = s.joint_lower[legs:], s.joint_upper[legs:]
     effort = torch.as_tensor(env.robot.effort_limit[legs:], dtype=torch.float32)
@@ -581,5 +598,5 @@ if __name__ == "__main__":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
         sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|stuck|speeds "
-                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] "
+                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] "
                  "[mass=<kg> (sag, tail)] [action_std=<std> (speeds)]")
