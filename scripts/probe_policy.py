@@ -28,7 +28,8 @@ sampling in the training rollouts): how far the noise moves the errors the train
 action_std=<std> gives every action that std instead (e.g. a fine-tuning's train.py action_std=);
 noise_on=seen puts that noise on the observed last action alone, the actions applied staying the
 policy's (whether noise helps through what the arm does or through what the policy is shown);
-seed=<n> reseeds torch once the env is built (other noise and other commands).
+seed=<n> reseeds torch once the env is built (other noise; the commands come from the env's own
+generator); env_seed=<n> (stuck) seeds the env: other commands.
 
 sag: in each command's last 0.25 s, the EE pose the arm would have at its PD targets (forward
 kinematics in C MuJoCo with the arm's joints set to the policy's targets, base and legs as they
@@ -80,12 +81,14 @@ NO_BODY_OFFSET = {"body_offset_xy": 0.0, "body_offset_z": (0.0, 0.0), "body_offs
 
 
 def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True,
-             mass: float = 1.0, body_offset: dict | None = None):
+             mass: float = 1.0, body_offset: dict | None = None, seed: int | None = None):
     """pose_tracking_flat on the CPU, without pushes or EE impulses, a fixed EE payload (kg),
     observation noise off (also scripts/oracle_reach.py's env); ``body_offset``: the command's
-    body_offset_* params to use instead of the task's."""
+    body_offset_* params to use instead of the task's; ``seed``: the env's (other commands)."""
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs, cfg.device = num_envs, "cpu"
+    if seed is not None:
+        cfg.seed = seed
     params = cfg.commands["ee_pose"].params
     if resampling_time_s is not None:
         params["resampling_time_s"] = resampling_time_s
@@ -254,7 +257,7 @@ def noise(opts: dict) -> tuple[torch.Tensor | None, str]:
     neither: deterministic) and its description."""
     if "noise_from" in opts and "action_std" in opts:
         sys.exit("noise_from= and action_std= both set the action noise: pass one")
-    if "seed" in opts:  # after the env is built (which seeds torch): other noise, other commands
+    if "seed" in opts:  # after the env is built (which seeds torch and its commands' generator): other noise
         torch.manual_seed(int(opts["seed"]))
     where = " (on the observed last action only)" if opts.get("noise_on") == "seen" else ""
     if opts.get("noise_from"):
@@ -507,7 +510,7 @@ def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
     with a large rotation error about one EE axis against the rest: how often each arm joint
     sits within 0.05 rad of its range's end, its PD target lies beyond it, or its torque is
     within 5 % of the drive's limit. Whether a stuck error is a joint at a limit or a saturated drive."""
-    env = make_env(num_envs)
+    env = make_env(num_envs, seed=int(opts["env_seed"]) if "env_seed" in opts else None)
     std, how = noise(opts)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std, opts.get("noise_on") == "seen")
     legs = 12
@@ -598,5 +601,5 @@ if __name__ == "__main__":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
         sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|stuck|speeds "
-                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] "
+                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] [env_seed=<n> (stuck)] "
                  "[mass=<kg> (sag, tail)] [action_std=<std> (speeds)]")
