@@ -252,26 +252,29 @@ def settling(cmd, s) -> tuple[torch.Tensor, torch.Tensor]:
     return idx, rotvec(quat_mul(quat_conj(s.ee_quat_w[idx]), cmd.target_quat_w[idx]))
 
 
-def noise(opts: dict) -> tuple[torch.Tensor | None, str]:
-    """The action noise a probe's rollout gets (noise_from=<checkpoint> or action_std=<std>;
-    neither: deterministic) and its description."""
+def noisy_rollout(env, policy: str, opts: dict) -> tuple[Rollout, str]:
+    """The rollout of a probe with the action noise its options ask for (noise_from=<checkpoint>
+    or action_std=<std>, noise_on=seen, seed=; neither std: deterministic) and its description."""
     if "noise_from" in opts and "action_std" in opts:
         sys.exit("noise_from= and action_std= both set the action noise: pass one")
     if "seed" in opts:  # after the env is built (which seeds torch and its commands' generator): other noise
         torch.manual_seed(int(opts["seed"]))
-    where = " (on the observed last action only)" if opts.get("noise_on") == "seen" else ""
+    std, how = None, "deterministic actions"
     if opts.get("noise_from"):
-        return action_std(opts["noise_from"]), f"actions sampled with the std of {opts['noise_from']}{where}"
-    if "action_std" in opts:
-        std = float(opts["action_std"])
-        return (torch.full((18,), std), f"actions sampled with std {std:g}{where}") if std > 0 else (None, "deterministic")
-    return None, "deterministic actions"
+        std, how = action_std(opts["noise_from"]), f"actions sampled with the std of {opts['noise_from']}"
+    elif float(opts.get("action_std", 0.0)) > 0:
+        std = torch.full((18,), float(opts["action_std"]))
+        how = f"actions sampled with std {opts['action_std']}"
+    seen = opts.get("noise_on") == "seen"
+    if std is not None and seen:
+        how += " (on the observed last action only)"
+    return Rollout(env, policy, std, seen), how
 
 
 def probe_time(policy: str, num_envs: int, opts: dict) -> None:
     env = make_env(num_envs)
-    std, how = noise(opts)
-    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std, opts.get("noise_on") == "seen")
+    run, how = noisy_rollout(env, policy, opts)
+    cmd, s = env.command("ee_pose"), env.state
     t_cmd = cmd.resampling_time_s
     bins = int(round(t_cmd / 0.25))
     pos_sum, rot_sum, count = torch.zeros(bins), torch.zeros(bins), torch.zeros(bins)
@@ -511,8 +514,8 @@ def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
     sits within 0.05 rad of its range's end, its PD target lies beyond it, or its torque is
     within 5 % of the drive's limit. Whether a stuck error is a joint at a limit or a saturated drive."""
     env = make_env(num_envs, seed=int(opts["env_seed"]) if "env_seed" in opts else None)
-    std, how = noise(opts)
-    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy, std, opts.get("noise_on") == "seen")
+    run, how = noisy_rollout(env, policy, opts)
+    cmd, s = env.command("ee_pose"), env.state
     legs = 12
     lower, upper = s.joint_lower[legs:], s.joint_upper[legs:]
     effort = torch.as_tensor(env.robot.effort_limit[legs:], dtype=torch.float32)
@@ -551,14 +554,14 @@ def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
             print(f"    {what} (these / the rest): {cells}")
 
 
-def probe_speeds(policy: str, num_envs: int, action_std: float) -> None:
+def probe_speeds(policy: str, num_envs: int, std: float) -> None:
     """The largest speeds of training-like rollouts (the rough mix with its pushes, EE impulses
-    and curriculum levels, Gaussian action noise of ``action_std``), one episode: what the
+    and curriculum levels, Gaussian action noise of ``std``), one episode: what the
     unstable-world bounds (SimCfg.max_speed, max_base_speed) must stay clear of."""
     cfg = tasks.get("pose_tracking").env_cfg()
     cfg.scene.num_envs, cfg.device = num_envs, "cpu"
     env = ManagerBasedRLEnv(cfg)
-    run = Rollout(env, policy, action_std=torch.full((18,), action_std))
+    run = Rollout(env, policy, action_std=torch.full((18,), std))
     qvel, peaks = env.sim.qvel, []
 
     def record():
@@ -568,7 +571,7 @@ def probe_speeds(policy: str, num_envs: int, action_std: float) -> None:
     torch.manual_seed(0)
     run.steps(env.max_episode_length, record)
     p = torch.stack(peaks)
-    print(f"{num_envs} worlds x {len(peaks)} steps, action noise std {action_std:g}, "
+    print(f"{num_envs} worlds x {len(peaks)} steps, action noise std {std:g}, "
           f"{int(env.unstable_count)} unstable")
     for j, name in enumerate(("base speed (m/s)", "base angular, largest axis (rad/s)", "joints, largest (rad/s)")):
         x = p[..., j].flatten()

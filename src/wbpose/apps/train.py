@@ -135,19 +135,15 @@ def main(argv: list[str]) -> int:
     if lead:  # only rank 0 writes to the run folder; after the load, so a refused one changes nothing
         run_dir.mkdir(parents=True, exist_ok=True)
         dump_params(run_dir, env_cfg, agent_cfg)
+        import yaml
+
+        from wbpose.config import atomic_write_text
+
         if args["init_policy"]:
-            import yaml
-
-            from wbpose.config import atomic_write_text
-
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
                 {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
                  "action_std_from": std_from}, sort_keys=False))
         if "action_std" in overrides:  # each set std, appended (agent.yaml has only the init_std)
-            import yaml
-
-            from wbpose.config import atomic_write_text
-
             record = run_dir / "params" / "action_std.yaml"
             earlier = yaml.safe_load(record.read_text()) if record.is_file() else None
             atomic_write_text(record, yaml.safe_dump((earlier if isinstance(earlier, list) else []) + [
