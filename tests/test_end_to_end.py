@@ -107,6 +107,22 @@ def test_train_refuses_a_bad_action_std_with_exit_2(tmp_path, args, message):
     assert not (tmp_path / "logs").exists()
 
 
+@pytest.mark.parametrize("text", ["action_std: 0.1\n", "- {action_std: 0.1\n"])
+def test_a_malformed_action_std_record_is_refused_not_replaced(trained, tmp_path, text):
+    import shutil
+
+    work, run_dir = trained
+    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
+    shutil.copytree(run_dir / "params", copy / "params")
+    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    (copy / "params" / "action_std.yaml").write_text(text)
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
+              "resume=true", "action_std=0.1", cwd=tmp_path, check=False)
+    assert out.returncode == 2 and "action_std.yaml" in out.stderr and "fix or move it" in out.stderr, out.stderr[-2000:]
+    assert (copy / "params" / "action_std.yaml").read_text() == text
+    assert sorted(p.name for p in copy.glob("model_*.pt")) == ["model_1.pt"]
+
+
 def test_set_action_std_replaces_every_std_and_refuses_what_the_actor_cannot_take():
     from rsl_rl.models import MLPModel
     from tensordict import TensorDict

@@ -55,6 +55,22 @@ def distributed_settings(distributed: bool, environ: dict, device: str, seed: in
     return {"rank": rank, "local_rank": local, "world_size": world, "device": f"cuda:{local}", "seed": seed + rank}
 
 
+def _action_std_records(path: Path) -> list:
+    """The earlier records of a run's params/action_std.yaml (none when it has no file yet); a
+    file that is not a YAML list is refused, not replaced: it holds the run's history."""
+    if not path.is_file():
+        return []
+    import yaml
+
+    try:
+        records = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise CliError(f"{path} is not valid YAML ({exc.__class__.__name__}); fix or move it") from None
+    if not isinstance(records, list):
+        raise CliError(f"{path} should hold a list of records, found {type(records).__name__}; fix or move it")
+    return records
+
+
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
     check_arguments(overrides, EXTRA)
@@ -90,6 +106,7 @@ def main(argv: list[str]) -> int:
     else:
         stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
         run_dir = log_root / task.name / (stamp + (f"_{args['run_name']}" if args["run_name"] else ""))
+    std_records = _action_std_records(run_dir / "params" / "action_std.yaml") if "action_std" in overrides else []
 
     import torch
 
@@ -144,9 +161,7 @@ def main(argv: list[str]) -> int:
                 {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
                  "action_std_from": std_from}, sort_keys=False))
         if "action_std" in overrides:  # each set std, appended (agent.yaml has only the init_std)
-            record = run_dir / "params" / "action_std.yaml"
-            earlier = yaml.safe_load(record.read_text()) if record.is_file() else None
-            atomic_write_text(record, yaml.safe_dump((earlier if isinstance(earlier, list) else []) + [
+            atomic_write_text(run_dir / "params" / "action_std.yaml", yaml.safe_dump(std_records + [
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
                  "was": old}], sort_keys=False))
     iterations = int(agent_cfg.max_iterations)
