@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from wbpose.tasks.pose_tracking.mdp.curriculum import TerrainLevels
-from wbpose.tasks.pose_tracking.mdp.events import EEImpulse, push_base
+from wbpose.tasks.pose_tracking.mdp.events import EEImpulse, RandomArmStart, push_base
 
 
 class FakeCommand:
@@ -114,6 +114,52 @@ def test_base_push_changes_only_firing_worlds_velocity(pose_env):
     assert delta[[0, 2, 3]].abs().sum() == 0
     assert 0 < delta[1, :2].abs().max() <= 0.5 and delta[1, 2:].abs().sum() == 0
     pose_env.sim.qvel.copy_(before)
+
+
+def test_random_arm_starts_draw_workspace_configurations_in_training_only(pose_env):
+    """arm_start: the arm's reset columns become whole workspace configurations (EE above the
+    base), in about ``probability`` of the worlds, and only once set_training(True) was called."""
+    import numpy as np
+
+    from wbpose.tasks.pose_tracking.workspace import resolve_path
+
+    ws = np.load(resolve_path("workspace_alma.npz"))
+    allowed = torch.as_tensor(ws["joint_pos"][ws["pos"][:, 2] >= 0.2])
+    names = pose_env.robot.joint_names
+    arm = [7 + names.index(n) for n in pose_env.robot.arm_joint_names]
+    home = pose_env.sim.home_qpos_t.expand(pose_env.num_envs, -1).clone()
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="probability"):
+            RandomArmStart(pose_env, probability=bad)
+    term = RandomArmStart(pose_env, probability=1.0, min_ee_height=0.2)
+    assert len(term.arm_q) == len(allowed)
+    pose_env.reset_qpos = home.clone()
+    term(pose_env)  # the module's env was never set to training
+    assert torch.equal(pose_env.reset_qpos, home)
+    noise = pose_env.observation_manager.enable_noise
+    try:
+        pose_env.set_training(True)
+        term(pose_env)
+        q = pose_env.reset_qpos
+        legs = [c for c in range(q.shape[1]) if c not in arm]
+        assert torch.equal(q[:, legs], home[:, legs])  # base pose and legs as the reset term left them
+        # every world's arm is one stored configuration, whole (not joints mixed across rows)
+        assert (torch.cdist(q[:, arm], allowed).min(dim=1).values < 1e-6).all()
+        assert not torch.equal(q[:, arm], home[:, arm])
+        half = RandomArmStart(pose_env, probability=0.5)
+        moved = 0
+        for _ in range(50):
+            pose_env.reset_qpos = home.clone()
+            half(pose_env)
+            moved += int((pose_env.reset_qpos[:, arm] != home[:, arm]).any(dim=1).sum())
+        assert 0.35 < moved / (50 * pose_env.num_envs) < 0.65
+    finally:
+        pose_env.set_training(False)
+        pose_env.observation_manager.enable_noise = noise
+    off = RandomArmStart(pose_env)  # the task's default: no workspace loaded, nothing drawn
+    pose_env.reset_qpos = home.clone()
+    off(pose_env)
+    assert not hasattr(off, "arm_q") and torch.equal(pose_env.reset_qpos, home)
 
 
 def test_the_tracking_kernel_follows_the_errors_of_finished_episodes_within_its_bounds(pose_env):

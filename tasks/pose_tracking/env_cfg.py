@@ -100,6 +100,9 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
         }
         self.events = {
             "reset_robot": EventTermCfg(events.reset_to_default, mode="reset", params={"joint_pos_noise": 0.0}),
+            # off: every episode's arm starts at q_def (docs/training.md says what it is for)
+            "arm_start": EventTermCfg(events.RandomArmStart, mode="reset", params={
+                "probability": 0.0, "min_ee_height": 0.0}),
             "ee_mass": EventTermCfg(events.RandomizeEEMass, mode="startup", params={"mass_range": (0.0, 2.0)}),
             "ee_impulse": EventTermCfg(events.EEImpulse, mode="interval", interval_range_s=(3.0, 4.0),
                                        params={"force": 10.0}),

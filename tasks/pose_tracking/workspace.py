@@ -40,6 +40,12 @@ def default_path(robot_name: str) -> Path:
     return Path(__file__).with_name(f"workspace_{robot_name}.npz")
 
 
+def resolve_path(path: str | Path) -> Path:
+    """A workspace file's path; a relative one is beside this module (where the shipped ones are)."""
+    path = Path(path)
+    return path if path.is_absolute() else Path(__file__).resolve().parent / path
+
+
 def _arm_joint_ids(mjm: mujoco.MjModel, robot: RobotCfg) -> np.ndarray:
     return np.array([mjm.joint(name).id for name in robot.arm_joint_names])
 

@@ -74,6 +74,9 @@ class ManagerBasedRLEnv:
         self.event_mask = self.reset_buf
         self.curriculum_mask = self.reset_buf
         self.extras: dict = {"log": {}}
+        # set_training(True) sets it; reset terms meant for training only read it (a tensor, not a
+        # Python flag: a captured CUDA graph reads it at every replay)
+        self.training_flag = torch.zeros((), dtype=torch.bool, device=self.device)
         self._graph = None
         self._graph_wanted = bool(s.graph_env_step and self.sim.device.startswith("cuda"))
 
@@ -221,8 +224,10 @@ class ManagerBasedRLEnv:
         return self.obs_buf
 
     def set_training(self, training: bool) -> None:
-        """Observation noise on in training, off in play (the current observation follows)."""
+        """Observation noise on in training, off in play (the current observation follows); reset
+        terms for training only (``training_flag``) act at the resets after ``True``."""
         self.observation_manager.enable_noise = training
+        self.training_flag.fill_(bool(training))
         self.obs_buf = self.observation_manager.compute()
 
     def command(self, name: str):

@@ -12,7 +12,6 @@ Everything rewards, observations, curricula and play read is computed once per s
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import mujoco
 import torch
@@ -25,8 +24,6 @@ from wbpose.utils.math import (
     quat_mul,
     transform_points,
 )
-
-_HERE = Path(__file__).resolve().parents[1]
 
 
 def cube_keypoints(size: float) -> torch.Tensor:
@@ -51,7 +48,7 @@ class KeypointPoseCommand:
         min_height: float = 0.08,
         max_tries: int = 8,
     ):
-        from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate
+        from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate, resolve_path
 
         self.env = env
         n, dev = env.num_envs, env.device
@@ -62,10 +59,7 @@ class KeypointPoseCommand:
         self.body_offset_rpy = body_offset_rpy
         self.min_height = min_height
         self.max_tries = max(1, int(max_tries))
-        path = Path(workspace_file)
-        if not path.is_absolute():
-            path = _HERE / path
-        ws = load_or_generate(path, env.sim.mjm, env.robot, num_poses=workspace_size)
+        ws = load_or_generate(resolve_path(workspace_file), env.sim.mjm, env.robot, num_poses=workspace_size)
         self.sampler = WorkspaceSampler(torch.as_tensor(ws["pos"]), torch.as_tensor(ws["quat"]),
                                         num_bins=num_bins, device=dev)
         self.keypoints_ee = cube_keypoints(cube_size).to(dev)

@@ -72,6 +72,42 @@ def push_base(env, velocity: float = 0.5) -> None:
     qvel[:, 0:2] += push * env.event_mask[:, None].to(push.dtype)
 
 
+class RandomArmStart:
+    """Reset: in a ``probability`` share of the worlds the arm starts (and its PD targets hold) in
+    a configuration of the pre-sampled workspace, free of collision with the body, instead of
+    where the reset term put it: episodes then begin from any arm configuration (the wrist
+    turned to its end stops included), not only the first command's q_def. Only configurations
+    whose end-effector is at least ``min_ee_height`` m above the base origin are drawn, so that
+    the arm does not start in the ground. Runs after the reset term (it overwrites its arm
+    columns); 0 leaves every reset as it was. Training only: until ``env.set_training(True)``
+    (play, the probes) every arm starts where the reset term put it."""
+
+    def __init__(self, env, probability: float = 0.0, min_ee_height: float = 0.0,
+                 workspace_file: str = "workspace_alma.npz", workspace_size: int = 10000):
+        from wbpose.tasks.pose_tracking.workspace import load_or_generate, resolve_path
+
+        if not 0.0 <= probability <= 1.0:
+            raise ValueError(f"probability must be in [0, 1], got {probability}")
+        self.probability = float(probability)
+        names = env.robot.joint_names
+        self.cols = torch.tensor([7 + names.index(n) for n in env.robot.arm_joint_names], device=env.device)
+        if self.probability == 0.0:
+            return
+        ws = load_or_generate(resolve_path(workspace_file), env.sim.mjm, env.robot, num_poses=workspace_size)
+        keep = ws["pos"][:, 2] >= min_ee_height
+        if not keep.any():
+            raise ValueError(f"no workspace configuration has its end-effector {min_ee_height} m above the base")
+        self.arm_q = torch.as_tensor(ws["joint_pos"][keep], device=env.device)
+
+    def __call__(self, env) -> None:
+        if self.probability == 0.0:
+            return
+        n = env.num_envs
+        pick = (torch.rand(n, 1, device=env.device) < self.probability) & env.training_flag
+        drawn = self.arm_q[torch.randint(len(self.arm_q), (n,), device=env.device)]
+        env.reset_qpos[:, self.cols] = torch.where(pick, drawn, env.reset_qpos[:, self.cols])
+
+
 class ResetFromDataset:
     """Reset states drawn per terrain cell from a dataset (``wbpose.envs.initial_states``):
     ``source="settle"`` builds (and caches) it by holding q_def on every cell; ``source="file"``
