@@ -6,7 +6,7 @@ no pushes or EE impulses, EE mass 1 kg; speeds excepted):
     python scripts/probe_policy.py time [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
-    python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0]
+    python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0] [arm_start=<share>]
     python scripts/probe_policy.py stuck [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
 
@@ -54,7 +54,10 @@ tail: which commands make the mean: every completed command's window errors agai
 asked for (target distance and height from the start frame's origin, its orientation away from
 q_def's EE orientation, how far the EE stood from it when it was drawn, its place in the
 episode), the errors and the falls in quartiles of each, and what the worst 10 % share of the mean.
-A command that ends in a fall (a termination) counts in the falls, not in the errors.
+A command that ends in a fall (a termination) counts in the falls, not in the errors. With
+arm_start=<share> (e.g. 1), that share of the episodes starts the arm in a stored workspace
+configuration instead of q_def (the task's training-only arm_start event): the first command's
+errors from any arm configuration.
 
 stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis (or a
 position error over 10 cm) against the rest, and their share of the error sums: how often each
@@ -81,10 +84,13 @@ NO_BODY_OFFSET = {"body_offset_xy": 0.0, "body_offset_z": (0.0, 0.0), "body_offs
 
 
 def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True,
-             mass: float = 1.0, body_offset: dict | None = None, seed: int | None = None):
+             mass: float = 1.0, body_offset: dict | None = None, seed: int | None = None,
+             arm_start: float | None = None):
     """pose_tracking_flat on the CPU, without pushes or EE impulses, a fixed EE payload (kg),
     observation noise off (also scripts/oracle_reach.py's env); ``body_offset``: the command's
-    body_offset_* params to use instead of the task's; ``seed``: the env's (other commands)."""
+    body_offset_* params to use instead of the task's; ``seed``: the env's (other commands);
+    ``arm_start``: that share of the resets starts the arm in a workspace configuration (the
+    training-only arm_start event, on here; every world reset again so the first episode has it)."""
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs, cfg.device = num_envs, "cpu"
     if seed is not None:
@@ -98,8 +104,16 @@ def make_env(num_envs: int, resampling_time_s: float | None = None, body_transfo
     for name in ("ee_impulse", "push_base"):
         cfg.events.pop(name)
     cfg.events["ee_mass"].params["mass_range"] = (mass, mass)
+    if arm_start is not None:
+        cfg.events["arm_start"].params["probability"] = arm_start
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
+    if arm_start:
+        env.training_flag.fill_(True)
+        every = torch.ones(num_envs, dtype=torch.bool)
+        env._reset(every, episode_ended=False)
+        env.command_manager.resample(every)
+        env.obs_buf = env.observation_manager.compute()
     return env
 
 
@@ -442,8 +456,8 @@ def probe_integral(policy: str, num_envs: int) -> None:
         print(f"  k={k:<5g}" + "; ".join(rows))
 
 
-def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
-    env = make_env(num_envs, mass=mass)
+def probe_tail(policy: str, num_envs: int, mass: float = 1.0, arm_start: float | None = None) -> None:
+    env = make_env(num_envs, mass=mass, arm_start=arm_start)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
     rows, start = [], torch.zeros(num_envs, 2)
 
@@ -484,7 +498,9 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0) -> None:
     worst = torch.zeros_like(fell)
     worst[~fell] = pe >= pe.quantile(0.9)
     t_fall, window_opens = r[fell, 9], cmd.resampling_time_s - cmd.reward_window_s
-    print(f"{policy}, {num_envs} worlds x 2 episodes, EE mass {mass} kg, {len(pe)} commands completed"
+    print(f"{policy}, {num_envs} worlds x 2 episodes, EE mass {mass} kg"
+          + (f", arm starts from the workspace in {arm_start:g} of the resets" if arm_start else "")
+          + f", {len(pe)} commands completed"
           + (f" ({int(bad.sum())} with non-finite errors left out)" if bad.any() else "")
           + f": {pe.mean():.2f} cm (median {pe.median():.2f}) / {oe.mean():.2f} deg (median {oe.median():.2f}); the worst "
           f"10 % by position hold {pe[worst[~fell]].sum() / pe.sum() * 100:.0f} % of the position sum, "
@@ -597,7 +613,8 @@ if __name__ == "__main__":
     elif mode == "integral":
         probe_integral(policy, int(opts.get("num_envs", 96)))
     elif mode == "tail":
-        probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)))
+        probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)),
+                   float(opts["arm_start"]) if "arm_start" in opts else None)
     elif mode == "stuck":
         probe_stuck(policy, int(opts.get("num_envs", 64)), opts)
     elif mode == "speeds":
@@ -605,4 +622,4 @@ if __name__ == "__main__":
     else:
         sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|stuck|speeds "
                  "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] [env_seed=<n> (stuck)] "
-                 "[mass=<kg> (sag, tail)] [action_std=<std> (speeds)]")
+                 "[mass=<kg> (sag, tail)] [arm_start=<share> (tail)] [action_std=<std> (speeds)]")
