@@ -99,8 +99,9 @@ def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     (["action_std=-0.1"], "action_std must be > 0"),
     (["action_std=0.1", "agent.actor.init_std=0.2"], "pass one"),
     (["action_std=lots"], "action_std"),
+    (["env.events.arm_start.params.probability=2"], "term 'arm_start' (RandomArmStart): probability must be in [0, 1]"),
 ])
-def test_train_refuses_a_bad_action_std_with_exit_2(tmp_path, args, message):
+def test_train_refuses_a_bad_action_std_or_term_parameter_with_exit_2(tmp_path, args, message):
     out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
               *args, cwd=tmp_path, check=False)
     assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]

@@ -115,3 +115,14 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
     return env_cfg, agent_cfg, own
+
+
+def make_env(env_cfg):
+    """The environment of ``env_cfg``; a term that refuses its parameters is a CLI error (exit 2)."""
+    from wbpose.envs import ManagerBasedRLEnv
+    from wbpose.managers.base import TermConfigError
+
+    try:
+        return ManagerBasedRLEnv(env_cfg)
+    except TermConfigError as exc:
+        raise CliError(str(exc)) from None

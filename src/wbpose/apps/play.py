@@ -25,7 +25,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from wbpose.apps.common import build_configs, check_arguments, load_task
+from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
 from wbpose.cli import CliError, parse_overrides
 from wbpose.config import check_output_path, load_policy_metadata
 from wbpose.utils.stats import percentiles, write_report
@@ -223,10 +223,8 @@ def main(argv: list[str]) -> int:
 
     import torch
 
-    from wbpose.envs import ManagerBasedRLEnv
-
     env_cfg.curriculum = {}  # evaluation does not move robots between levels
-    env = ManagerBasedRLEnv(env_cfg)
+    env = make_env(env_cfg)
     place_for_evaluation(env, args["terrain"], args["level"])
     env.set_training(False)
     if policy_file:

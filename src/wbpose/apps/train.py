@@ -26,7 +26,7 @@ from __future__ import annotations
 import datetime
 from pathlib import Path
 
-from wbpose.apps.common import build_configs, check_arguments, load_task
+from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
 from wbpose.cli import CliError, parse_overrides
 
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
@@ -110,12 +110,11 @@ def main(argv: list[str]) -> int:
 
     import torch
 
-    from wbpose.envs import ManagerBasedRLEnv
     from wbpose.envs.rsl_rl import RslRlVecEnv
     from wbpose.rl import Runner, dump_params
 
     torch.manual_seed(agent_cfg.seed)
-    env = ManagerBasedRLEnv(env_cfg)
+    env = make_env(env_cfg)
     env.set_training(True)
     vec = RslRlVecEnv(env)
     runner = Runner(vec, runner_cfg, log_dir=str(run_dir), device=str(env.device))

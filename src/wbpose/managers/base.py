@@ -10,6 +10,10 @@ import torch
 from wbpose.managers.terms import TermCfg
 
 
+class TermConfigError(ValueError):
+    """A term class refused its parameters (the message names the term)."""
+
+
 class Term:
     """A built term: ``term(env) -> Tensor`` whatever its config was (function or class)."""
 
@@ -17,7 +21,10 @@ class Term:
         self.name = name
         self.cfg = cfg
         if isinstance(cfg.func, type):
-            self._instance = cfg.func(env, **cfg.params)
+            try:
+                self._instance = cfg.func(env, **cfg.params)
+            except ValueError as exc:  # a parameter the term refused: say which term
+                raise TermConfigError(f"term {name!r} ({cfg.func.__name__}): {exc}") from exc
             self._call: Callable[[Any], torch.Tensor] = self._instance
         else:
             self._instance = None
