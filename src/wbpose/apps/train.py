@@ -60,12 +60,12 @@ def _action_std_records(path: Path) -> list:
     file that is not a YAML list is refused, not replaced: it holds the run's history."""
     if not path.is_file():
         return []
-    import yaml
+    from wbpose.config import load_yaml
 
     try:
-        records = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise CliError(f"{path} is not valid YAML ({exc.__class__.__name__}); fix or move it") from None
+        records = load_yaml(path)
+    except CliError as exc:  # malformed YAML
+        raise CliError(f"{exc}; fix or move it") from None
     if not isinstance(records, list):
         raise CliError(f"{path} should hold a list of records, found {type(records).__name__}; fix or move it")
     return records

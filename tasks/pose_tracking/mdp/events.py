@@ -89,11 +89,11 @@ class RandomArmStart:
         if not 0.0 <= probability <= 1.0:
             raise ValueError(f"probability must be in [0, 1], got {probability}")
         self.probability = float(probability)
+        if self.probability == 0.0:
+            return
         mjm = env.sim.mjm
         self.cols = torch.tensor([int(mjm.jnt_qposadr[mjm.joint(n).id]) for n in env.robot.arm_joint_names],
                                  device=env.device)
-        if self.probability == 0.0:
-            return
         ws = load_or_generate(resolve_path(workspace_file), env.sim.mjm, env.robot, num_poses=workspace_size)
         keep = ws["pos"][:, 2] >= min_ee_height
         if not keep.any():
