@@ -188,6 +188,11 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("play.py", ["plot=true", "plot_file=errors.xyz"], "must end in .png"),
     ("train.py", ["task=pose_tracking_flat", "max_iterations=0"], "max_iterations must be >= 1"),
     ("train.py", ["task=pose_tracking_flat", "agent.actor.activation=nope"], "Invalid activation"),
+    # refused by the managers and terms while the env is built, before anything is written
+    ("train.py", ["task=pose_tracking_flat", "env.curriculum.tracking_std.params.reward=nope"],
+     "term 'tracking_std' (TrackingStd): no reward term 'nope'"),
+    ("play.py", ["env.events.ee_mass.mode=foo"], "event 'ee_mass': mode 'foo' is not one of"),
+    ("play.py", ["env.events.ee_mass.params.mass_range=[3,2]"], "mass_range must be [lo, hi] kg with lo <= hi"),
 ])
 def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
     out = run(script, "device=cpu", "log_root=logs", *args, cwd=tmp_path, check=False)

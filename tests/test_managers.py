@@ -1,6 +1,7 @@
 """The managers' behaviour, mostly on a small fake env (no physics), plus a few checks of the
 real pose-tracking environment on the CPU (one env for the whole module)."""
 
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -24,6 +25,7 @@ from wbpose.managers import (
     TerminationManager,
     TerminationTermCfg,
 )
+from wbpose.managers.base import TermConfigError
 from wbpose.robots import get as get_robot
 
 N = 4
@@ -348,9 +350,9 @@ def test_action_terms_split_joints_and_uncovered_joints_hold_default(robot):
     expected[:, ids] = 0.2  # q* = scale * a, no offset
     torch.testing.assert_close(env.sim.ctrl, expected)
 
-    with pytest.raises(ValueError, match="unknown joints"):
-        ActionManager({"x": JointPositionActionCfg(joint_names=("NOPE",))}, env)
-    with pytest.raises(ValueError, match="twice"):
+    with pytest.raises(TermConfigError, match="action term 'x': unknown joint 'EL_FLX'; did you mean 'EL_FLE'"):
+        ActionManager({"x": JointPositionActionCfg(joint_names=("EL_FLX",))}, env)
+    with pytest.raises(TermConfigError, match="twice: EL_FLE$"):
         ActionManager({"x": JointPositionActionCfg(joint_names=arm),
                        "y": JointPositionActionCfg(joint_names=("EL_FLE",))}, env)
 
@@ -406,9 +408,31 @@ def test_interval_event_fires_per_world_when_its_timer_runs_out():
     assert fired() == [True, True, False, True]  # 10th apply: 5 after the last firing
 
 
-def test_an_unknown_event_mode_raises():
-    with pytest.raises(ValueError, match="periodic"):
+def test_an_unknown_event_mode_or_a_bad_interval_is_refused_by_name():
+    with pytest.raises(TermConfigError, match="event 'e': mode 'periodic' is not one of"):
         EventManager({"e": EventTermCfg(Recorder(), mode="periodic")}, fake_env())
+    for bad in ((4.0, 3.0), (0.0, 1.0), (0.0, 0.0)):  # reversed; zero (the default: no range given)
+        with pytest.raises(TermConfigError, match=r"event 'e': interval_range_s must be .*0 < lo <= hi"):
+            EventManager({"e": EventTermCfg(Recorder(), mode="interval", interval_range_s=bad)}, fake_env())
+
+
+class Picky:
+    """A class term that looks a named thing up (KeyError) or checks a number (ValueError)."""
+
+    def __init__(self, env, name="a", gain=1.0):
+        if name != "a":
+            raise KeyError(f"no term {name!r}")
+        if gain <= 0:
+            raise ValueError(f"gain must be > 0, got {gain}")
+
+
+@pytest.mark.parametrize(("params", "message"), [
+    ({"name": "b"}, "term 't' (Picky): no term 'b'"),  # the KeyError's text, not its repr
+    ({"gain": -1.0}, "term 't' (Picky): gain must be > 0, got -1.0"),
+])
+def test_a_class_term_refusing_its_params_is_a_term_config_error_naming_it(params, message):
+    with pytest.raises(TermConfigError, match=re.escape(message) + "$"):
+        RewardManager({"t": RewardTermCfg(Picky, params=params)}, fake_env())
 
 
 # ------------------------------------------------------------------------------- class terms

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.managers.base import masked_assign
+from wbpose.cli import closest
+from wbpose.managers.base import TermConfigError, masked_assign
 from wbpose.managers.terms import JointPositionActionCfg
 
 
@@ -27,7 +28,8 @@ class ActionManager:
             joints = term.joint_names or robot.joint_names
             unknown = [j for j in joints if j not in robot.joint_names]
             if unknown:
-                raise ValueError(f"action term {name!r}: unknown joints {unknown}")
+                raise TermConfigError(f"action term {name!r}: unknown joint {unknown[0]!r}"
+                                      f"{closest(unknown[0], robot.joint_names)} (joints: {', '.join(robot.joint_names)})")
             idx = [robot.joint_names.index(j) for j in joints]
             cols += idx
             scale += [term.scale] * len(idx)
@@ -38,7 +40,8 @@ class ActionManager:
             self.term_slices[name] = slice(start, start + len(idx))
             start += len(idx)
         if len(set(cols)) != len(cols):
-            raise ValueError("action terms drive some joint twice")
+            twice = sorted({robot.joint_names[i] for i in cols if cols.count(i) > 1})
+            raise TermConfigError(f"action terms drive some joints twice: {', '.join(twice)}")
         self.num_actions = len(cols)
         self.joint_ids = torch.tensor(cols, dtype=torch.long, device=dev)
         self.scale = torch.tensor(scale, device=dev)

@@ -11,7 +11,12 @@ from wbpose.managers.terms import TermCfg
 
 
 class TermConfigError(ValueError):
-    """A term class refused its parameters (the message names the term)."""
+    """A term refused its configuration (the message names the term)."""
+
+
+def refusal_text(exc: Exception) -> str:
+    """The message of a refusal: a KeyError's own text, not its repr in quotes."""
+    return str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
 
 
 class Term:
@@ -23,8 +28,8 @@ class Term:
         if isinstance(cfg.func, type):
             try:
                 self._instance = cfg.func(env, **cfg.params)
-            except ValueError as exc:  # a parameter the term refused: say which term
-                raise TermConfigError(f"term {name!r} ({cfg.func.__name__}): {exc}") from exc
+            except (ValueError, KeyError) as exc:  # a parameter (or a named term) it refused: say which term
+                raise TermConfigError(f"term {name!r} ({cfg.func.__name__}): {refusal_text(exc)}") from exc
             self._call: Callable[[Any], torch.Tensor] = self._instance
         else:
             self._instance = None

@@ -44,7 +44,7 @@ class RewardWeightRamp:
 
     def __init__(self, env, reward: str, start: float = 0.0, begin_steps: int = 0, end_steps: int = 24_000):
         if end_steps <= begin_steps or begin_steps < 0:
-            raise ValueError(f"RewardWeightRamp: need 0 <= begin_steps < end_steps, got {begin_steps}, {end_steps}")
+            raise ValueError(f"need 0 <= begin_steps < end_steps, got {begin_steps}, {end_steps}")
         self.scale = env.reward_manager.scale(reward)
         self.full = self.scale.clone()
         self.start, self.begin, self.span = float(start), float(begin_steps), float(end_steps - begin_steps)

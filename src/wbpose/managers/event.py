@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.managers.base import Manager, Term
+from wbpose.managers.base import Manager, Term, TermConfigError
 from wbpose.managers.terms import EventTermCfg
 
 MODES = ("startup", "reset", "interval")
@@ -19,7 +19,12 @@ class EventManager(Manager):
     def __init__(self, cfg: dict[str, EventTermCfg], env):
         for name, term in cfg.items():
             if term is not None and term.mode not in MODES:
-                raise ValueError(f"event {name!r}: mode {term.mode!r} is not one of {', '.join(MODES)}")
+                raise TermConfigError(f"event {name!r}: mode {term.mode!r} is not one of {', '.join(MODES)}")
+            if term is not None and term.mode == "interval":
+                lo, hi = term.interval_range_s
+                if not 0.0 < lo <= hi:
+                    raise TermConfigError(f"event {name!r}: interval_range_s must be [lo, hi] seconds with "
+                                          f"0 < lo <= hi, got {list(term.interval_range_s)}")
         super().__init__(cfg, env)
         self.timers: dict[str, torch.Tensor] = {}
         for name, term in self.terms.items():

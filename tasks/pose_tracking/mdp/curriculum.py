@@ -62,9 +62,9 @@ class TrackingStd:
     def __init__(self, env, reward: str = "keypoint_tracking", command: str = "ee_pose", start: float = 0.25,
                  final: float = 0.05, ratio: float = 0.5, rate: float = 0.05):
         if not 0.0 < final <= start:
-            raise ValueError(f"TrackingStd: need 0 < final <= start, got final={final}, start={start}")
+            raise ValueError(f"need 0 < final <= start, got final={final}, start={start}")
         if reward not in env.reward_manager.terms:
-            raise KeyError(f"TrackingStd: no reward term '{reward}' (terms: {sorted(env.reward_manager.terms)})")
+            raise KeyError(f"no reward term '{reward}' (terms: {sorted(env.reward_manager.terms)})")
         self.command, self.final, self.start, self.ratio, self.rate = command, final, start, ratio, rate
         self.std = torch.full((1,), float(start), device=env.device)
         env.reward_manager.terms[reward].set_param("std", self.std)

@@ -27,7 +27,11 @@ class RandomizeEEMass:
 
     def __init__(self, env, mass_range: tuple[float, float] = (0.0, 2.0)):
         self.env = env
-        self.mass_range = tuple(mass_range)
+        self.mass_range = lo, hi = tuple(float(m) for m in mass_range)
+        base_mass = float(env.sim.mjm.body_mass[env.sim.ee_body_id])
+        if not lo <= hi or base_mass + lo <= 0.0:
+            raise ValueError(f"mass_range must be [lo, hi] kg with lo <= hi and lo > -{base_mass:g} (the end-effector's "
+                             f"own mass), got {list(mass_range)}")
         env.ee_added_mass = torch.zeros(env.num_envs, device=env.device)
 
     def __call__(self, env) -> None:
