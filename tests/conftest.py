@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from wbpose.robots import get
 from wbpose.sim import SimCfg, Simulation, build_model
@@ -124,3 +125,43 @@ def exported_flat_run(flat_run):
     if not (run_dir / "exported" / "policy.pt").is_file():
         run_script("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=5", "export=true", "device=cpu", cwd=work)
     return work, run_dir
+
+
+def arm_start_env(device: str, graph: bool, n: int = 32):
+    """pose_tracking_flat with every training reset starting the arm from the workspace set and
+    half-second episodes (time-outs reset every world at steps 25, 50, ...)."""
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking_flat").env_cfg()
+    cfg.scene.num_envs = n
+    cfg.device = device
+    cfg.sim.graph_env_step = graph
+    cfg.episode_length_s = 0.5
+    cfg.events["arm_start"].params["probability"] = 1.0
+    env = ManagerBasedRLEnv(cfg)
+    env.set_training(False)
+    return env
+
+
+def check_arm_starts_follow_set_training(env) -> None:
+    """Resets before set_training(True) start the arm at q_def, those after from stored
+    configurations (whole rows of the term's set), whether the step is eager or replayed."""
+    names = env.robot.joint_names
+    arm = [names.index(j) for j in env.robot.arm_joint_names]
+    q_def = torch.tensor(env.robot.default_joint_pos, device=env.device)[arm]
+    stored = env.event_manager.terms["arm_start"].instance.arm_q
+    zero = torch.zeros(env.num_envs, env.action_manager.num_actions, device=env.device)
+    for _ in range(30):  # the time-outs at step 25 reset every world, not yet training
+        _, rew, _, _ = env.step(zero)
+    torch.testing.assert_close(env.reset_joint_pos[:, arm], q_def.expand(env.num_envs, -1))
+    env.set_training(True)
+    for _ in range(25):  # the time-outs at step 50, training
+        _, rew, _, _ = env.step(zero)
+        assert torch.isfinite(rew).all()
+    start = env.reset_joint_pos[:, arm]
+    # whole stored rows (elementwise: cdist's matrix-product form is off by ~1e-3 in float32)
+    assert ((start[:, None] - stored[None]).abs().amax(dim=2).min(dim=1).values < 1e-5).all()
+    assert ((start - q_def).abs().amax(dim=1) > 1e-3).all()
+    assert int(env.unstable_count) == 0
+

@@ -162,6 +162,14 @@ def test_random_arm_starts_draw_workspace_configurations_in_training_only(pose_e
     assert not hasattr(off, "arm_q") and torch.equal(pose_env.reset_qpos, home)
 
 
+
+def test_arm_starts_take_effect_at_the_env_s_own_resets_once_training():
+    """The env's time-out resets (eager on the CPU; tests/test_gpu.py replays the same check as a
+    CUDA graph): q_def arm starts before set_training(True), stored workspace rows after."""
+    from conftest import arm_start_env, check_arm_starts_follow_set_training
+
+    check_arm_starts_follow_set_training(arm_start_env("cpu", graph=False))
+
 def test_the_tracking_kernel_follows_the_errors_of_finished_episodes_within_its_bounds(pose_env):
     from wbpose.tasks.pose_tracking.mdp.curriculum import TrackingStd
 
