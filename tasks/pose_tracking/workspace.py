@@ -50,6 +50,11 @@ def _arm_joint_ids(mjm: mujoco.MjModel, robot: RobotCfg) -> np.ndarray:
     return np.array([mjm.joint(name).id for name in robot.arm_joint_names])
 
 
+def arm_qpos_columns(mjm: mujoco.MjModel, robot: RobotCfg) -> np.ndarray:
+    """The qpos columns of the arm joints, in the order of a workspace file's ``joint_pos``."""
+    return mjm.jnt_qposadr[_arm_joint_ids(mjm, robot)]
+
+
 def _sample(mjm: mujoco.MjModel, robot: RobotCfg, num_poses: int, seed: int) -> tuple[dict[str, np.ndarray], int]:
     """The workspace and the number of configurations drawn to fill it."""
     if num_poses <= 0:
@@ -59,7 +64,7 @@ def _sample(mjm: mujoco.MjModel, robot: RobotCfg, num_poses: int, seed: int) -> 
         unlimited = [robot.arm_joint_names[i] for i in np.flatnonzero(~mjm.jnt_limited[arm].astype(bool))]
         raise ValueError(f"arm joints without a range cannot be sampled uniformly: {unlimited}")
     lo, hi = mjm.jnt_range[arm].T
-    arm_adr = mjm.jnt_qposadr[arm]
+    arm_adr = arm_qpos_columns(mjm, robot)
     leg_adr = mjm.jnt_qposadr[[mjm.joint(name).id for name in robot.leg_joint_names]]
     base = mjm.body(robot.base_body).id
     free_adr = mjm.jnt_qposadr[mjm.body_jntadr[base]]

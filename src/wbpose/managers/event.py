@@ -18,13 +18,14 @@ MODES = ("startup", "reset", "interval")
 class EventManager(Manager):
     def __init__(self, cfg: dict[str, EventTermCfg], env):
         for name, term in cfg.items():
-            if term is not None and term.mode not in MODES:
+            if term is None:
+                continue
+            if term.mode not in MODES:
                 raise TermConfigError(f"event {name!r}: mode {term.mode!r} is not one of {', '.join(MODES)}")
-            if term is not None and term.mode == "interval":
-                lo, hi = term.interval_range_s
-                if not 0.0 < lo <= hi:
-                    raise TermConfigError(f"event {name!r}: interval_range_s must be [lo, hi] seconds with "
-                                          f"0 < lo <= hi, got {list(term.interval_range_s)}")
+            lo, hi = term.interval_range_s
+            if term.mode == "interval" and not 0.0 < lo <= hi:
+                raise TermConfigError(f"event {name!r}: interval_range_s must be [lo, hi] seconds with "
+                                      f"0 < lo <= hi, got {[lo, hi]}")
         super().__init__(cfg, env)
         self.timers: dict[str, torch.Tensor] = {}
         for name, term in self.terms.items():

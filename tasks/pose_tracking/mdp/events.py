@@ -28,9 +28,9 @@ class RandomizeEEMass:
     def __init__(self, env, mass_range: tuple[float, float] = (0.0, 2.0)):
         self.env = env
         self.mass_range = lo, hi = tuple(float(m) for m in mass_range)
-        base_mass = float(env.sim.mjm.body_mass[env.sim.ee_body_id])
-        if not lo <= hi or base_mass + lo <= 0.0:
-            raise ValueError(f"mass_range must be [lo, hi] kg with lo <= hi and lo > -{base_mass:g} (the end-effector's "
+        self.base_mass = float(env.sim.mjm.body_mass[env.sim.ee_body_id])
+        if not lo <= hi or self.base_mass + lo <= 0.0:
+            raise ValueError(f"mass_range must be [lo, hi] kg with lo <= hi and lo > -{self.base_mass:g} (the end-effector's "
                              f"own mass), got {list(mass_range)}")
         env.ee_added_mass = torch.zeros(env.num_envs, device=env.device)
 
@@ -42,10 +42,9 @@ class RandomizeEEMass:
         inertia = sim.model_field("body_inertia")
         mass = mass.expand(n, -1).clone() if mass.shape[0] == 1 else mass.clone()
         inertia = inertia.expand(n, -1, -1).clone() if inertia.shape[0] == 1 else inertia.clone()
-        base_mass = float(sim.mjm.body_mass[ee])
         base_inertia = torch.as_tensor(sim.mjm.body_inertia[ee], dtype=inertia.dtype, device=inertia.device)
-        mass[:, ee] = base_mass + added
-        inertia[:, ee] = base_inertia * ((base_mass + added) / base_mass)[:, None]
+        mass[:, ee] = self.base_mass + added
+        inertia[:, ee] = base_inertia * ((self.base_mass + added) / self.base_mass)[:, None]
         sim.set_model_field("body_mass", mass)
         sim.set_model_field("body_inertia", inertia)
         env.ee_added_mass.copy_(added)
@@ -88,16 +87,14 @@ class RandomArmStart:
 
     def __init__(self, env, probability: float = 0.0, min_ee_height: float = 0.0,
                  workspace_file: str = "workspace_alma.npz", workspace_size: int = 10000):
-        from wbpose.tasks.pose_tracking.workspace import load_or_generate, resolve_path
+        from wbpose.tasks.pose_tracking.workspace import arm_qpos_columns, load_or_generate, resolve_path
 
         if not 0.0 <= probability <= 1.0:
             raise ValueError(f"probability must be in [0, 1], got {probability}")
         self.probability = float(probability)
         if self.probability == 0.0:
             return
-        mjm = env.sim.mjm
-        self.cols = torch.tensor([int(mjm.jnt_qposadr[mjm.joint(n).id]) for n in env.robot.arm_joint_names],
-                                 device=env.device)
+        self.cols = torch.as_tensor(arm_qpos_columns(env.sim.mjm, env.robot), dtype=torch.long, device=env.device)
         ws = load_or_generate(resolve_path(workspace_file), env.sim.mjm, env.robot, num_poses=workspace_size)
         keep = ws["pos"][:, 2] >= min_ee_height
         if not keep.any():
