@@ -127,6 +127,13 @@ def exported_flat_run(flat_run):
     return work, run_dir
 
 
+def nearest_row_gap(rows: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
+    """For each row, the largest elementwise difference to the closest row of ``table``: 0 for a
+    whole copy of one of its rows. Elementwise, not torch.cdist, whose matrix-product form is off
+    by ~1e-3 in float32 (and depends on the sizes)."""
+    return (rows[:, None] - table[None].to(rows)).abs().amax(dim=2).min(dim=1).values
+
+
 def arm_start_env(device: str, graph: bool, n: int = 32):
     """pose_tracking_flat with every training reset starting the arm from the workspace set and
     half-second episodes (time-outs reset every world at steps 25, 50, ...)."""
@@ -153,15 +160,13 @@ def check_arm_starts_follow_set_training(env) -> None:
     stored = env.event_manager.terms["arm_start"].instance.arm_q
     zero = torch.zeros(env.num_envs, env.action_manager.num_actions, device=env.device)
     for _ in range(30):  # the time-outs at step 25 reset every world, not yet training
-        _, rew, _, _ = env.step(zero)
+        env.step(zero)
     torch.testing.assert_close(env.reset_joint_pos[:, arm], q_def.expand(env.num_envs, -1))
     env.set_training(True)
     for _ in range(25):  # the time-outs at step 50, training
         _, rew, _, _ = env.step(zero)
         assert torch.isfinite(rew).all()
     start = env.reset_joint_pos[:, arm]
-    # whole stored rows (elementwise: cdist's matrix-product form is off by ~1e-3 in float32)
-    assert ((start[:, None] - stored[None]).abs().amax(dim=2).min(dim=1).values < 1e-5).all()
+    assert (nearest_row_gap(start, stored) < 1e-5).all()  # whole stored rows
     assert ((start - q_def).abs().amax(dim=1) > 1e-3).all()
     assert int(env.unstable_count) == 0
-

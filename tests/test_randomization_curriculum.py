@@ -5,6 +5,7 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+from conftest import arm_start_env, check_arm_starts_follow_set_training, nearest_row_gap
 
 from wbpose.tasks.pose_tracking.mdp.curriculum import TerrainLevels
 from wbpose.tasks.pose_tracking.mdp.events import EEImpulse, RandomArmStart, push_base
@@ -144,7 +145,7 @@ def test_random_arm_starts_draw_workspace_configurations_in_training_only(pose_e
         legs = [c for c in range(q.shape[1]) if c not in arm]
         assert torch.equal(q[:, legs], home[:, legs])  # base pose and legs as the reset term left them
         # every world's arm is one stored configuration, whole (not joints mixed across rows)
-        assert (torch.cdist(q[:, arm], allowed).min(dim=1).values < 1e-6).all()
+        assert (nearest_row_gap(q[:, arm], allowed) < 1e-6).all()
         assert not torch.equal(q[:, arm], home[:, arm])
         half = RandomArmStart(pose_env, probability=0.5)
         moved = 0
@@ -162,13 +163,11 @@ def test_random_arm_starts_draw_workspace_configurations_in_training_only(pose_e
     assert not hasattr(off, "arm_q") and torch.equal(pose_env.reset_qpos, home)
 
 
-
 def test_arm_starts_take_effect_at_the_env_s_own_resets_once_training():
     """The env's time-out resets (eager on the CPU; tests/test_gpu.py replays the same check as a
     CUDA graph): q_def arm starts before set_training(True), stored workspace rows after."""
-    from conftest import arm_start_env, check_arm_starts_follow_set_training
-
     check_arm_starts_follow_set_training(arm_start_env("cpu", graph=False))
+
 
 def test_the_tracking_kernel_follows_the_errors_of_finished_episodes_within_its_bounds(pose_env):
     from wbpose.tasks.pose_tracking.mdp.curriculum import TrackingStd
