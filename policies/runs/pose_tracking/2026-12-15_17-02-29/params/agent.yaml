@@ -1,7 +1,7 @@
 experiment_name: pose_tracking
 num_steps_per_env: 24
 max_iterations: 3000
-save_interval: 25
+save_interval: 10
 seed: 42
 init_at_random_ep_len: true
 obs_groups:
@@ -14,7 +14,7 @@ algorithm:
   value_loss_coef: 1.0
   use_clipped_value_loss: true
   clip_param: 0.2
-  entropy_coef: 0.005
+  entropy_coef: 0.0
   num_learning_epochs: 5
   num_mini_batches: 4
   learning_rate: 0.001

@@ -1,6 +1,6 @@
 scene:
   robot: alma
-  num_envs: 4096
+  num_envs: 512
   terrain:
     num_rows: 10
     num_cols: 20
@@ -25,6 +25,8 @@ sim:
   njmax: 160
   iterations: 10
   ls_iterations: 20
+  max_speed: 1000.0
+  max_base_speed: 20.0
   cuda_graph: true
   graph_env_step: true
 episode_length_s: 12.0
@@ -262,6 +264,15 @@ events:
       per_cell: 16
       duration_s: 2.0
       max_tilt_deg: 55.0
+    mode: reset
+    interval_range_s:
+    - 0.0
+    - 0.0
+  arm_start:
+    func: wbpose.tasks.pose_tracking.mdp.events:RandomArmStart
+    params:
+      probability: 0.0
+      min_ee_height: 0.0
     mode: reset
     interval_range_s:
     - 0.0
