@@ -10,6 +10,7 @@
 # trains at the same time on the same GPU: an A/B by iteration, not a throughput figure.
 # NO_TESTS=1 skips the GPU tests (the chunk has the GPU to itself: ~1320 iterations per 560 s
 # against ~860 beside the tests).
+# GPU_TESTS_K=<pytest -k expression> runs only those GPU tests (scripts/device_env.sh).
 # NO_CACHE=1 leaves the warp cache out (a later call on the same machine compiled nothing new).
 # EVAL_S=<seconds> keeps that much of the call for scripts/evaluate.sh on .runs/a's newest
 # checkpoint after the chunk (flat, mass sweep, terrains at 4096 worlds; reports in $OUT/eval).
