@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# The README's evaluation of one checkpoint on this machine's CPU, one play.py run after another
+# (two cores: parallel runs only slow each other down). scripts/evaluate.sh is the GPU version.
+#   bash scripts/evaluate_cpu.sh <checkpoint> <out dir> [part ...]
+# parts, in the order given (default: flat seeds deploy):
+#   flat      the checkpoint, flat ground, EE mass U[0, 2] kg, 64 worlds x 6 episodes (~5 min)
+#   seeds     the exported file on the same protocol with seed=1..4, then the four pooled
+#             command by command (~20 min; exports first when <run>/exported/policy.pt is missing
+#             or older than the checkpoint)
+#   sweep     the checkpoint with the EE mass fixed at 2.5 ... 4.5 kg, 64 worlds x 3 episodes
+#   terrains  the rough mix with every cell at level 5 and at level 9, 120 worlds x 2 episodes
+#   deploy    the exported file on C MuJoCo, 300 targets, seed 0 (deploy.py)
+# Reports are <out>/<part>.json as `python -m wbpose.apps.ship eval=<out>` reads them (flat.json,
+# mass_<kg>.json, terrains_level<k>.json, deploy.json), and seed_<n>.json; one summary line per
+# run goes to <out>/summary.txt.
+set -euo pipefail
+ck=$1; out=$2; shift 2
+parts=("$@"); [ ${#parts[@]} -gt 0 ] || parts=(flat seeds deploy)
+[ -f "$ck" ] || { echo "checkpoint not found: $ck" >&2; exit 2; }
+mkdir -p "$out"
+run=$(dirname "$ck")
+policy="$run/exported/policy.pt"
+flat=(terrain=flat level=0 device=cpu)
+
+summary() {  # <label> <report.json>
+  python - "$1" "$2" <<'EOF' | tee -a "$out/summary.txt"
+import json, sys
+label, path = sys.argv[1:]
+r = json.load(open(path))
+key = "targets" if "targets" in r else "commands"
+fallen = r.get("failures", r.get("fallen_targets"))
+p, o = r["position_error_window_cm"], r["orientation_error_window_deg"]
+print(f"{label:<14} {key} {r[key]:>5}  fallen {fallen}  position {p['mean']:.2f} / {p['median']:.2f} / {p['p90']:.2f} cm"
+      f"  orientation {o['mean']:.2f} / {o['median']:.2f} / {o['p90']:.2f} deg (mean / median / p90)")
+EOF
+}
+
+play() {  # <label> key=value ...
+  local label=$1; shift
+  python play.py "$@" report="$out/$label.json" > "$out/$label.log" 2>&1 \
+    || { echo "play.py failed for $label: see $out/$label.log" >&2; exit 1; }
+  summary "$label" "$out/$label.json"
+}
+
+export_policy() {
+  if [ ! -f "$policy" ] || [ "$policy" -ot "$ck" ]; then
+    python play.py checkpoint="$ck" num_envs=8 episodes=1 "${flat[@]}" export=true > "$out/export.log" 2>&1 \
+      || { echo "export failed: see $out/export.log" >&2; exit 1; }
+  fi
+}
+
+for part in "${parts[@]}"; do
+  case $part in
+    flat) play flat checkpoint="$ck" num_envs=64 episodes=6 "${flat[@]}" ;;
+    seeds)
+      export_policy
+      for s in 1 2 3 4; do play "seed_$s" policy="$policy" num_envs=64 episodes=6 "${flat[@]}" seed=$s; done
+      python - "$out" <<'EOF' | tee -a "$out/summary.txt"
+import json, sys
+from pathlib import Path
+import numpy as np
+rs = [json.loads((Path(sys.argv[1]) / f"seed_{s}.json").read_text()) for s in (1, 2, 3, 4)]
+p = np.concatenate([r["per_command"]["pos_window_cm"] for r in rs])
+o = np.concatenate([r["per_command"]["rot_window_deg"] for r in rs])
+q = lambda x: f"{x.mean():.2f} / {np.median(x):.2f} / {np.percentile(x, 90):.2f}"
+print(f"{'seeds 1-4':<14} commands {len(p):>5}  fallen {sum(r['failures'] for r in rs)} of "
+      f"{sum(r['episodes'] for r in rs)}  position {q(p)} cm  orientation {q(o)} deg (pooled by command)")
+EOF
+      ;;
+    sweep) for m in 2.5 3.0 3.5 4.0 4.5; do
+             play "mass_$m" checkpoint="$ck" num_envs=64 episodes=3 "${flat[@]}" "env.events.ee_mass.params.mass_range=[$m,$m]"
+           done ;;
+    terrains) for l in 5 9; do play "terrains_level$l" checkpoint="$ck" num_envs=120 episodes=2 level=$l device=cpu; done ;;
+    deploy)
+      export_policy
+      python deploy.py policy="$policy" num_targets=300 seed=0 report="$out/deploy.json" > "$out/deploy.log" 2>&1 \
+        || { echo "deploy.py failed: see $out/deploy.log" >&2; exit 1; }
+      summary deploy "$out/deploy.json" ;;
+    *) echo "unknown part '$part' (flat, seeds, sweep, terrains, deploy)" >&2; exit 2 ;;
+  esac
+done
