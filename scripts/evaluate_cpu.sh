@@ -17,6 +17,10 @@ set -euo pipefail
 ck=$1; out=$2; shift 2
 parts=("$@"); [ ${#parts[@]} -gt 0 ] || parts=(flat seeds deploy)
 [ -f "$ck" ] || { echo "checkpoint not found: $ck" >&2; exit 2; }
+for part in "${parts[@]}"; do
+  case $part in flat|seeds|sweep|terrains|deploy) ;;
+    *) echo "unknown part '$part' (flat, seeds, sweep, terrains, deploy)" >&2; exit 2 ;; esac
+done
 mkdir -p "$out"
 run=$(dirname "$ck")
 policy="$run/exported/policy.pt"
@@ -76,6 +80,5 @@ EOF
       python deploy.py policy="$policy" num_targets=300 seed=0 report="$out/deploy.json" > "$out/deploy.log" 2>&1 \
         || { echo "deploy.py failed: see $out/deploy.log" >&2; exit 1; }
       summary deploy "$out/deploy.json" ;;
-    *) echo "unknown part '$part' (flat, seeds, sweep, terrains, deploy)" >&2; exit 2 ;;
   esac
 done
