@@ -11,7 +11,8 @@
 #   terrains  the rough mix with every cell at level 5 and at level 9, 120 worlds x 2 episodes
 #   deploy    the exported file on C MuJoCo, 300 targets, seed 0 (deploy.py)
 # Reports are <out>/<part>.json as `python -m wbpose.apps.ship eval=<out>` reads them (flat.json,
-# mass_<kg>.json, terrains_level<k>.json, deploy.json), and seed_<n>.json; one summary line per
+# mass_<kg>.json, terrains_level<k>.json, deploy.json), seed_<n>.json and seeds_pooled.json (the
+# four seeds' commands together); one summary line per
 # run goes to <out>/summary.txt.
 set -euo pipefail
 ck=$1; out=$2; shift 2
@@ -32,7 +33,7 @@ import json, sys
 label, path = sys.argv[1:]
 r = json.load(open(path))
 key = "targets" if "targets" in r else "commands"
-fallen = r.get("failures", r.get("fallen_targets"))
+fallen = r["failures"] if "failures" in r else r["fallen_targets"]
 p, o = r["position_error_window_cm"], r["orientation_error_window_deg"]
 print(f"{label:<14} {key} {r[key]:>5}  fallen {fallen}  position {p['mean']:.2f} / {p['median']:.2f} / {p['p90']:.2f} cm"
       f"  orientation {o['mean']:.2f} / {o['median']:.2f} / {o['p90']:.2f} deg (mean / median / p90)")
@@ -59,17 +60,18 @@ for part in "${parts[@]}"; do
     seeds)
       export_policy
       for s in 1 2 3 4; do play "seed_$s" policy="$policy" num_envs=64 episodes=6 "${flat[@]}" seed=$s; done
-      python - "$out" <<'EOF' | tee -a "$out/summary.txt"
+      python - "$out" <<'EOF'
 import json, sys
 from pathlib import Path
-import numpy as np
-rs = [json.loads((Path(sys.argv[1]) / f"seed_{s}.json").read_text()) for s in (1, 2, 3, 4)]
-p = np.concatenate([r["per_command"]["pos_window_cm"] for r in rs])
-o = np.concatenate([r["per_command"]["rot_window_deg"] for r in rs])
-q = lambda x: f"{x.mean():.2f} / {np.median(x):.2f} / {np.percentile(x, 90):.2f}"
-print(f"{'seeds 1-4':<14} commands {len(p):>5}  fallen {sum(r['failures'] for r in rs)} of "
-      f"{sum(r['episodes'] for r in rs)}  position {q(p)} cm  orientation {q(o)} deg (pooled by command)")
+from wbpose.utils.stats import percentiles
+out = Path(sys.argv[1])
+rs = [json.loads((out / f"seed_{s}.json").read_text()) for s in (1, 2, 3, 4)]
+pooled = {k: sum(r[k] for r in rs) for k in ("commands", "episodes", "failures")}
+for key, values in (("position_error_window_cm", "pos_window_cm"), ("orientation_error_window_deg", "rot_window_deg")):
+    pooled[key] = percentiles([x for r in rs for x in r["per_command"][values]])
+(out / "seeds_pooled.json").write_text(json.dumps(pooled, indent=1))
 EOF
+      summary "seeds 1-4" "$out/seeds_pooled.json"
       ;;
     sweep) for m in 2.5 3.0 3.5 4.0 4.5; do
              play "mass_$m" checkpoint="$ck" num_envs=64 episodes=3 "${flat[@]}" "env.events.ee_mass.params.mass_range=[$m,$m]"
