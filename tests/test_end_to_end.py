@@ -69,6 +69,20 @@ def test_resume_continues_the_run_at_the_next_iteration(trained):
     assert torch.load(run_dir / "model_2.pt", weights_only=False)["iter"] == 2
 
 
+def test_a_run_resumes_on_the_host_physics_backend(trained, tmp_path):
+    """backend=mujoco (C MuJoCo stepping on the CPU threads) trains the same task from the same
+    checkpoint; device=cpu is implied."""
+    import shutil
+
+    work, run_dir = trained
+    shutil.copytree(work / "logs", tmp_path / "logs")
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "log_root=logs", "resume=true",
+        "backend=mujoco", cwd=tmp_path)
+    resumed = sorted((tmp_path / "logs").glob(f"*/{run_dir.name}/model_*.pt"))
+    last = max(torch.load(p, weights_only=False)["iter"] for p in resumed)
+    assert last == max(torch.load(p, weights_only=False)["iter"] for p in run_dir.glob("model_*.pt")) + 1
+
+
 def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     """action_std= after resume=: the loaded checkpoint's std replaced for every action (its
     first update moves it by about the learning rate), the change written into params/."""
@@ -193,6 +207,7 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
      "term 'tracking_std' (TrackingStd): no reward term 'nope'"),
     ("play.py", ["env.events.ee_mass.mode=foo"], "event 'ee_mass': mode 'foo' is not one of"),
     ("play.py", ["env.events.ee_mass.params.mass_range=[3,2]"], "mass_range must be [lo, hi] kg with lo <= hi"),
+    ("train.py", ["task=pose_tracking_flat", "backend=jax"], "env.sim.backend: unknown physics backend 'jax'"),
 ])
 def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
     out = run(script, "device=cpu", "log_root=logs", *args, cwd=tmp_path, check=False)

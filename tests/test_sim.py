@@ -5,7 +5,7 @@ import pytest
 import torch
 import warp as wp
 
-from wbpose.sim import SimCfg, make_simulation, resolve_device, worlds_with
+from wbpose.sim import BACKENDS, SimCfg, make_simulation, resolve_device, worlds_with
 
 
 def test_torch_views_alias_warp_memory(make_sim):
@@ -102,10 +102,11 @@ def test_a_base_thrown_faster_than_max_base_speed_is_unstable_a_joint_as_fast_is
     assert sim.unstable().tolist() == [True, False, False]
 
 
-def test_leg_drives_follow_the_dc_motor_torque_speed_line(make_sim, alma):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_leg_drives_follow_the_dc_motor_torque_speed_line(make_sim, alma, backend):
     """Each substep bounds a leg's torque by RobotCfg.torque_limits at the joint's speed; the arm
     keeps its constant clamp."""
-    sim = make_sim(num_worlds=3, decimation=1)
+    sim = make_sim(num_worlds=3, decimation=1, backend=backend)
     legs = alma.dc_motor_joints
     assert legs == tuple(range(12))
     knee, elbow = alma.joint_names.index("LF_KFE"), alma.joint_names.index("EL_FLE")
@@ -132,8 +133,9 @@ def test_contact_overflow_is_reported_per_world(make_sim):
     assert not sim.nonfinite().any()
 
 
-def test_heavier_ee_mass_in_one_world_makes_that_arm_sag_more(make_sim, alma):
-    sim = make_sim(num_worlds=2)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_heavier_ee_mass_in_one_world_makes_that_arm_sag_more(make_sim, alma, backend):
+    sim = make_sim(num_worlds=2, backend=backend)
     ee = sim.ee_body_id
     mass = sim.model_field("body_mass")[0].clone().repeat(2, 1)
     inertia = sim.model_field("body_inertia")[0].clone().repeat(2, 1, 1)
@@ -165,6 +167,55 @@ def test_per_world_fields_can_be_batched_at_construction(make_sim):
     assert sim.model_field("body_invweight0").shape[0] == 3
     sim.step()
     assert not sim.unstable().any()
+
+
+def test_the_mujoco_backend_steps_what_mujoco_warp_steps(make_sim, alma):
+    """C MuJoCo on the host and mujoco_warp from the same states, payloads and PD targets: the
+    same physics to float32 rounding over a few steps (chaos takes over later), every field the
+    library reads included, and each world its own EE mass."""
+    sims = [make_sim(num_worlds=3, backend=b, per_world_fields=("body_mass", "body_inertia")) for b in BACKENDS]
+    gen = torch.Generator().manual_seed(3)
+    noise = torch.randn(5, 3, len(alma.joint_names), generator=gen) * 0.3
+    for sim in sims:
+        mass = sim.model_field("body_mass").clone()
+        mass[:, sim.ee_body_id] += torch.tensor([0.0, 2.0, 4.0])
+        sim.set_model_field("body_mass", mass)
+        home = sim.ctrl.clone()
+        for targets in noise:
+            sim.ctrl.copy_(home + targets)
+            sim.step()
+    warp_sim, host = sims
+    assert host.cfg.backend == "mujoco" and host._host is not None
+    for name, atol in (("qpos", 1e-4), ("qvel", 5e-3), ("site_xpos", 1e-4), ("xquat", 1e-4), ("sensordata", 0.05),
+                       ("actuator_force", 0.05), ("qacc", 0.1), ("time", 1e-6)):
+        np.testing.assert_allclose(host.view(name).numpy(), warp_sim.view(name).numpy(), atol=atol, err_msg=name)
+    ee_z = host.view("site_xpos")[:, host.ee_site_id, 2] - host.qpos[:, 2]
+    assert ee_z[0] > ee_z[1] > ee_z[2]  # the payloads differ per world in C MuJoCo too
+    assert not host.unstable().any()
+
+
+def test_a_world_c_mujoco_resets_by_itself_is_unstable(make_sim, tmp_path, monkeypatch):
+    """C MuJoCo puts a world with a bad state back to qpos0 and warns: the world is flagged
+    (overflowed), so the env resets and counts it as it does a diverged mujoco_warp world."""
+    monkeypatch.chdir(tmp_path)  # C MuJoCo logs its warnings to MUJOCO_LOG.TXT here
+    sim = make_sim(num_worlds=3, backend="mujoco")
+    sim.qvel[1, 8] = 1e11  # beyond C MuJoCo's mjMAXVAL: BADQVEL
+    sim.step()
+    assert sim.overflowed().tolist() == [False, True, False]
+    assert sim.unstable().tolist() == [False, True, False]
+    sim.reset(sim.unstable())
+    sim.step()
+    assert not sim.unstable().any()
+    sim.qvel[2, 8] = 1e11  # the same thread's next bad world is flagged too
+    sim.step()
+    assert sim.unstable().tolist() == [False, False, True]
+
+
+def test_unknown_backend_or_a_gpu_for_the_host_backend_is_a_clear_error(alma):
+    with pytest.raises(ValueError, match="unknown physics backend 'jax'; choose from warp, mujoco"):
+        make_simulation(alma, SimCfg(num_worlds=1, device="cpu", backend="jax"))
+    sim = make_simulation(alma, SimCfg(num_worlds=1, backend="mujoco"))  # no device: the host's
+    assert sim.device == "cpu" and not sim.use_graph
 
 
 def test_unknown_device_lists_the_valid_choices():

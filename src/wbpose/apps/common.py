@@ -14,7 +14,9 @@ SHORTCUTS = {
     "seed": ("env.seed", "agent.seed"),
     "device": ("env.device",),
     "max_iterations": ("agent.max_iterations",),
+    "backend": ("env.sim.backend",),
 }
+STRING_SHORTCUTS = ("device", "backend")
 
 
 def load_task(name: Any):
@@ -72,6 +74,20 @@ def _check_device(device: str) -> None:
         raise CliError(str(exc)) from None
 
 
+def _check_backend(env_cfg) -> None:
+    """A known physics backend; the host one (mujoco) runs on the CPU, which it picks when no
+    device is given."""
+    from wbpose.sim import BACKENDS
+
+    backend = env_cfg.sim.backend
+    if backend not in BACKENDS:
+        raise CliError(f"env.sim.backend: unknown physics backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    if backend == "mujoco":
+        if env_cfg.device and env_cfg.device != "cpu":
+            raise CliError(f"env.sim.backend=mujoco steps C MuJoCo on the host: it needs device=cpu, not {env_cfg.device!r}")
+        env_cfg.device = "cpu"
+
+
 def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
     """Reject unknown top-level keys, mistyped values of the script's own keys and unknown
     devices before anything is loaded (dotted keys are checked against the configs later)."""
@@ -80,7 +96,7 @@ def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
         if key in extra:
             check_value(key, value, extra[key])
         elif key in SHORTCUTS:
-            check_value(key, value, 0 if key != "device" else "")
+            check_value(key, value, "" if key in STRING_SHORTCUTS else 0)
         elif not (key in ("task", "config") or _is_dotted(key)):
             raise CliError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
     if overrides.get("device"):
@@ -114,6 +130,7 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     check_robot(env_cfg.scene.robot, "env.scene.robot")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
+    _check_backend(env_cfg)
     return env_cfg, agent_cfg, own
 
 

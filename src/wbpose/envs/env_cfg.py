@@ -39,6 +39,11 @@ class SimSettingsCfg:
     """A world with any |qvel| entry (m/s, rad/s) above this is reset and counted as diverged."""
     max_base_speed: float = 20.0
     """The same for the base's speed (m/s): a world the contact solver threw (SimCfg)."""
+    backend: str = "warp"
+    """Physics: "warp" (mujoco_warp) or "mujoco" (C MuJoCo on the host threads; device=cpu
+    only, several times faster there: wbpose.sim.host)."""
+    threads: int = 0
+    """Threads of the mujoco backend; 0: one per CPU core."""
     cuda_graph: bool = True
     """Capture the physics step in a CUDA graph (CUDA devices only)."""
     graph_env_step: bool = True

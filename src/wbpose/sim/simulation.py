@@ -46,6 +46,9 @@ _DATA_VIEWS = (
 )
 
 
+BACKENDS = ("warp", "mujoco")
+
+
 @dataclasses.dataclass
 class SimCfg:
     num_worlds: int = 1
@@ -66,6 +69,12 @@ class SimCfg:
     ls_iterations: int = 20
     max_speed: float = 1000.0
     """A world any of whose qvel entries (m/s, rad/s) exceeds this has diverged: unstable()."""
+    backend: str = "warp"
+    """Who steps the physics: "warp" (mujoco_warp, any device) or "mujoco" (C MuJoCo on the
+    host, device cpu only: several times faster than mujoco_warp's kernels on CPU cores;
+    wbpose.sim.host). The state lives in mujoco_warp's Data either way."""
+    threads: int = 0
+    """Host threads of the mujoco backend; 0: one per CPU core this process may use."""
     max_base_speed: float = 20.0
     """A world whose base moves faster than this (m/s) was thrown by the contact solver:
     unstable(). No fall the terrains allow comes near it (a 2 m drop lands at 6.3 m/s; the
@@ -110,14 +119,18 @@ class Simulation:
         self.cfg = cfg = cfg or SimCfg()
         if cfg.num_worlds < 1 or cfg.decimation < 1:
             raise ValueError("num_worlds and decimation must be >= 1")
+        if cfg.backend not in BACKENDS:
+            raise ValueError(f"unknown physics backend {cfg.backend!r}; choose from {', '.join(BACKENDS)}")
         self.robot = robot
         self.mjm = mjm
         mjm.opt.timestep = cfg.timestep
         mjm.opt.iterations = cfg.iterations
         mjm.opt.ls_iterations = cfg.ls_iterations
-        self.device = resolve_device(cfg.device)
+        self.device = resolve_device(cfg.device or ("cpu" if cfg.backend == "mujoco" else None))
         self.torch_device = torch.device(self.device)
         self.num_worlds = n = cfg.num_worlds
+        if cfg.backend == "mujoco" and self.device != "cpu":
+            raise ValueError(f"the mujoco backend steps on the host: device must be cpu, not {self.device!r}")
         self.use_graph = self.device.startswith("cuda") if cfg.cuda_graph is None else cfg.cuda_graph
 
         self.home_qpos, self.home_qvel, self.home_ctrl = home_state(mjm, robot)
@@ -125,6 +138,8 @@ class Simulation:
         for name in cfg.per_world_fields:
             for field in (name, *_DERIVED_FIELDS.get(name, ())):
                 batch[field] = n
+        self.batched_fields = set(batch)
+        """Model fields holding one value per world."""
         with wp.ScopedDevice(self.device):
             try:
                 self.model = mjw.put_model(mjm, batch_sizes=batch)
@@ -156,6 +171,11 @@ class Simulation:
         self.base_body_id = mjm.body(robot.base_body).id
         self.ee_site_id = mjm.site(robot.ee_site).id
         self.foot_site_ids = [mjm.site(s).id for s in robot.foot_sites]
+        self._host = None
+        if cfg.backend == "mujoco":
+            from wbpose.sim.host import HostStepper
+
+            self._host = HostStepper(self, cfg.threads, failure_bit=int(mjw.OverflowType.NEFC))
         self.reset(torch.ones(n, dtype=torch.bool, device=self.torch_device))
 
     # ---------------------------------------------------------------- views
@@ -230,6 +250,9 @@ class Simulation:
                 tiled = wp.clone(arr).numpy().repeat(self.num_worlds, axis=0)
                 setattr(self.model, field, wp.array(tiled, dtype=arr.dtype, device=self.device))
                 self._graphs.clear()
+                self.batched_fields.add(field)
+                if self._host is not None:
+                    self._host.refresh_model_fields()
         view = self.model_field(name)
         view.copy_(values.to(view.device, view.dtype).reshape(view.shape))
         if name in _DERIVED_FIELDS:
@@ -291,6 +314,9 @@ class Simulation:
 
     def step(self) -> None:
         """Advance ``decimation`` physics substeps (one graph launch on CUDA)."""
+        if self._host is not None:
+            self._host.step(self.cfg.decimation, self.cfg.timestep)
+            return
         self._launch("step", self._step_fn)
 
     def forward(self) -> None:
