@@ -85,6 +85,10 @@ def test_the_benchmarks_run_and_print_their_tables(tmp_path):
     assert out.returncode == 2 and "did you mean 'num_mini_batches'" in out.stderr
     out = run_script("-m", "wbpose.bench", "sim", "--worlds", "2", "--steps", "2", "--device", "cpu", cwd=tmp_path)
     assert "physics steps/s" in out.stdout
+    out = run_script("-m", "wbpose.bench", "env", "--task", "pose_tracking_flat", "--worlds", "2", "--steps", "2",
+                     "--backend", "mujoco", cwd=tmp_path)  # no --device: the host backend's cpu
+    row = [line.split() for line in out.stdout.splitlines() if line.startswith("pose_tracking_flat")]
+    assert len(row) == 1 and row[0][1] == "2" and "C MuJoCo physics)" in out.stdout
     # python -m wbpose.bench itself, in a new interpreter: its exit status
     out = subprocess.run([sys.executable, "-m", "wbpose.bench", "sim", "--device", "tpu"], capture_output=True, text=True,
                          timeout=60, cwd=tmp_path)

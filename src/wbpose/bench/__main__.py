@@ -18,6 +18,10 @@ samples/s, and the GPU memory the process holds at its peak.
 each phase (actions, physics, state, commands, terminations, rewards, resets, events,
 observations) wrapped in a named range; prints the device time per phase and step and the
 costliest kernels. The captured graph replays the same kernels without the launch overhead.
+
+``--backend mujoco`` (env, ppo, profile): the same with the physics stepped by C MuJoCo on the
+host's threads (``env.sim.backend=mujoco``, CPU only), the figures to size CPU training by; the
+env table's physics-only columns are then C MuJoCo's substeps too.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import warp as wp
 from wbpose.cli import CliError, parse_overrides
 from wbpose.config import atomic_write_text, check_output_path
 from wbpose.robots import get
-from wbpose.sim import SimCfg, make_simulation
+from wbpose.sim import BACKENDS, SimCfg, make_simulation
 
 
 def _timed(fn, steps: int, device: str) -> float:
@@ -69,7 +73,10 @@ def bench_sim(worlds: list[int], steps: int, device: str | None, decimation: int
 
 
 def _raw_physics(sim, decimation: int):
-    """A callable advancing ``decimation`` raw mujoco_warp substeps (one graph on CUDA)."""
+    """A callable advancing ``decimation`` raw mujoco_warp substeps (one graph on CUDA); on the
+    mujoco backend, C MuJoCo's substeps (with the kinematics refresh it always does)."""
+    if sim._host is not None:
+        return lambda: sim._host.step(decimation, sim.cfg.timestep)
     def raw():
         for _ in range(decimation):
             mjw.step(sim.model, sim.data)
@@ -99,19 +106,21 @@ def _restore(sim, snap: dict[str, torch.Tensor]) -> None:
         sim.view(k).copy_(v)
 
 
-def _training_env(task, num_envs: int, device: str):
+def _training_env(task, num_envs: int, device: str, backend: str = "warp"):
     """The task's env with ``num_envs`` worlds on ``device``, in training mode (noise on)."""
     from wbpose.envs import ManagerBasedRLEnv
 
     cfg = task.env_cfg()
     cfg.scene.num_envs = num_envs
     cfg.device = device
+    cfg.sim.backend = backend
     env = ManagerBasedRLEnv(cfg)
     env.set_training(True)
     return env
 
 
-def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk: int = 24) -> list[dict]:
+def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk: int = 24,
+              backend: str = "warp") -> list[dict]:
     """Env steps/s against physics-only steps/s measured on the same states.
 
     Physics cost depends on the state (contacts, constraint rows). So the steps are timed in
@@ -124,7 +133,7 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk:
     task = tasks.get(task_name)
     rows = []
     for n in worlds:
-        env = _training_env(task, n, device)
+        env = _training_env(task, n, device, backend)
         sim, dev, am = env.sim, env.sim.device, env.action_manager
         gen = torch.Generator(device=env.device).manual_seed(0)
         actions = [2.0 * torch.rand(n, env.num_actions, device=env.device, generator=gen) - 1.0 for _ in range(8)]
@@ -161,7 +170,7 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk:
         env._reset(torch.ones(n, dtype=torch.bool, device=env.device), episode_ended=False)
         t_standing = _timed(physics, steps, dev)
         rows.append({
-            "task": task_name, "worlds": n, "device": _device_name(dev),
+            "task": task_name, "worlds": n, "device": _device_name(dev, backend),
             "env_steps_per_s": n * steps / t_env,
             "physics_same_steps_per_s": n * steps / t_same,
             "physics_standing_steps_per_s": n * steps / t_standing,
@@ -198,13 +207,14 @@ def _wrap_in_ranges(env) -> None:
             setattr(obj, m, wrapped(f"{owner}.{m}", getattr(obj, m)))
 
 
-def bench_profile(task_name: str, num_envs: int, steps: int, device: str, top: int = 15) -> str:
+def bench_profile(task_name: str, num_envs: int, steps: int, device: str, top: int = 15,
+                  backend: str = "warp") -> str:
     """Device time per step of each phase of the eager env step, and the costliest kernels."""
     from torch.profiler import ProfilerActivity, profile
 
     from wbpose import tasks
 
-    env = _training_env(tasks.get(task_name), num_envs, device)
+    env = _training_env(tasks.get(task_name), num_envs, device, backend)
     env._graph_wanted = False  # profile the eager step: the graph hides the phases
     _wrap_in_ranges(env)
     act = lambda: torch.rand(num_envs, env.num_actions, device=device) * 2 - 1  # noqa: E731
@@ -225,7 +235,7 @@ def bench_profile(task_name: str, num_envs: int, steps: int, device: str, top: i
     phases = [e for e in events if e.key in names]
     kernels = sorted((e for e in events if e.key not in names and e.device_type is not None
                       and "cuda" in str(e.device_type).lower()), key=dev, reverse=True)
-    lines = [f"# profile: {task_name}, {num_envs} envs, {steps} eager steps, {_device_name(device)}; "
+    lines = [f"# profile: {task_name}, {num_envs} envs, {steps} eager steps, {_device_name(device, backend)}; "
              f"wall {wall * 1e3:.2f} ms per eager step (profiler on)",
              "device ms of a phase: its span on the GPU, launch gaps included (eager); host ms: Python + launches",
              f"{'phase':<36}{'calls/step':>11}{'device ms/step':>16}{'host ms/step':>14}"]
@@ -264,7 +274,7 @@ def _gpu_used_gib(device: str) -> float:
 
 
 def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
-              agent_overrides: dict | None = None) -> list[dict]:
+              agent_overrides: dict | None = None, backend: str = "warp") -> list[dict]:
     """``agent_overrides``: dotted keys of the agent config (``algorithm.num_mini_batches``...)
     to time a variant of the task's PPO settings."""
     from rsl_rl.utils import check_nan
@@ -280,7 +290,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
         agent = task.agent_cfg()
         apply_overrides({"agent": agent}, {f"agent.{k.removeprefix('agent.')}": v
                                            for k, v in (agent_overrides or {}).items()})
-        env = _training_env(task, n, device)
+        env = _training_env(task, n, device, backend)
         vec = RslRlVecEnv(env)
         runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))
         runner.logger.writer = _NullWriter()
@@ -311,7 +321,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
                 collect.append(t1 - t0)
                 learn.append(t2 - t1)
         c, l = sum(collect) / len(collect), sum(learn) / len(learn)
-        rows.append({"task": task_name, "worlds": n, "device": _device_name(dev), "collect_s": c, "learn_s": l,
+        rows.append({"task": task_name, "worlds": n, "device": _device_name(dev, backend), "collect_s": c, "learn_s": l,
                      "samples_per_s": n * agent.num_steps_per_env / (c + l),
                      "gpu_used_gib": peak if dev.startswith("cuda") else None,
                      "steps_per_env": agent.num_steps_per_env,
@@ -333,10 +343,11 @@ def format_ppo_table(rows: list[dict], markdown: bool = False) -> str:
     return _table(head, body, markdown)
 
 
-def _device_name(device: str) -> str:
+def _device_name(device: str, backend: str = "warp") -> str:
     if device.startswith("cuda"):
         return torch.cuda.get_device_name(torch.device(device))
-    return f"cpu ({torch.get_num_threads()} threads)"
+    physics = ", C MuJoCo physics" if backend == "mujoco" else ""
+    return f"cpu ({torch.get_num_threads()} threads{physics})"
 
 
 def _si(x: float) -> str:
@@ -397,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--steps", type=int, default=None)
     e.add_argument("--device", default=None)
     e.add_argument("--markdown", metavar="FILE")
+    e.add_argument("--backend", choices=BACKENDS, default="warp",
+                   help="physics: mujoco_warp, or C MuJoCo on the host threads (mujoco; implies --device cpu)")
     q = sub.add_parser("ppo", help="PPO iteration: collection / learning time, samples/s, GPU memory")
     q.add_argument("--task", nargs="+", default=["pose_tracking_flat", "pose_tracking"])
     q.add_argument("--worlds", type=int, nargs="+", default=None,
@@ -406,6 +419,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="agent config overrides, e.g. algorithm.num_mini_batches=2 (a variant to time)")
     q.add_argument("--device", default=None)
     q.add_argument("--markdown", metavar="FILE")
+    q.add_argument("--backend", choices=BACKENDS, default="warp",
+                   help="physics: mujoco_warp, or C MuJoCo on the host threads (mujoco; implies --device cpu)")
     a = sub.add_parser("all", help="sim, env and ppo in one run")
     a.add_argument("--worlds", type=int, nargs="+", default=None)
     a.add_argument("--device", default=None)
@@ -415,11 +430,16 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--worlds", type=int, default=None, help="envs (default: 4096 on CUDA, 64 on CPU)")
     f.add_argument("--steps", type=int, default=None)
     f.add_argument("--device", default=None)
+    f.add_argument("--backend", choices=BACKENDS, default="warp",
+                   help="physics: mujoco_warp, or C MuJoCo on the host threads (mujoco; implies --device cpu)")
     args = parser.parse_args(argv)
+    backend = getattr(args, "backend", "warp")
     try:
         from wbpose.sim import resolve_device
 
-        device = resolve_device(args.device)
+        device = resolve_device(args.device or ("cpu" if backend == "mujoco" else None))
+        if backend == "mujoco" and device != "cpu":
+            raise CliError(f"--backend mujoco steps C MuJoCo on the host: it needs --device cpu, not {args.device!r}")
         _check_arguments(args)
     except (ValueError, CliError) as exc:
         parser.exit(2, f"error: {exc}\n")
@@ -436,24 +456,25 @@ def main(argv: list[str] | None = None) -> int:
         iterations = getattr(args, "iterations", None) or (5 if cuda else 1)
         try:
             agent_overrides = parse_overrides(getattr(args, "agent", []))
-            ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device, agent_overrides)]
+            ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device, agent_overrides, backend)]
         except CliError as exc:
             parser.exit(2, f"error: {exc}\n")
         sections.append(("ppo", format_ppo_table, ppo_rows))
         for title, fmt, rows in sections:
-            print(f"# {title}  (python -m wbpose.bench {args.command}, {_device_name(device)})")
+            print(f"# {title}  (python -m wbpose.bench {args.command}, {_device_name(device, backend)})")
             print(fmt(rows))
         if args.markdown:
             atomic_write_text(args.markdown, "".join(f"### {title}\n\n{fmt(rows, markdown=True)}\n\n"
                                                      for title, fmt, rows in sections))
         return 0
     if args.command == "profile":
-        print(bench_profile(args.task, args.worlds or (4096 if cuda else 64), args.steps or (50 if cuda else 5), device))
+        print(bench_profile(args.task, args.worlds or (4096 if cuda else 64), args.steps or (50 if cuda else 5), device,
+                            backend=backend))
         return 0
     if args.command == "env":
         worlds = args.worlds or ([1024, 4096] if cuda else [64])
         steps = args.steps or (200 if cuda else 20)
-        rows = [r for t in args.task for r in bench_env(t, worlds, steps, device)]
+        rows = [r for t in args.task for r in bench_env(t, worlds, steps, device, backend=backend)]
         print(f"# python -m wbpose.bench env  ({steps} steps per row, random actions)")
         print(format_env_table(rows))
         if args.markdown:
