@@ -42,7 +42,9 @@ EOF
 
 play() {  # <label> key=value ...
   local label=$1; shift
-  python play.py "$@" report="$out/$label.json" > "$out/$label.log" 2>&1 \
+  # backend=warp: mujoco_warp's physics whatever the run trained on (a checkpoint's run may
+  # record env.sim.backend=mujoco), so that figures compare across runs
+  python play.py "$@" backend=warp report="$out/$label.json" > "$out/$label.log" 2>&1 \
     || { echo "play.py failed for $label: see $out/$label.log" >&2; exit 1; }
   summary "$label" "$out/$label.json"
 }
