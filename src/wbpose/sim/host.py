@@ -44,9 +44,7 @@ class HostStepper:
     """Advances the worlds of ``sim`` (a Simulation on Warp's cpu device) with C MuJoCo."""
 
     def __init__(self, sim, threads: int = 0, failure_bit: int = 1):
-        if not sim.device == "cpu":
-            raise ValueError(f"the mujoco backend steps on the host: device must be cpu, not {sim.device!r}")
-        self.sim = sim
+        self.sim = sim  # on Warp's cpu device: Simulation checks it
         self.failure_bit = int(failure_bit)
         self.threads = max(1, min(int(threads) or default_threads(), sim.num_worlds))
         mjm = sim.mjm
@@ -90,8 +88,15 @@ class HostStepper:
             if host.shape[1] != getattr(self._models[0], name).size:
                 raise ValueError(f"model field {name!r}: {host.shape[1]} values per world, C MuJoCo has "
                                  f"{getattr(self._models[0], name).size}")
-            fields.append((name, host))
-        self._model_fields = fields
+            if host.shape[1]:
+                fields.append((name, host))
+        # per thread, (destination, source) pairs bound once: MjModel / MjData views alias C memory
+        self._bindings = []
+        for m, d in zip(self._models, self._datas, strict=True):
+            loads = [(getattr(m, name).reshape(-1), host) for name, host in fields]
+            loads += [(getattr(d, name).reshape(-1), self._in[name]) for name in STATE_IN if self._in[name].shape[1]]
+            saves = [(self._out[name], getattr(d, name).reshape(-1)) for name in STATE_OUT if self._out[name].shape[1]]
+            self._bindings.append((loads, saves, [d.warning[i] for i in self._bad_state]))
 
     def step(self, decimation: int, timestep: float) -> None:
         self._overflow[:] = 0
@@ -104,11 +109,7 @@ class HostStepper:
 
     def _run(self, thread: int, start: int, stop: int, decimation: int) -> None:
         m, d = self._models[thread], self._datas[thread]
-        # (destination, source) pairs, bound once: MjData / MjModel views alias C memory
-        loads = [(getattr(m, name).reshape(-1), host) for name, host in self._model_fields if host.shape[1]]
-        loads += [(getattr(d, name).reshape(-1), self._in[name]) for name in STATE_IN if self._in[name].shape[1]]
-        saves = [(self._out[name], getattr(d, name).reshape(-1)) for name in STATE_OUT if self._out[name].shape[1]]
-        warnings = [d.warning[i] for i in self._bad_state]
+        loads, saves, warnings = self._bindings[thread]
         step, kinematics, copyto = mujoco.mj_step, mujoco.mj_kinematics, np.copyto
         dc = self._dc
         if dc is not None:
@@ -132,11 +133,6 @@ class HostStepper:
                 self._overflow[w] |= self.failure_bit
             for dst, src in saves:
                 copyto(dst[w], src)
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False)
-            self._pool = None
 
 
 __all__ = ["STATE_IN", "STATE_OUT", "HostStepper", "default_threads"]
