@@ -53,7 +53,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # what each script of the repo runs: ``python <script> args`` is ``sys.exit(run(main))`` of these
 MAINS = {"train.py": "wbpose.apps.train", "play.py": "wbpose.apps.play", "deploy.py": "wbpose.deploy",
-         "wbpose.apps.ship": "wbpose.apps.ship", "wbpose.bench": "wbpose.bench.__main__"}
+         "wbpose.apps.ship": "wbpose.apps.ship", "wbpose.apps.logs": "wbpose.apps.logs",
+         "wbpose.bench": "wbpose.bench.__main__"}
 
 
 def run_script(script, *args, cwd, env=None, check=True):

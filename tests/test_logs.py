@@ -1,0 +1,68 @@
+"""python -m wbpose.apps.logs: training logs side by side, by iteration."""
+
+import json
+import math
+
+import pytest
+from conftest import run_script
+
+
+def write_scalars(folder, values, suffix=""):
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(folder), filename_suffix=suffix)
+    for tag, series in values.items():
+        for step, value in series.items():
+            writer.add_scalar(tag, value, step)
+    writer.close()
+
+
+@pytest.fixture
+def two_runs(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    write_scalars(a, {"Metrics/err": {i: float(i) for i in range(10)}, "Loss/value": {0: 1.0}})
+    b_values = {i: 10.0 * i for i in range(10)}
+    b_values[3] = math.nan  # a NaN logged by a diverged world does not count
+    write_scalars(b, {"Metrics/err": b_values})
+    write_scalars(b, {"Metrics/err": {9: 1000.0}}, suffix=".resumed")  # a resume that logged 9 again
+    return tmp_path, a, b
+
+
+def test_logs_bins_each_runs_tag_by_iteration(two_runs):
+    tmp, a, b = two_runs
+    out = run_script("-m", "wbpose.apps.logs", f"runs={a},{b}", "tags=Metrics/*", "bin=5", "json=t.json", cwd=tmp)
+    table = json.loads((tmp / "t.json").read_text())
+    assert table["bins"] == [[0, 5], [5, 10]] and table["stat"] == "median"
+    assert list(table["tags"]) == ["Metrics/err"]  # Loss/value is not in the pattern
+    assert table["tags"]["Metrics/err"] == [[2.0, 7.0], [15.0, 70.0]]  # b: 0,10,20,40 then 50..80 and 1000
+    assert f"A: {a}" in out.stdout and f"B: {b}" in out.stdout and "5-9" in out.stdout
+    run_script("-m", "wbpose.apps.logs", f"runs={b}", "tags=Metrics/err", "bin=5", "stat=mean", "first=5",
+               "json=m.json", cwd=tmp)
+    assert json.loads((tmp / "m.json").read_text())["tags"]["Metrics/err"] == [[(50 + 60 + 70 + 80 + 1000) / 5]]
+
+
+def test_logs_reads_a_training_runs_own_log_with_the_default_tags(flat_run):
+    work, run_dir = flat_run
+    out = run_script("-m", "wbpose.apps.logs", f"runs={run_dir}", "bin=1", cwd=work)
+    lines = out.stdout.splitlines()
+    row = lines[lines.index("Metrics/position_error_window_median_m") + 2].split()
+    assert row[0] == "A" and len(row) == 3  # one column per iteration of the two-iteration run
+    assert "Curriculum/tracking_std" in lines
+
+
+@pytest.mark.parametrize("args, message", [
+    (["runs=missing"], "run folder missing does not exist"),
+    (["runs=empty"], "holds no TensorBoard event files"),
+    (["runs=a", "tags=Metrics/er"], "no tag matches 'Metrics/er'; did you mean 'Metrics/err'?"),
+    (["runs=a", "stat=mode"], "unknown stat 'mode'"),
+    (["runs=a", "bin=0"], "bin must be >= 1"),
+    (["runs=a", "tags=Metrics/*", "first=50"], "no iterations between first=50"),
+    (["runs=a"], "none of the default tags is logged; name some with tags= (the runs log: Loss/value, Metrics/err)"),
+    (["tags=Metrics/*"], "runs=<run folder>"),
+    (["runs=a", "json=t.txt"], "must end in .json"),
+])
+def test_logs_refuses_bad_input_with_exit_2(two_runs, args, message):
+    tmp, *_ = two_runs
+    (tmp / "empty").mkdir()
+    out = run_script("-m", "wbpose.apps.logs", *args, cwd=tmp, check=False)
+    assert out.returncode == 2 and message in out.stderr, out.stderr
