@@ -54,6 +54,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # what each script of the repo runs: ``python <script> args`` is ``sys.exit(run(main))`` of these
 MAINS = {"train.py": "wbpose.apps.train", "play.py": "wbpose.apps.play", "deploy.py": "wbpose.deploy",
          "wbpose.apps.ship": "wbpose.apps.ship", "wbpose.apps.logs": "wbpose.apps.logs",
+         "wbpose.apps.compare": "wbpose.apps.compare",
          "wbpose.bench": "wbpose.bench.__main__"}
 
 

@@ -105,7 +105,7 @@ def test_help_prints_each_commands_usage_and_exits_0_without_running_it(capsys, 
 
     for module, words in (("wbpose.apps.train", "task=pose_tracking"), ("wbpose.apps.play", "export=true"),
                           ("wbpose.deploy", "policy=<exported/policy.pt>"), ("wbpose.apps.ship", "exported="),
-                          ("wbpose.apps.logs", "runs=<run>")):
+                          ("wbpose.apps.logs", "runs=<run>"), ("wbpose.apps.compare", "a=<play.py report.json>")):
         mod = importlib.import_module(module)
         assert words in mod.__doc__
         for flag in ("--help", "-h", "help"):

@@ -69,6 +69,10 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     records = {k: [] for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
     terrain_of_world = [env.terrain_col_types[int(t)] for t in env.terrain_types.tolist()]
     terrain_records: list[str] = []
+    # which command each record is: (world, its index in the world's stream of targets), so that
+    # two policies' reports pair command by command (python -m wbpose.apps.compare)
+    ids: dict[str, list[int]] = {"world": [], "command": []}
+    index = getattr(cmd, "previous_command_index", None)
     failures = 0
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
@@ -83,7 +87,11 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             done_cmd = cmd.just_completed & active
             for key in records:
                 records[key] += cmd.last[key][done_cmd].tolist()
-            terrain_records += [terrain_of_world[i] for i in done_cmd.nonzero().flatten().tolist()]
+            worlds = done_cmd.nonzero().flatten()
+            terrain_records += [terrain_of_world[i] for i in worlds.tolist()]
+            if index is not None:
+                ids["world"] += worlds.tolist()
+                ids["command"] += index[worlds].tolist()
             failures += int((extras["terminated"] & active).sum())
             finished += (dones & active).long()
     deg = 180.0 / math.pi
@@ -107,7 +115,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "paper_flat_mean": PAPER_FLAT_MEAN,
         "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
-                        "terrain": terrain_records},
+                        "terrain": terrain_records, **(ids if index is not None else {})},
     }
 
 
@@ -260,7 +268,8 @@ def main(argv: list[str]) -> int:
 
         recorder = VideoRecorder(env, Path(args["video_file"] or out_dir / "play.gif"))
     result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"])
-    result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device), **result}
+    result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device),
+              "seed": env_cfg.seed, "terrain": args["terrain"] or "all", "level": args["level"], **result}
     print(f"task {task.name}   policy {source}   envs {env.num_envs}   device {env.device}")
     print(format_report(result))
     if args["report"]:
