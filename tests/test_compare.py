@@ -30,6 +30,7 @@ def test_compare_pairs_the_commands_both_completed(tmp_path):
     assert (pos["mean_a"], pos["mean_b"], pos["mean_difference"]) == (3.0, 2.0, -1.0)
     assert pos["mean_difference_95"] == [-1.0, -1.0]  # the same difference in both pairs: no spread
     assert pos["share_b_better"] == 1.0 and pos["median_ratio"] == pytest.approx((0.5 + 0.75) / 2)
+    assert pos["share_b_better_95"] == [1.0, 1.0]
     assert rot["mean_difference"] == 2.0 and rot["share_b_better"] == 0.0
     assert "2 commands in both; only in a 1, only in b 1" in out.stdout
 

@@ -66,12 +66,17 @@ def paired_figures(a: list[float], b: list[float]) -> dict[str, float]:
     sd = statistics.stdev(diff) if n > 1 else math.nan
     half = 1.96 * sd / math.sqrt(n) if n > 1 else math.nan
     ratios = [y / x for x, y in zip(a, b, strict=True) if x > 0.0]
+    # the share of commands b tracks better, with its binomial 95 % interval: where the means'
+    # interval is wide (a few commands far off carry them), this one says whether b is better
+    # on most targets
+    share = sum(d < 0.0 for d in diff) / n
+    spread = 1.96 * math.sqrt(share * (1.0 - share) / n)
     return {"mean_a": statistics.fmean(a), "mean_b": statistics.fmean(b),
             "median_a": statistics.median(a), "median_b": statistics.median(b),
             "mean_difference": statistics.fmean(diff), "mean_difference_95": [statistics.fmean(diff) - half,
                                                                               statistics.fmean(diff) + half],
             "median_ratio": statistics.median(ratios) if ratios else math.nan,
-            "share_b_better": sum(d < 0.0 for d in diff) / n}
+            "share_b_better": share, "share_b_better_95": [share - spread, share + spread]}
 
 
 def compare(ra: dict, ca: dict, rb: dict, cb: dict) -> dict[str, Any]:
@@ -94,13 +99,15 @@ def format_comparison(result: dict, a: str, b: str) -> str:
              f"{result['paired']} commands in both; only in a {result['only_a']}, only in b {result['only_b']}; "
              f"episodes ending fallen: a {result['failures_a']}, b {result['failures_b']}",
              f"{'window error':<20}{'mean a':>9}{'mean b':>9}{'b - a':>9}{'95 % interval':>20}"
-             f"{'median a':>10}{'median b':>10}{'median b/a':>12}{'b better':>10}"]
+             f"{'median a':>10}{'median b':>10}{'median b/a':>12}{'b better (95 %)':>22}"]
     for name, label in ERRORS:
         f = result[name]
         lo, hi = f["mean_difference_95"]
+        s_lo, s_hi = (100.0 * x for x in f["share_b_better_95"])
+        share = f"{100.0 * f['share_b_better']:.1f} % [{s_lo:.1f}, {s_hi:.1f}]"
         lines.append(f"{label:<20}{f['mean_a']:>9.3f}{f['mean_b']:>9.3f}{f['mean_difference']:>+9.3f}"
                      f"{f'[{lo:+.3f}, {hi:+.3f}]':>20}{f['median_a']:>10.3f}{f['median_b']:>10.3f}"
-                     f"{f['median_ratio']:>12.3f}{100.0 * f['share_b_better']:>9.1f}%")
+                     f"{f['median_ratio']:>12.3f}{share:>22}")
     return "\n".join(lines)
 
 
