@@ -1,6 +1,6 @@
 scene:
   robot: alma
-  num_envs: 512
+  num_envs: 1024
   terrain:
     num_rows: 10
     num_cols: 20
@@ -27,11 +27,13 @@ sim:
   ls_iterations: 20
   max_speed: 1000.0
   max_base_speed: 20.0
+  backend: mujoco
+  threads: 0
   cuda_graph: true
   graph_env_step: true
 episode_length_s: 12.0
 seed: 42
-device: ''
+device: cpu
 log_interval: 24
 actions:
   joint_pos:
@@ -271,7 +273,7 @@ events:
   arm_start:
     func: wbpose.tasks.pose_tracking.mdp.events:RandomArmStart
     params:
-      probability: 0.0
+      probability: 0.25
       min_ee_height: 0.0
     mode: reset
     interval_range_s:
