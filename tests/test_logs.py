@@ -45,8 +45,11 @@ def test_logs_reads_a_training_runs_own_log_with_the_default_tags(flat_run):
     work, run_dir = flat_run
     out = run_script("-m", "wbpose.apps.logs", f"runs={run_dir}", "bin=1", cwd=work)
     lines = out.stdout.splitlines()
-    row = lines[lines.index("Metrics/position_error_window_median_m") + 2].split()
-    assert row[0] == "A" and len(row) == 3  # one column per iteration of the two-iteration run
+    at = lines.index("Metrics/position_error_window_median_m")
+    header, row = lines[at + 1].split(), lines[at + 2].split()
+    # one column per iteration (two, or more where another test resumed the shared run first)
+    assert header[:2] == ["0-0", "1-1"] and row[0] == "A" and len(row) == len(header) + 1
+    assert all(0.0 <= float(v) < 10.0 for v in row[1:])
     assert "Curriculum/tracking_std" in lines
 
 
