@@ -71,10 +71,10 @@ def paired_figures(a: list[float], b: list[float]) -> dict[str, float]:
     # on most targets
     share = sum(d < 0.0 for d in diff) / n
     spread = 1.96 * math.sqrt(share * (1.0 - share) / n)
+    mean = statistics.fmean(diff)
     return {"mean_a": statistics.fmean(a), "mean_b": statistics.fmean(b),
             "median_a": statistics.median(a), "median_b": statistics.median(b),
-            "mean_difference": statistics.fmean(diff), "mean_difference_95": [statistics.fmean(diff) - half,
-                                                                              statistics.fmean(diff) + half],
+            "mean_difference": mean, "mean_difference_95": [mean - half, mean + half],
             "median_ratio": statistics.median(ratios) if ratios else math.nan,
             "share_b_better": share, "share_b_better_95": [share - spread, share + spread]}
 

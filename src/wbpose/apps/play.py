@@ -72,7 +72,6 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     # which command each record is: (world, its index in the world's stream of targets), so that
     # two policies' reports pair command by command (python -m wbpose.apps.compare)
     ids: dict[str, list[int]] = {"world": [], "command": []}
-    index = getattr(cmd, "previous_command_index", None)
     failures = 0
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
@@ -89,9 +88,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                 records[key] += cmd.last[key][done_cmd].tolist()
             worlds = done_cmd.nonzero().flatten()
             terrain_records += [terrain_of_world[i] for i in worlds.tolist()]
-            if index is not None:
-                ids["world"] += worlds.tolist()
-                ids["command"] += index[worlds].tolist()
+            ids["world"] += worlds.tolist()
+            ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
             failures += int((extras["terminated"] & active).sum())
             finished += (dones & active).long()
     deg = 180.0 / math.pi
@@ -115,7 +113,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "paper_flat_mean": PAPER_FLAT_MEAN,
         "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
-                        "terrain": terrain_records, **(ids if index is not None else {})},
+                        "terrain": terrain_records, **ids},
     }
 
 

@@ -84,11 +84,10 @@ class KeypointPoseCommand:
         """Commands that completed in the last step (their figures are in ``last``)."""
         self.command_index = torch.zeros(n, dtype=torch.long, device=dev)
         """How many commands each world has drawn before its current one: the position of its
-        targets in its own random stream, whatever the policy did (falls included)."""
-        self.previous_command_index = torch.zeros(n, dtype=torch.long, device=dev)
-        """``command_index`` before the world's last resample: that of a command that has just
-        completed (a completion resamples in the same step), which pairs it with the same command
-        of another policy's evaluation (play.py's per-command ``world`` and ``command``)."""
+        targets in its own random stream, whatever the policy did (falls included). A command
+        that has just completed is ``command_index - 1`` (its completion resampled in the same
+        step), which pairs it with the same command of another policy's evaluation (play.py's
+        per-command ``world`` and ``command``)."""
         self.pos_error = torch.zeros(n, device=dev)
         self.rot_error = torch.zeros(n, device=dev)
         self._win = torch.zeros(n, 3, device=dev)
@@ -181,7 +180,6 @@ class KeypointPoseCommand:
             self.max_tries, f(self.keypoints_ee), f(env.state.ee_pos_w), f(env.state.ee_quat_w),
             f(self.target_pos_w), f(self.target_quat_w), f(self.target_keypoints_w), f(self.keypoints_w),
             f(self.keypoint_dist), f(self.best_dist), f(self.fallbacks, wp.int32)])
-        self.previous_command_index.copy_(torch.where(mask, self.command_index, self.previous_command_index))
         self.command_index.add_(mask.long())
         self.progress.masked_fill_(mask, 0.0)
         self.time_in_command.masked_fill_(mask, 0.0)
