@@ -24,11 +24,9 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
     rng = np.random.default_rng(0)
     legs = len(env.robot.leg_joint_names)  # joint order: legs, then arm
     arm_def = s.default_joint_pos[legs:]
-    everyone = torch.ones(num_envs, dtype=torch.bool)
     pos_err, rot_err, arm_err, base_err = [], [], [], []
     for _ in range(rounds):
-        env._reset(everyone)
-        cmd.resample(everyone)
+        env.reset()
         pick = rng.integers(0, len(ws["pos"]), num_envs)
         pos_b, quat_b = torch.as_tensor(ws["pos"][pick]), torch.as_tensor(ws["quat"][pick])
         joints = torch.as_tensor(ws["joint_pos"][pick])

@@ -110,10 +110,7 @@ def make_env(num_envs: int, resampling_time_s: float | None = None, body_transfo
     env.set_training(False)
     if arm_start:
         env.training_flag.fill_(True)
-        every = torch.ones(num_envs, dtype=torch.bool)
-        env._reset(every, episode_ended=False)
-        env.command_manager.resample(every)
-        env.obs_buf = env.observation_manager.compute()
+        env.reset(episode_ended=False)
     return env
 
 

@@ -88,8 +88,7 @@ def test_a_worlds_targets_follow_its_command_index_whatever_the_policy_does():
             action = torch.zeros(3, 18) if k == 0 else 2.0 * torch.randn(3, 18, generator=gen)
             if k == 1 and step in (13, 27):  # a reset mid-command, in world 1 only: one more draw there
                 mask = torch.tensor([False, True, False])
-                env._reset(mask)
-                env.command_manager.resample(mask)
+                env.reset(mask)
                 resets += 1
             env.step(action)
             cmd = env.command_manager.primary

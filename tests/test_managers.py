@@ -584,11 +584,8 @@ def env():
 
 
 def restore(env):
-    everyone = torch.ones(env.num_envs, dtype=torch.bool)
-    env._reset(everyone)
-    env.command_manager.resample(everyone)
+    env.reset()
     env.set_training(True)
-    env.obs_buf = env.observation_manager.compute()
 
 
 @pytest.fixture
@@ -659,6 +656,27 @@ def test_env_observation_noise_only_in_training_and_only_on_the_policy(fresh):
     for name in ("last_action", "keypoint_error"):
         lo, hi = layout[name]
         assert torch.equal(n1["policy"][:, lo:hi], o1["policy"][:, lo:hi]), name
+
+
+def test_env_reset_takes_a_mask_or_indices_and_leaves_the_other_worlds_alone(fresh):
+    env = fresh
+    for _ in range(3):
+        env.step(zero_action(env))
+    cmd = env.command_manager.primary
+    index, qpos = cmd.command_index.clone(), env.sim.qpos.clone()
+    obs, extras = env.reset(torch.tensor([1, 3]))
+    assert env.episode_length_buf.tolist() == [3, 0, 3, 0]
+    # a new command in the reset worlds only, and the observation returned is the env's own
+    assert (cmd.command_index - index).tolist() == [0, 1, 0, 1]
+    assert obs is env.obs_buf and "log" in extras
+    assert torch.equal(env.sim.qpos[[0, 2]], qpos[[0, 2]])
+    assert not torch.equal(env.sim.qpos[1], qpos[1])
+    env.reset(torch.tensor([False, False, True, False]))
+    assert env.episode_length_buf.tolist() == [3, 0, 0, 0]
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
+        env.reset(torch.ones(3, dtype=torch.bool))
+    with pytest.raises(IndexError, match=r"\[0, 4\)"):
+        env.reset(torch.tensor([4]))
 
 
 def test_env_no_world_counts_as_finished_right_after_construction(env):

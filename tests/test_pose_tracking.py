@@ -13,8 +13,7 @@ ALL = torch.ones(4, dtype=torch.bool)
 
 
 def restart(env):
-    env._reset(ALL)
-    env.command_manager.resample(ALL)
+    env.reset()
 
 
 def test_the_keypoints_are_three_non_collinear_cube_vertices():

@@ -89,11 +89,8 @@ class ManagerBasedRLEnv:
         self.observation_manager = ObservationManager(cfg.observations, self)
         self.num_actions = self.action_manager.num_actions
 
-        all_worlds = torch.ones(n, dtype=torch.bool, device=self.device)
-        self.event_manager.apply("startup", all_worlds)
-        self._reset(all_worlds, episode_ended=False)
-        self.command_manager.resample(all_worlds)
-        self.obs_buf = self.observation_manager.compute()
+        self.event_manager.apply("startup", torch.ones(n, dtype=torch.bool, device=self.device))
+        self.reset(episode_ended=False)
 
     def _setup_terrain(self) -> None:
         """Cell origins, each world's (level, type) cell, and the coarse height map."""
@@ -194,6 +191,27 @@ class ManagerBasedRLEnv:
         log.update(self.command_manager.log())
         log["Episode/unstable_worlds_total"] = self.unstable_count.float()
         return log
+
+    def reset(self, worlds: torch.Tensor | None = None, episode_ended: bool = True):
+        """Reset worlds outside the step, as a done does inside it: curriculum, reset events and
+        managers, then new commands and fresh observations. ``worlds`` is a boolean mask or a
+        tensor of world indices (every world when None); ``episode_ended=False`` resets without
+        ending an episode (no curriculum update, no episode logs). Returns (obs, extras) like
+        Isaac Lab's ``reset``; a boolean mask costs no host-device sync."""
+        mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device) if worlds is None else worlds
+        mask = torch.as_tensor(mask, device=self.device)
+        if mask.dtype != torch.bool:
+            ids = mask.long().flatten()
+            if ids.numel() and not bool(((ids >= 0) & (ids < self.num_envs)).all()):
+                raise IndexError(f"world indices must lie in [0, {self.num_envs}), got {ids.tolist()}")
+            mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device).index_fill_(0, ids, True)
+        elif mask.shape != (self.num_envs,):
+            raise ValueError(f"a world mask has shape ({self.num_envs},), got {tuple(mask.shape)}")
+        log = self._reset(mask, episode_ended)
+        self.command_manager.resample(mask)
+        self.obs_buf = self.observation_manager.compute()
+        self.extras = {"log": log}
+        return self.obs_buf, self.extras
 
     def _reset(self, mask: torch.Tensor, episode_ended: bool = True) -> dict[str, torch.Tensor]:
         """Reset the worlds in ``mask``: curriculum first (it reads the finished episode).
