@@ -17,10 +17,14 @@
 # FROM_KEPT=1: a machine without .runs/a/pose_tracking starts it from the run kept in git
 # (policies/runs/pose_tracking, docs/training.md "Chunked training"), so the chunk resumes it;
 # with B_ARGS, .runs/b too: an A/B of B_ARGS from the same checkpoint.
+# TASK_A=<task> / TASK_B=<task> (default pose_tracking): the chunks' tasks, e.g. TASK_B=pose_tracking_flat
+# with FROM_KEPT=1 fine-tunes the kept run on flat ground beside the rough-mix control.
 . scripts/device_env.sh
+task_a=${TASK_A:-pose_tracking}; task_b=${TASK_B:-pose_tracking}
 for r in a ${B_ARGS:+b}; do
-  if [ -n "${FROM_KEPT:-}" ] && [ ! -d ".runs/$r/pose_tracking" ]; then
-    mkdir -p ".runs/$r" && cp -r policies/runs/pose_tracking ".runs/$r/" && echo "[$r] from the kept run: $(ls ".runs/$r/pose_tracking")"
+  t=$task_a; [ "$r" = b ] && t=$task_b
+  if [ -n "${FROM_KEPT:-}" ] && [ ! -d ".runs/$r/$t" ]; then
+    mkdir -p ".runs/$r/$t" && cp -r policies/runs/pose_tracking/* ".runs/$r/$t/" && echo "[$r] $t from the kept run: $(ls ".runs/$r/$t")"
   fi
 done
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
@@ -44,11 +48,11 @@ fi
 [ -z "${NO_TESTS:-}" ] && gpu_tests "$OUT/tests.log" &
 left=$((deadline - SECONDS - 25 - ${EVAL_S:-0}))
 # shellcheck disable=SC2086  # B_ARGS is a list of key=value words
-[ -n "${B_ARGS:-}" ] && bash scripts/train_chunk.sh .runs/b pose_tracking "$left" $B_ARGS &
-bash scripts/train_chunk.sh .runs/a pose_tracking "$left" "$@"
+[ -n "${B_ARGS:-}" ] && bash scripts/train_chunk.sh .runs/b "$task_b" "$left" $B_ARGS &
+bash scripts/train_chunk.sh .runs/a "$task_a" "$left" "$@"
 wait
 if [ -n "${EVAL_S:-}" ]; then
-  ck=$(ls -v .runs/a/pose_tracking/*/model_*.pt | tail -n 1)
+  ck=$(ls -v ".runs/a/$task_a"/*/model_*.pt | tail -n 1)
   timeout "$EVAL_S" bash scripts/evaluate.sh "$ck" "$OUT/eval" 4096 all | tee "$OUT/eval.txt"
   echo "evaluated $ck at ${SECONDS}s"
 fi
