@@ -46,6 +46,17 @@ def test_compare_refuses_reports_of_different_protocols(tmp_path, change, messag
     assert out.returncode == 2 and message in out.stderr, out.stderr
 
 
+def test_compare_checks_the_conditions_where_both_reports_record_them(tmp_path):
+    # a run's params/ may put a plane under a task that has terrain: the same task and terrain=
+    # then hide another ground; a payload sweep's report is not the U[0, 2] kg one
+    plane = write_report(tmp_path / "p.json", {(0, 1): (2.0, 10.0)}, ground="plane", mass_range={"ee_mass": [0, 2]})
+    cells = write_report(tmp_path / "c.json", {(0, 1): (2.0, 10.0)}, ground="terrain", mass_range={"ee_mass": [3, 3]})
+    old = write_report(tmp_path / "o.json", {(0, 1): (2.0, 10.0)})  # from before the fields: not checked
+    out = run_script("-m", "wbpose.apps.compare", f"a={plane}", f"b={cells}", cwd=tmp_path, check=False)
+    assert out.returncode == 2 and "ground 'plane' against 'terrain'" in out.stderr and "mass_range" in out.stderr
+    assert run_script("-m", "wbpose.apps.compare", f"a={old}", f"b={cells}", cwd=tmp_path, check=False).returncode == 0
+
+
 def test_compare_refuses_bad_input_with_exit_2(tmp_path):
     good = write_report(tmp_path / "good.json", {(0, 1): (2.0, 10.0)})
     old = tmp_path / "old.json"

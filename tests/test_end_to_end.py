@@ -257,6 +257,9 @@ def test_play_without_a_policy_or_task_plays_the_shipped_policy_on_flat_ground(e
               env=env)
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["task"] == "pose_tracking_flat" and report["policy"].endswith("pose_tracking_alma.pt")
+    # what compare checks besides the protocol: the plane, the physics, the payload range
+    assert (report["ground"], report["backend"]) == ("plane", "warp")
+    assert report["mass_range"] == {"ee_mass": [0.0, 2.0]}
     assert "paper mean" in out.stdout
 
 

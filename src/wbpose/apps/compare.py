@@ -1,7 +1,8 @@
 """Two play.py evaluations, command by command: ``python -m wbpose.apps.compare a=<report> b=<report>``.
 
     a=<play.py report.json>   b=<play.py report.json>   the same protocol (task, terrain, level,
-                              num_envs, seed), two policies
+                              num_envs, seed; ground, backend and payload range where both
+                              reports record them), two policies
     json=<file>               also write the comparison as JSON (atomically)
 
 play.py records each completed command's world and its index in that world's stream of targets
@@ -33,6 +34,8 @@ from wbpose.config import atomic_write_text, check_output_path
 EXTRA = {"a": "", "b": "", "json": ""}
 ERRORS = (("pos_window_cm", "position (cm)"), ("rot_window_deg", "orientation (deg)"))
 PROTOCOL = ("task", "num_envs", "device", "seed", "terrain", "level")
+# recorded since the twenty-ninth session: checked where both reports have them
+CONDITIONS = ("ground", "backend", "mass_range")
 
 
 def read_commands(path: str, key: str) -> tuple[dict[str, Any], dict[tuple[int, int], tuple[float, float]]]:
@@ -81,6 +84,7 @@ def paired_figures(a: list[float], b: list[float]) -> dict[str, float]:
 
 def compare(ra: dict, ca: dict, rb: dict, cb: dict) -> dict[str, Any]:
     differs = {k: (ra.get(k), rb.get(k)) for k in PROTOCOL if ra.get(k) != rb.get(k)}
+    differs.update({k: (ra[k], rb[k]) for k in CONDITIONS if k in ra and k in rb and ra[k] != rb[k]})
     if differs:
         raise CliError("the reports are of different protocols: " +
                        ", ".join(f"{k} {x!r} against {y!r}" for k, (x, y) in differs.items()))

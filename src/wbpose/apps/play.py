@@ -133,6 +133,18 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def evaluation_conditions(env, env_cfg) -> dict:
+    """What else makes two evaluations comparable (``wbpose.apps.compare`` checks it): the ground
+    the worlds stand on (a run's ``params/`` may hold another scene than the task's), the physics
+    backend and the payload range of any term randomising a mass."""
+    out = {"ground": "plane" if env.terrain is None else "terrain", "backend": env_cfg.sim.backend}
+    masses = {name: [float(x) for x in term.params["mass_range"]]
+              for name, term in env_cfg.events.items() if "mass_range" in (term.params or {})}
+    if masses:
+        out["mass_range"] = masses
+    return out
+
+
 def place_for_evaluation(env, terrain: str, level: int) -> None:
     """Put every world on the requested terrain type and level (or spread over all levels)."""
     import torch
@@ -267,7 +279,8 @@ def main(argv: list[str]) -> int:
         recorder = VideoRecorder(env, Path(args["video_file"] or out_dir / "play.gif"))
     result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"])
     result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device),
-              "seed": env_cfg.seed, "terrain": args["terrain"] or "all", "level": args["level"], **result}
+              "seed": env_cfg.seed, "terrain": args["terrain"] or "all", "level": args["level"],
+              **evaluation_conditions(env, env_cfg), **result}
     print(f"task {task.name}   policy {source}   envs {env.num_envs}   device {env.device}")
     print(format_report(result))
     if args["report"]:
