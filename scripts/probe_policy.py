@@ -7,6 +7,7 @@ no pushes or EE impulses, EE mass 1 kg; speeds excepted):
     python scripts/probe_policy.py sag [policy=...] [num_envs=64] [mass=1.0]
     python scripts/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
     python scripts/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0] [arm_start=<share>]
+    python scripts/probe_policy.py far [policy=...] [num_envs=64] [episodes=2] [threshold=10] [mass=1.0]
     python scripts/probe_policy.py stuck [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
 
@@ -58,6 +59,11 @@ A command that ends in a fall (a termination) counts in the falls, not in the er
 arm_start=<share> (e.g. 1), that share of the episodes starts the arm in a stored workspace
 configuration instead of q_def (the task's training-only arm_start event): the first command's
 errors from any arm configuration.
+
+far: the commands whose window position error is over threshold= cm against the rest, from
+the state the step before each completed: base height against its start, base tilt, arm joints
+within 0.05 rad of a range end, the target in the start frame (whether the tail is the body, an
+end stop, or where the targets are).
 
 stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis (or a
 position error over 10 cm) against the rest, and their share of the error sums: how often each
@@ -521,6 +527,54 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0, arm_start: float |
               + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + f"; by {how}: " + "; ".join(cells))
 
 
+def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, mass: float) -> None:
+    """The commands that end far off (window position error over ``threshold_cm``) against the
+    rest, from the state the step before each command completed: the base's height against its
+    start and its tilt, arm joints within 0.05 rad of a range end, and the target in the start
+    frame. Whether the mean's tail is the body (a stumble, a crouch), the wrist at an end stop,
+    or where the targets are."""
+    env = make_env(num_envs, mass=mass)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    legs = len(env.robot.leg_joint_names)
+    names = env.robot.joint_names[legs:]
+    held = StepBefore(lambda: (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w,
+                               s.base_pos_w, s.projected_gravity_b, s.joint_pos))
+    rows = []
+
+    def record():
+        idx = (cmd.just_completed & ~env.extras["terminated"]).nonzero().flatten()
+        if len(idx):
+            t_pos, t_quat, b0_pos, b0_quat, b_pos, grav, q = held.at(idx)
+            pos_b, _ = in_start_frame(t_pos, t_quat, b0_pos, b0_quat)
+            arm = q[:, legs:]
+            near = torch.minimum(arm - s.joint_lower[legs:], s.joint_upper[legs:] - arm) < 0.05
+            tilt = torch.acos((-grav[:, 2]).clamp(-1.0, 1.0)).rad2deg()
+            rows.append(torch.cat((cmd.last["pos_window"][idx, None] * 100, cmd.last["rot_window"][idx, None].rad2deg(),
+                                   (b_pos[:, 2] - b0_pos[:, 2])[:, None] * 100, tilt[:, None],
+                                   pos_b[:, :2].norm(dim=-1, keepdim=True), pos_b[:, 2:3], near.float()), 1))
+        held.update()
+
+    run.steps(episodes * env.max_episode_length, record)
+    r = torch.cat(rows)
+    far = r[:, 0] > threshold_cm
+    pe = r[:, 0]
+    print(f"{policy}, {num_envs} worlds x {episodes} episodes, EE mass {mass} kg: {len(r)} commands completed, "
+          f"{pe.mean():.2f} cm (median {pe.median():.2f}); {int(far.sum())} over {threshold_cm:g} cm hold "
+          f"{pe[far].sum() / pe.sum() * 100:.0f} % of the position sum (the rest average {pe[~far].mean():.2f} cm)")
+    if not far.any():
+        return
+    cols = (("orientation error (deg)", 1), ("base height against its start (cm)", 2), ("base tilt (deg)", 3),
+            ("target xy distance from the start frame (m)", 4), ("target height in the start frame (m)", 5))
+    for label, j in cols:
+        print(f"  {label}: far {r[far, j].mean():.2f} (median {r[far, j].median():.2f}), "
+              f"the rest {r[~far, j].mean():.2f} (median {r[~far, j].median():.2f})")
+    cells = ", ".join(f"{n} {r[far, 6 + k].mean() * 100:.0f} / {r[~far, 6 + k].mean() * 100:.0f} %" for k, n in enumerate(names))
+    print(f"  arm joints within 0.05 rad of a range end (far / the rest): {cells}")
+    any_near = r[:, 6:].amax(1) > 0
+    print(f"  any arm joint there: far {any_near[far].float().mean() * 100:.0f} %, the rest "
+          f"{any_near[~far].float().mean() * 100:.0f} %")
+
+
 def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
     """In the last 0.25 s of each command (actions as in probe_time), the samples
     with a large rotation error about one EE axis against the rest: how often each arm joint
@@ -609,6 +663,9 @@ if __name__ == "__main__":
         probe_gains(policy, int(opts.get("num_envs", 32)))
     elif mode == "integral":
         probe_integral(policy, int(opts.get("num_envs", 96)))
+    elif mode == "far":
+        probe_far(policy, int(opts.get("num_envs", 64)), int(opts.get("episodes", 2)),
+                  float(opts.get("threshold", 10.0)), float(opts.get("mass", 1.0)))
     elif mode == "tail":
         probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)),
                    float(opts["arm_start"]) if "arm_start" in opts else None)
@@ -617,6 +674,6 @@ if __name__ == "__main__":
     elif mode == "speeds":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|stuck|speeds "
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|far|stuck|speeds "
                  "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] [env_seed=<n> (stuck)] "
-                 "[mass=<kg> (sag, tail)] [arm_start=<share> (tail)] [action_std=<std> (speeds)]")
+                 "[mass=<kg> (sag, tail, far)] [arm_start=<share> (tail)] [episodes=<n>] [threshold=<cm> (far)] [action_std=<std> (speeds)]")
