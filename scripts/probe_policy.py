@@ -80,6 +80,7 @@ import sys
 
 import numpy as np
 import torch
+import warp as wp
 
 from wbpose import tasks
 from wbpose.envs import ManagerBasedRLEnv
@@ -531,27 +532,47 @@ def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, ma
     """The commands that end far off (window position error over ``threshold_cm``) against the
     rest, from the state the step before each command completed: the base's height against its
     start and its tilt, arm joints within 0.05 rad of a range end, and the target in the start
-    frame. Whether the mean's tail is the body (a stumble, a crouch), the wrist at an end stop,
-    or where the targets are."""
+    frame, and whether the arm touches the trunk or a leg. Whether the mean's tail is the body
+    (a stumble, a crouch), the arm held by the body or at an end stop, or where the targets are."""
     env = make_env(num_envs, mass=mass)
     cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
     legs = len(env.robot.leg_joint_names)
     names = env.robot.joint_names[legs:]
+    # the arm's contacts with the trunk and legs (collision bits 8 against 2 and 4, robots/alma/alma.xml)
+    contype = torch.as_tensor(env.sim.mjm.geom_contype)
+    arm_geom, body_geom = (contype & 8) > 0, (contype & 6) > 0
+    touching = torch.zeros(num_envs)
+
+    def touch_now() -> torch.Tensor:
+        d = env.sim.data
+        n = int(d.nacon.numpy()[0])
+        g = wp.to_torch(d.contact.geom)[:n].long().cpu()
+        world = wp.to_torch(d.contact.worldid)[:n].long().cpu()
+        active = wp.to_torch(d.contact.dist)[:n].cpu() <= 0.0
+        ok = (g >= 0).all(1)
+        g = g.clamp_min(0)
+        pair = ok & active & ((arm_geom[g[:, 0]] & body_geom[g[:, 1]]) | (arm_geom[g[:, 1]] & body_geom[g[:, 0]]))
+        out = torch.zeros(num_envs)
+        out[world[pair]] = 1.0
+        return out
+
     held = StepBefore(lambda: (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w,
-                               s.base_pos_w, s.projected_gravity_b, s.joint_pos))
+                               s.base_pos_w, s.projected_gravity_b, s.joint_pos, touching))
     rows = []
 
     def record():
         idx = (cmd.just_completed & ~env.extras["terminated"]).nonzero().flatten()
         if len(idx):
-            t_pos, t_quat, b0_pos, b0_quat, b_pos, grav, q = held.at(idx)
+            t_pos, t_quat, b0_pos, b0_quat, b_pos, grav, q, touch = held.at(idx)
             pos_b, _ = in_start_frame(t_pos, t_quat, b0_pos, b0_quat)
             arm = q[:, legs:]
             near = torch.minimum(arm - s.joint_lower[legs:], s.joint_upper[legs:] - arm) < 0.05
             tilt = torch.acos((-grav[:, 2]).clamp(-1.0, 1.0)).rad2deg()
             rows.append(torch.cat((cmd.last["pos_window"][idx, None] * 100, cmd.last["rot_window"][idx, None].rad2deg(),
                                    (b_pos[:, 2] - b0_pos[:, 2])[:, None] * 100, tilt[:, None],
-                                   pos_b[:, :2].norm(dim=-1, keepdim=True), pos_b[:, 2:3], near.float()), 1))
+                                   pos_b[:, :2].norm(dim=-1, keepdim=True), pos_b[:, 2:3], touch[:, None],
+                                   near.float()), 1))
+        touching.copy_(touch_now())
         held.update()
 
     run.steps(episodes * env.max_episode_length, record)
@@ -564,13 +585,14 @@ def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, ma
     if not far.any():
         return
     cols = (("orientation error (deg)", 1), ("base height against its start (cm)", 2), ("base tilt (deg)", 3),
-            ("target xy distance from the start frame (m)", 4), ("target height in the start frame (m)", 5))
+            ("target xy distance from the start frame (m)", 4), ("target height in the start frame (m)", 5),
+            ("share with the arm touching the trunk or a leg", 6))
     for label, j in cols:
         print(f"  {label}: far {r[far, j].mean():.2f} (median {r[far, j].median():.2f}), "
               f"the rest {r[~far, j].mean():.2f} (median {r[~far, j].median():.2f})")
-    cells = ", ".join(f"{n} {r[far, 6 + k].mean() * 100:.0f} / {r[~far, 6 + k].mean() * 100:.0f} %" for k, n in enumerate(names))
+    cells = ", ".join(f"{n} {r[far, 7 + k].mean() * 100:.0f} / {r[~far, 7 + k].mean() * 100:.0f} %" for k, n in enumerate(names))
     print(f"  arm joints within 0.05 rad of a range end (far / the rest): {cells}")
-    any_near = r[:, 6:].amax(1) > 0
+    any_near = r[:, 7:].amax(1) > 0
     print(f"  any arm joint there: far {any_near[far].float().mean() * 100:.0f} %, the rest "
           f"{any_near[~far].float().mean() * 100:.0f} %")
 
