@@ -84,6 +84,7 @@ import warp as wp
 
 from wbpose import tasks
 from wbpose.envs import ManagerBasedRLEnv
+from wbpose.envs.initial_states import tilt_deg
 from wbpose.tasks.pose_tracking import workspace
 from wbpose.utils.math import normalize, quat_apply_inverse, quat_conj, quat_error_angle, quat_mul
 
@@ -528,6 +529,11 @@ def probe_tail(policy: str, num_envs: int, mass: float = 1.0, arm_start: float |
               + (f", falls {x[fell].mean():.2f}" if fell.any() else "") + f"; by {how}: " + "; ".join(cells))
 
 
+def at_range_end(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
+    """Joints within 0.05 rad of either end of their range."""
+    return torch.minimum(q - lower, upper - q) < 0.05
+
+
 def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, mass: float) -> None:
     """The commands that end far off (window position error over ``threshold_cm``) against the
     rest, from the state the step before each command completed: the base's height against its
@@ -557,17 +563,16 @@ def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, ma
         return out
 
     held = StepBefore(lambda: (cmd.target_pos_w, cmd.target_quat_w, env.reset_base_pos_w, env.reset_base_quat_w,
-                               s.base_pos_w, s.projected_gravity_b, s.joint_pos, touching))
+                               s.base_pos_w, s.base_quat_w, s.joint_pos, touching))
     rows = []
 
     def record():
         idx = (cmd.just_completed & ~env.extras["terminated"]).nonzero().flatten()
         if len(idx):
-            t_pos, t_quat, b0_pos, b0_quat, b_pos, grav, q, touch = held.at(idx)
+            t_pos, t_quat, b0_pos, b0_quat, b_pos, b_quat, q, touch = held.at(idx)
             pos_b, _ = in_start_frame(t_pos, t_quat, b0_pos, b0_quat)
-            arm = q[:, legs:]
-            near = torch.minimum(arm - s.joint_lower[legs:], s.joint_upper[legs:] - arm) < 0.05
-            tilt = torch.acos((-grav[:, 2]).clamp(-1.0, 1.0)).rad2deg()
+            near = at_range_end(q[:, legs:], s.joint_lower[legs:], s.joint_upper[legs:])
+            tilt = tilt_deg(b_quat)
             rows.append(torch.cat((cmd.last["pos_window"][idx, None] * 100, cmd.last["rot_window"][idx, None].rad2deg(),
                                    (b_pos[:, 2] - b0_pos[:, 2])[:, None] * 100, tilt[:, None],
                                    pos_b[:, :2].norm(dim=-1, keepdim=True), pos_b[:, 2:3], touch[:, None],
@@ -577,8 +582,8 @@ def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, ma
 
     run.steps(episodes * env.max_episode_length, record)
     r = torch.cat(rows)
-    far = r[:, 0] > threshold_cm
     pe = r[:, 0]
+    far = pe > threshold_cm
     print(f"{policy}, {num_envs} worlds x {episodes} episodes, EE mass {mass} kg: {len(r)} commands completed, "
           f"{pe.mean():.2f} cm (median {pe.median():.2f}); {int(far.sum())} over {threshold_cm:g} cm hold "
           f"{pe[far].sum() / pe.sum() * 100:.0f} % of the position sum (the rest average {pe[~far].mean():.2f} cm)")
@@ -615,7 +620,7 @@ def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
         if len(idx):
             axis = axis.rad2deg()
             q, q_star = s.joint_pos[idx, legs:], env.action_manager.targets[idx, legs:]
-            at_limit = torch.minimum(q - lower, upper - q) < 0.05
+            at_limit = at_range_end(q, lower, upper)
             beyond = (q_star > upper) | (q_star < lower)
             saturated = s.joint_torque[idx, legs:].abs() > 0.95 * effort
             rows.append(torch.cat((axis.abs(), at_limit.float(), beyond.float(), saturated.float(),

@@ -32,8 +32,9 @@ class RandomizeEEMass:
         if not lo <= hi or self.base_mass + lo <= 0.0:
             raise ValueError(f"mass_range must be [lo, hi] kg with lo <= hi and lo > -{self.base_mass:g} (the end-effector's "
                              f"own mass), got {list(mass_range)}")
-        self.base_inertia = torch.as_tensor(env.sim.mjm.body_inertia[env.sim.ee_body_id], dtype=torch.float32,
-                                            device=env.device)
+        field = env.sim.model_field("body_inertia")
+        self.base_inertia = torch.as_tensor(env.sim.mjm.body_inertia[env.sim.ee_body_id], dtype=field.dtype,
+                                            device=field.device)
         env.ee_added_mass = torch.zeros(env.num_envs, device=env.device)
 
     def __call__(self, env) -> None:
@@ -45,7 +46,7 @@ class RandomizeEEMass:
         mass = mass.expand(n, -1).clone() if mass.shape[0] == 1 else mass.clone()
         inertia = inertia.expand(n, -1, -1).clone() if inertia.shape[0] == 1 else inertia.clone()
         mass[:, ee] = self.base_mass + added
-        inertia[:, ee] = self.base_inertia.to(inertia.dtype) * ((self.base_mass + added) / self.base_mass)[:, None]
+        inertia[:, ee] = self.base_inertia * ((self.base_mass + added) / self.base_mass)[:, None]
         sim.set_model_field("body_mass", mass)
         sim.set_model_field("body_inertia", inertia)
         env.ee_added_mass.copy_(added)
