@@ -108,6 +108,29 @@ def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     assert first == record and second["action_std"] == 0.2 and second["from_iteration"] == 3
 
 
+def test_a_resumed_run_warms_its_critic_first_and_records_it(trained, tmp_path):
+    """critic_warmup= after resume= (a changed reward): the first iteration trains the critic
+    alone, at agent.algorithm.learning_rate, the next both; the warm-up written into params/."""
+    import shutil
+
+    work, run_dir = trained
+    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
+    shutil.copytree(run_dir / "params", copy / "params")
+    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs",
+              "resume=true", "critic_warmup=1", "agent.save_interval=1", "agent.algorithm.learning_rate=2e-3",
+              cwd=tmp_path)
+    assert "the critic alone trains for the first 1 iterations, at learning rate 0.002" in out.stdout
+    ck = [torch.load(copy / f"model_{i}.pt", weights_only=False) for i in (1, 2, 3)]
+    for k, v in ck[0]["actor_state_dict"].items():
+        if not k.startswith("obs_normalizer"):  # the normaliser follows the data
+            torch.testing.assert_close(ck[1]["actor_state_dict"][k], v, rtol=0, atol=0)
+    assert not torch.equal(ck[0]["critic_state_dict"]["mlp.0.weight"], ck[1]["critic_state_dict"]["mlp.0.weight"])
+    assert not torch.equal(ck[1]["actor_state_dict"]["mlp.0.weight"], ck[2]["actor_state_dict"]["mlp.0.weight"])
+    (record,) = yaml.safe_load((copy / "params" / "warmup.yaml").read_text())
+    assert record == {"critic_warmup": 1, "from_iteration": 2, "critic_lr": 2e-3}
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["action_std=0"], "action_std must be > 0"),
     (["action_std=-0.1"], "action_std must be > 0"),

@@ -262,6 +262,28 @@ def test_freeze_actor_of_zero_updates_restarts_only_the_learning_rate():
     assert fixed.learning_rate == pytest.approx(1e-3)  # a fixed schedule keeps its rate
 
 
+def test_a_warm_up_at_its_own_learning_rate_moves_the_critic_where_the_floor_would_not():
+    """freeze_actor(1, critic_lr=1e-3) on an algorithm whose schedule sits at the floor (a resumed
+    run): the warm-up update trains the critic at 1e-3, the actor not at all, and the schedule
+    then restarts at the floor; the same update at the floor's 1e-5 moves the critic ~100x less."""
+    actor, critic = _models()
+    moved = {}
+    for lr in (None, 1e-3):
+        alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01, learning_rate=1e-5)
+        alg.freeze_actor(1, critic_lr=lr)
+        assert alg.learning_rate == pytest.approx(lr or 1e-5)
+        start = _params(alg)
+        _update(alg, 0)
+        n_actor = sum(p.numel() for p in alg.actor.parameters())
+        diff = (_params(alg) - start).abs()
+        assert diff[:n_actor].max() == 0 and not alg.actor_frozen
+        assert alg.learning_rate == pytest.approx(1e-5)
+        moved[lr] = float(diff[n_actor:].max())
+    assert moved[1e-3] > 20 * moved[None] > 0
+    with pytest.raises(ValueError, match="critic_lr must be > 0"):
+        _algorithm(SyncFreePPO, actor, critic).freeze_actor(1, critic_lr=0.0)
+
+
 def test_a_checkpoint_inside_the_warm_up_resumes_inside_it():
     """Saved after 1 of 3 frozen updates: the loaded algorithm has 2 left, then frees the actor
     from the restarted learning rate; a checkpoint after the warm-up carries none."""

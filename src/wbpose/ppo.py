@@ -59,7 +59,7 @@ class SyncFreePPO(PPO):
 
     # -- critic warm-up ------------------------------------------------------------------------
 
-    def freeze_actor(self, updates: int, restart_lr: float = 1e-5) -> None:
+    def freeze_actor(self, updates: int, restart_lr: float = 1e-5, critic_lr: float | None = None) -> None:
         """Train the critic alone for the next ``updates`` updates: the actor's parameters (its
         std too) and the learning rate stay as they are; its observation normaliser still
         follows the data. Afterwards the actor's Adam moments start from zero at step 0, as a
@@ -69,13 +69,20 @@ class SyncFreePPO(PPO):
         which at the critic's 1e-3 wrecks a trained actor before the KL rule can lower it (a
         first update's surrogate of +0.29 against -0.03 afterwards, CPU, 128 worlds); from the
         floor the rule raises it as far as the KL allows, 1.5x per mini-batch. ``updates=0``:
-        no warm-up, the restart alone, at once."""
+        no warm-up, the restart alone, at once. ``critic_lr``: the learning rate of the warm-up
+        (default: the current one), e.g. a resumed run's critic learning a changed reward at the
+        configured 1e-3 where its actor's schedule had come down to the floor."""
         if updates < 0:
             raise ValueError(f"freeze_actor: updates must be >= 0, got {updates}")
         if updates and not self._fast:
             raise ValueError("freeze_actor needs SyncFreePPO's own update (Adam, no RND, symmetry or recurrence)")
+        if critic_lr is not None and not critic_lr > 0:
+            raise ValueError(f"freeze_actor: critic_lr must be > 0, got {critic_lr}")
         self._frozen_updates, self._restart_lr = int(updates), float(restart_lr)
         self._actor_gain.fill_(0.0 if updates else 1.0)
+        if updates and critic_lr is not None:
+            self._lr.fill_(float(critic_lr))
+            self.learning_rate = float(critic_lr)
         if updates:  # zero gradients move nothing only from zero moments
             self._reset_actor_moments()
         else:

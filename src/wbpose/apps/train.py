@@ -8,6 +8,8 @@
                         and, where its policy.json has one, action_std (agent.actor.init_std=
                         overrides it); critic and optimiser fresh
     critic_warmup=50    with init_policy: the first N iterations train the critic alone
+                        (with resume= or checkpoint=: none unless given; the critic then learns
+                        at agent.algorithm.learning_rate, e.g. after a reward change)
     action_std=0.1      set the actor's exploration std (every action) after resume= or
                         init_policy= load it: fine-tuning at less noise (appended to params/action_std.yaml)
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
@@ -55,8 +57,21 @@ def distributed_settings(distributed: bool, environ: dict, device: str, seed: in
     return {"rank": rank, "local_rank": local, "world_size": world, "device": f"cuda:{local}", "seed": seed + rank}
 
 
-def _action_std_records(path: Path) -> list:
-    """The earlier records of a run's params/action_std.yaml (none when it has no file yet); a
+def _warm_resumed_critic(runner, updates: int, critic_lr: float) -> None:
+    """A resumed run's critic trains alone for ``updates`` iterations at ``critic_lr``, then the
+    actor's schedule restarts from the floor (SyncFreePPO.freeze_actor)."""
+    freeze = getattr(runner.alg, "freeze_actor", None)
+    if freeze is None:
+        raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
+                       f"(this run: {type(runner.alg).__name__})")
+    try:
+        freeze(updates, critic_lr=critic_lr)
+    except ValueError as exc:
+        raise CliError(f"critic_warmup={updates}: {exc}") from None
+
+
+def _records(path: Path) -> list:
+    """The earlier records of a run's params/<history>.yaml (none when it has no file yet); a
     file that is not a YAML list is refused, not replaced: it holds the run's history."""
     if not path.is_file():
         return []
@@ -88,8 +103,9 @@ def main(argv: list[str]) -> int:
 
     if args["init_policy"] and (args["resume"] or args["checkpoint"]):
         raise CliError("init_policy= starts a new run; it does not go with resume= or checkpoint=")
-    if "critic_warmup" in overrides and not args["init_policy"]:
-        raise CliError("critic_warmup= goes with init_policy= (a new run's critic learns along with its actor)")
+    resuming = bool(args["resume"] or args["checkpoint"])
+    if "critic_warmup" in overrides and not (args["init_policy"] or resuming):
+        raise CliError("critic_warmup= goes with init_policy= or resume= (a new run's critic learns along with its actor)")
     if args["init_policy"] and not Path(args["init_policy"]).is_file():
         raise CliError(f"init_policy not found: {args['init_policy']}")
     if args["critic_warmup"] < 0:
@@ -106,7 +122,8 @@ def main(argv: list[str]) -> int:
     else:
         stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
         run_dir = log_root / task.name / (stamp + (f"_{args['run_name']}" if args["run_name"] else ""))
-    std_records = _action_std_records(run_dir / "params" / "action_std.yaml") if "action_std" in overrides else []
+    std_records = _records(run_dir / "params" / "action_std.yaml") if "action_std" in overrides else []
+    warm_records = _records(run_dir / "params" / "warmup.yaml") if resuming and "critic_warmup" in overrides else []
 
     import torch
 
@@ -122,6 +139,11 @@ def main(argv: list[str]) -> int:
         start = runner.load_checkpoint(resume_from)
         if lead:
             print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
+        if "critic_warmup" in overrides and args["critic_warmup"] > 0:
+            _warm_resumed_critic(runner, args["critic_warmup"], float(agent_cfg.algorithm.learning_rate))
+            if lead:
+                print(f"the critic alone trains for the first {args['critic_warmup']} iterations, at learning rate "
+                      f"{float(agent_cfg.algorithm.learning_rate):g}")
     if args["init_policy"]:
         from wbpose.rl import init_actor_from_policy
 
@@ -159,6 +181,10 @@ def main(argv: list[str]) -> int:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
                 {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
                  "action_std_from": std_from}, sort_keys=False))
+        if resuming and "critic_warmup" in overrides:  # each warm-up of a resumed run, appended
+            atomic_write_text(run_dir / "params" / "warmup.yaml", yaml.safe_dump(warm_records + [
+                {"critic_warmup": args["critic_warmup"], "from_iteration": runner.current_learning_iteration,
+                 "critic_lr": float(agent_cfg.algorithm.learning_rate)}], sort_keys=False))
         if "action_std" in overrides:  # each set std, appended (agent.yaml has only the init_std)
             atomic_write_text(run_dir / "params" / "action_std.yaml", yaml.safe_dump(std_records + [
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
