@@ -69,3 +69,16 @@ def test_logs_refuses_bad_input_with_exit_2(two_runs, args, message):
     (tmp / "empty").mkdir()
     out = run_script("-m", "wbpose.apps.logs", *args, cwd=tmp, check=False)
     assert out.returncode == 2 and message in out.stderr, out.stderr
+
+
+def test_event_files_of_one_second_go_by_their_writers_count_as_a_number():
+    """A process's 10th SummaryWriter after its 9th (the name's count compared as text put 10
+    first, and a resume's values lost to the older file's when a test suite had made 9 writers)."""
+    from pathlib import Path
+
+    from wbpose.apps.logs import _written_at
+
+    names = ["events.out.tfevents.1734000001.a.host.7.0", "events.out.tfevents.1734000000.a.host.7.10.resumed",
+             "events.out.tfevents.1734000000.a.host.7.9", "not.an.event.file"]
+    order = sorted(names, key=lambda n: _written_at(Path(n)))
+    assert order == [names[3], names[2], names[1], names[0]]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import fnmatch
 import json
 import math
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -57,10 +58,17 @@ def read_scalars(run: Path) -> dict[str, dict[int, float]]:
     return out
 
 
-def _written_at(path: Path) -> tuple[int, str]:
-    """Event files in the order they were started: the time in their name, then the name."""
-    stamp = path.name.split(".")[3] if path.name.count(".") >= 3 else ""
-    return (int(stamp) if stamp.isdigit() else 0, path.name)
+_EVENT_NAME = re.compile(r"events\.out\.tfevents\.(\d+)\..*\.(\d+)\.(\d+)([^0-9].*)?$")
+
+
+def _written_at(path: Path) -> tuple[int, int, str]:
+    """Event files in the order they were started: the time in their name (seconds), then the
+    writer's count in its process (``<time>.<host>.<pid>.<count><suffix>``, compared as a number:
+    a process's 10th writer after its 9th), then the name."""
+    m = _EVENT_NAME.match(path.name)
+    if m is None:
+        return (0, 0, path.name)
+    return (int(m.group(1)), int(m.group(3)), path.name)
 
 
 def select_tags(patterns: list[str], available: set[str]) -> list[str]:
