@@ -80,11 +80,11 @@ class SyncFreePPO(PPO):
             raise ValueError(f"freeze_actor: critic_lr must be > 0, got {critic_lr}")
         self._frozen_updates, self._restart_lr = int(updates), float(restart_lr)
         self._actor_gain.fill_(0.0 if updates else 1.0)
-        if updates and critic_lr is not None:
-            self._lr.fill_(float(critic_lr))
-            self.learning_rate = float(critic_lr)
         if updates:  # zero gradients move nothing only from zero moments
             self._reset_actor_moments()
+            if critic_lr is not None:
+                self._lr.fill_(float(critic_lr))
+                self.learning_rate = float(critic_lr)
         else:
             self._restart_adaptive_lr()
 

@@ -58,7 +58,7 @@ def read_scalars(run: Path) -> dict[str, dict[int, float]]:
     return out
 
 
-_EVENT_NAME = re.compile(r"events\.out\.tfevents\.(\d+)\..*\.(\d+)\.(\d+)([^0-9].*)?$")
+_EVENT_NAME = re.compile(r"events\.out\.tfevents\.(\d+)\..*\.\d+\.(\d+)(?:[^0-9].*)?$")
 
 
 def _written_at(path: Path) -> tuple[int, int, str]:
@@ -68,7 +68,7 @@ def _written_at(path: Path) -> tuple[int, int, str]:
     m = _EVENT_NAME.match(path.name)
     if m is None:
         return (0, 0, path.name)
-    return (int(m.group(1)), int(m.group(3)), path.name)
+    return (int(m.group(1)), int(m.group(2)), path.name)
 
 
 def select_tags(patterns: list[str], available: set[str]) -> list[str]:

@@ -57,13 +57,16 @@ def distributed_settings(distributed: bool, environ: dict, device: str, seed: in
     return {"rank": rank, "local_rank": local, "world_size": world, "device": f"cuda:{local}", "seed": seed + rank}
 
 
-def _warm_resumed_critic(runner, updates: int, critic_lr: float) -> None:
-    """A resumed run's critic trains alone for ``updates`` iterations at ``critic_lr``, then the
-    actor's schedule restarts from the floor (SyncFreePPO.freeze_actor)."""
+def _warm_critic(runner, updates: int, class_name: str, critic_lr: float | None = None) -> None:
+    """The critic alone trains for ``updates`` iterations (at ``critic_lr``, default the current
+    rate), then the actor's schedule restarts from the floor (SyncFreePPO.freeze_actor; 0: the
+    restart alone). An algorithm without freeze_actor takes only 0, which changes nothing."""
     freeze = getattr(runner.alg, "freeze_actor", None)
     if freeze is None:
-        raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
-                       f"(this run: {type(runner.alg).__name__})")
+        if updates:
+            raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
+                           f"(this run: {class_name}); or pass critic_warmup=0")
+        return
     try:
         freeze(updates, critic_lr=critic_lr)
     except ValueError as exc:
@@ -123,7 +126,9 @@ def main(argv: list[str]) -> int:
         stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
         run_dir = log_root / task.name / (stamp + (f"_{args['run_name']}" if args["run_name"] else ""))
     std_records = _records(run_dir / "params" / "action_std.yaml") if "action_std" in overrides else []
-    warm_records = _records(run_dir / "params" / "warmup.yaml") if resuming and "critic_warmup" in overrides else []
+    warm_resumed = resuming and "critic_warmup" in overrides  # a reward changed mid-run
+    critic_lr = float(agent_cfg.algorithm.learning_rate)  # the warm-up's rate after a resume
+    warm_records = _records(run_dir / "params" / "warmup.yaml") if warm_resumed else []
 
     import torch
 
@@ -139,25 +144,18 @@ def main(argv: list[str]) -> int:
         start = runner.load_checkpoint(resume_from)
         if lead:
             print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
-        if "critic_warmup" in overrides and args["critic_warmup"] > 0:
-            _warm_resumed_critic(runner, args["critic_warmup"], float(agent_cfg.algorithm.learning_rate))
+        if warm_resumed and args["critic_warmup"] > 0:
+            _warm_critic(runner, args["critic_warmup"], agent_cfg.algorithm.class_name, critic_lr)
             if lead:
                 print(f"the critic alone trains for the first {args['critic_warmup']} iterations, at learning rate "
-                      f"{float(agent_cfg.algorithm.learning_rate):g}")
+                      f"{critic_lr:g}")
     if args["init_policy"]:
         from wbpose.rl import init_actor_from_policy
 
         std_from = init_actor_from_policy(runner, env, Path(args["init_policy"]),
                                           take_std="agent.actor.init_std" not in overrides)
-        warmup, freeze = args["critic_warmup"], getattr(runner.alg, "freeze_actor", None)
-        if freeze is None and warmup:
-            raise CliError(f"critic_warmup needs agent.algorithm.class_name=wbpose.ppo:SyncFreePPO "
-                           f"(this run: {agent_cfg.algorithm.class_name}); or pass critic_warmup=0")
-        if freeze is not None:  # 0: the learning-rate restart alone
-            try:
-                freeze(warmup)
-            except ValueError as exc:
-                raise CliError(f"critic_warmup={warmup}: {exc}") from None
+        warmup = args["critic_warmup"]
+        _warm_critic(runner, warmup, agent_cfg.algorithm.class_name)
         if lead:
             print(f"actor from {args['init_policy']} (action std from {std_from}); the critic alone trains for "
                   f"the first {warmup} iterations")
@@ -181,10 +179,10 @@ def main(argv: list[str]) -> int:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
                 {"init_policy": str(Path(args["init_policy"]).resolve()), "critic_warmup": args["critic_warmup"],
                  "action_std_from": std_from}, sort_keys=False))
-        if resuming and "critic_warmup" in overrides:  # each warm-up of a resumed run, appended
+        if warm_resumed:  # each warm-up of a resumed run, appended
             atomic_write_text(run_dir / "params" / "warmup.yaml", yaml.safe_dump(warm_records + [
                 {"critic_warmup": args["critic_warmup"], "from_iteration": runner.current_learning_iteration,
-                 "critic_lr": float(agent_cfg.algorithm.learning_rate)}], sort_keys=False))
+                 "critic_lr": critic_lr}], sort_keys=False))
         if "action_std" in overrides:  # each set std, appended (agent.yaml has only the init_std)
             atomic_write_text(run_dir / "params" / "action_std.yaml", yaml.safe_dump(std_records + [
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
