@@ -83,6 +83,24 @@ def test_a_run_resumes_on_the_host_physics_backend(trained, tmp_path):
     assert last == max(torch.load(p, weights_only=False)["iter"] for p in run_dir.glob("model_*.pt")) + 1
 
 
+def test_a_resumed_run_starts_its_worlds_at_random_episode_lengths(trained, tmp_path):
+    """resume= draws each world's episode clock at random, as a new run does: episodes of 30 steps
+    (0.6 s) time out within the first iteration's 24 steps in most worlds, where 24 steps from a
+    common start would end none of them by time (the episode logs sampled at every step)."""
+    import shutil
+
+    from wbpose.apps.logs import read_scalars
+
+    work, run_dir = trained
+    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
+    shutil.copytree(run_dir / "params", copy / "params")
+    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+        "resume=true", "env.episode_length_s=0.6", "env.log_interval=1", cwd=tmp_path)
+    time_outs = read_scalars(copy)["Episode_Termination/time_out"]
+    assert time_outs[2] > 0.5, time_outs
+
+
 def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     """action_std= after resume=: the loaded checkpoint's std replaced for every action (its
     first update moves it by about the learning rate), the change written into params/."""

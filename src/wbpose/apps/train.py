@@ -197,7 +197,10 @@ def main(argv: list[str]) -> int:
     # (put back at the end: main called from Python leaves the caller's handlers as they were)
     handlers = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len and resume_from is None)
+        # a resumed run too (as Isaac Lab's and legged_gym's train scripts do): its worlds all start
+        # an episode at once, and without random lengths they would keep their commands in step
+        # for the whole chunk, every batch of one phase of the 4 s command
+        runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len)
     except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save
         if lead:
             last = run_dir / f"model_{runner.current_learning_iteration}.pt"
