@@ -1,7 +1,7 @@
 experiment_name: pose_tracking
 num_steps_per_env: 24
 max_iterations: 3000
-save_interval: 20
+save_interval: 25
 seed: 42
 init_at_random_ep_len: true
 obs_groups:

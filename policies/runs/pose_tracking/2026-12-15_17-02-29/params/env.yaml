@@ -1,6 +1,6 @@
 scene:
   robot: alma
-  num_envs: 1024
+  num_envs: 4096
   terrain:
     num_rows: 10
     num_cols: 20
@@ -27,13 +27,13 @@ sim:
   ls_iterations: 20
   max_speed: 1000.0
   max_base_speed: 20.0
-  backend: mujoco
+  backend: warp
   threads: 0
   cuda_graph: true
   graph_env_step: true
 episode_length_s: 12.0
 seed: 42
-device: cpu
+device: ''
 log_interval: 24
 actions:
   joint_pos:
