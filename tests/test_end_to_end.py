@@ -22,6 +22,17 @@ def trained(flat_run):
     return flat_run
 
 
+def copy_first_checkpoint(run_dir: Path, tmp_path: Path) -> Path:
+    """A copy of the module's run (its params/ and model_1.pt) under tmp_path/logs, for a test
+    that resumes it without touching the shared one."""
+    import shutil
+
+    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
+    shutil.copytree(run_dir / "params", copy / "params")
+    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    return copy
+
+
 def test_training_writes_checkpoints_and_resolved_configs(trained):
     _, run_dir = trained
     assert (run_dir / "model_1.pt").is_file()
@@ -87,14 +98,10 @@ def test_a_resumed_run_starts_its_worlds_at_random_episode_lengths(trained, tmp_
     """resume= draws each world's episode clock at random, as a new run does: episodes of 30 steps
     (0.6 s) time out within the first iteration's 24 steps in most worlds, where 24 steps from a
     common start would end none of them by time (the episode logs sampled at every step)."""
-    import shutil
-
     from wbpose.apps.logs import read_scalars
 
-    work, run_dir = trained
-    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
-    shutil.copytree(run_dir / "params", copy / "params")
-    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
     run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
         "resume=true", "env.episode_length_s=0.6", "env.log_interval=1", cwd=tmp_path)
     time_outs = read_scalars(copy)["Episode_Termination/time_out"]
@@ -104,12 +111,8 @@ def test_a_resumed_run_starts_its_worlds_at_random_episode_lengths(trained, tmp_
 def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     """action_std= after resume=: the loaded checkpoint's std replaced for every action (its
     first update moves it by about the learning rate), the change written into params/."""
-    import shutil
-
-    work, run_dir = trained
-    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
-    shutil.copytree(run_dir / "params", copy / "params")
-    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
     before = torch.load(copy / "model_1.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
     assert before.min() > 0.3  # still near the 0.5 it started at
     out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
@@ -129,12 +132,8 @@ def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
 def test_a_resumed_run_warms_its_critic_first_and_records_it(trained, tmp_path):
     """critic_warmup= after resume= (a changed reward): the first iteration trains the critic
     alone, at agent.algorithm.learning_rate, the next both; the warm-up written into params/."""
-    import shutil
-
-    work, run_dir = trained
-    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
-    shutil.copytree(run_dir / "params", copy / "params")
-    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
     out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs",
               "resume=true", "critic_warmup=1", "agent.save_interval=1", "agent.algorithm.learning_rate=2e-3",
               cwd=tmp_path)
@@ -165,12 +164,8 @@ def test_train_refuses_a_bad_action_std_or_term_parameter_with_exit_2(tmp_path, 
 
 @pytest.mark.parametrize("text", ["action_std: 0.1\n", "- {action_std: 0.1\n"])
 def test_a_malformed_action_std_record_is_refused_not_replaced(trained, tmp_path, text):
-    import shutil
-
-    work, run_dir = trained
-    copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
-    shutil.copytree(run_dir / "params", copy / "params")
-    shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
     (copy / "params" / "action_std.yaml").write_text(text)
     out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
               "resume=true", "action_std=0.1", cwd=tmp_path, check=False)
