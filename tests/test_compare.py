@@ -38,6 +38,7 @@ def test_compare_pairs_the_commands_both_completed(tmp_path):
 @pytest.mark.parametrize("change, message", [
     ({"seed": 7}, "different protocols: seed 42 against 7"),
     ({"level": 9, "terrain": "stairs_up"}, "terrain 'flat' against 'stairs_up', level 0 against 9"),
+    ({"evaluation": "deploy"}, "a is a play.py report and b a deploy.py one"),
 ])
 def test_compare_refuses_reports_of_different_protocols(tmp_path, change, message):
     a = write_report(tmp_path / "a.json", {(0, 1): (2.0, 10.0)})

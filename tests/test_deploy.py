@@ -51,6 +51,24 @@ def test_sampled_targets_and_bad_input(exported, tmp_path, monkeypatch):
     data = json.loads((tmp_path / "r.json").read_text())
     # sampled targets come in episodes as in training: 12 s / 4 s per command
     assert data["targets"] == 2 and data["episode_targets"] == 3
+    per = data["per_command"]  # each target's errors, so that two runs pair up target by target
+    assert per["world"] == [0, 0] and per["command"] == [0, 1] and len(per["fallen"]) == 2
+    assert np.mean(per["pos_window_cm"]) == pytest.approx(data["position_error_window_cm"]["mean"])
+    assert np.mean(per["rot_window_deg"]) == pytest.approx(data["orientation_error_window_deg"]["mean"])
+    # the same policy on the same seed: C MuJoCo and the policy are deterministic, so compare pairs
+    # both targets with no difference; another seed is another protocol
+    run_script("deploy.py", f"policy={policy}", "num_targets=2", "hold_s=0.5", f"report={tmp_path / 'r2.json'}",
+               cwd=work)
+    run_script("-m", "wbpose.apps.compare", f"a={tmp_path / 'r.json'}", f"b={tmp_path / 'r2.json'}",
+               f"json={tmp_path / 'c.json'}", cwd=work)
+    paired = json.loads((tmp_path / "c.json").read_text())
+    assert (paired["evaluation"], paired["paired"], paired["only_a"], paired["only_b"]) == ("deploy", 2, 0, 0)
+    assert paired["pos_window_cm"]["mean_difference"] == 0.0 and paired["rot_window_deg"]["mean_difference"] == 0.0
+    other = dict(data, seed=1)
+    (tmp_path / "r3.json").write_text(json.dumps(other))
+    out = run_script("-m", "wbpose.apps.compare", f"a={tmp_path / 'r.json'}", f"b={tmp_path / 'r3.json'}", cwd=work,
+                     check=False)
+    assert out.returncode == 2 and "seed 0 against 1" in out.stderr
     bad = tmp_path / "bad.yaml"
     bad.write_text("- {pos: [1, 2], quat: [1, 0, 0, 0]}\n")
     out = sh(ROOT / "deploy.py", "policy=nope.pt", cwd=work)  # the script: a one-line error, exit 2

@@ -302,6 +302,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         cmd = meta.get("command", {})
         per_episode = float(cmd.get("episode_length_s", 0.0)) / float(cmd.get("resampling_time_s", 1.0))
         episode_targets = 0 if targets is not None else max(int(round(per_episode)), 0)
+    targets_from = "file" if targets is not None else "sampled"
     targets = targets if targets is not None else sample_targets(meta, num_targets, seed)
 
     handle = _open_viewer(robot) if viewer else None
@@ -338,14 +339,16 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
                 ee_pos, ee_quat = robot.ee_pose()
                 pos_err.append(float(np.linalg.norm(ee_pos - target_pos)))
                 rot_err.append(angle_between(ee_quat, target_quat))
-        records.append((float(np.mean(pos_err)), float(np.mean(rot_err)), pos_err[-1], rot_err[-1]))
-        falls += int(robot.tilt_deg() > FALL_TILT_DEG)
+        fallen = robot.tilt_deg() > FALL_TILT_DEG
+        records.append((float(np.mean(pos_err)), float(np.mean(rot_err)), pos_err[-1], rot_err[-1], fallen))
+        falls += int(fallen)
     if handle is not None:
         handle.close()
     lat = np.asarray(latencies[5:] or latencies) * 1e3
     deg = 180.0 / math.pi
     return {
-        "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)", "targets": len(records),
+        "evaluation": "deploy", "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)",
+        "targets": len(records), "targets_from": targets_from, "seed": seed,
         "episode_targets": episode_targets, "fallen_targets": falls, "fall_tilt_deg": FALL_TILT_DEG,
         "hold_s": hold_s, "window_s": window_s,
         "position_error_window_cm": percentiles([100 * r[0] for r in records]),
@@ -354,6 +357,11 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         "orientation_error_final_deg": percentiles([deg * r[3] for r in records]),
         "inference_latency_ms": {"mean": float(lat.mean()), "p99": float(np.percentile(lat, 99)),
                                  "calls": int(lat.size), "batch": 1, "threads": 1},
+        # each target's errors, as play.py's per_command: one robot (world 0), the target's index as
+        # its command, so that `python -m wbpose.apps.compare` pairs two policies' runs target by target
+        "per_command": {"world": [0] * len(records), "command": list(range(len(records))),
+                        "pos_window_cm": [100 * r[0] for r in records], "rot_window_deg": [deg * r[1] for r in records],
+                        "fallen": [r[4] for r in records]},
     }
 
 
@@ -387,6 +395,8 @@ def main(argv: list[str]) -> int:
     lat = result["inference_latency_ms"]
     print(f"inference latency (CPU, batch 1, 1 thread): mean {lat['mean']:.3f} ms, p99 {lat['p99']:.3f} ms")
     report = Path(args["report"]) if args["report"] else Path("logs/deploy") / (Path(args["policy"]).stem + "_report.json")
+    if args["targets"]:
+        result["targets_from"] = args["targets"]
     write_report(report, result)
     print(f"report written to {report}")
     return 0

@@ -2,7 +2,9 @@
 
     a=<play.py report.json>   b=<play.py report.json>   the same protocol (task, terrain, level,
                               num_envs, seed; ground, backend and payload range where both
-                              reports record them), two policies
+                              reports record them), two policies; or two deploy.py reports
+                              (the same seed or targets file, hold_s and episode_targets):
+                              target by target
     json=<file>               also write the comparison as JSON (atomically)
 
 play.py records each completed command's world and its index in that world's stream of targets
@@ -34,8 +36,9 @@ from wbpose.config import atomic_write_text, check_output_path
 EXTRA = {"a": "", "b": "", "json": ""}
 ERRORS = (("pos_window_cm", "position (cm)"), ("rot_window_deg", "orientation (deg)"))
 PROTOCOL = ("task", "num_envs", "device", "seed", "terrain", "level")
-# recorded since the twenty-ninth session: checked where both reports have them
-CONDITIONS = ("ground", "backend", "mass_range")
+# recorded since the twenty-ninth session (play.py) and the thirty-second (deploy.py): checked
+# where both reports have them
+CONDITIONS = ("ground", "backend", "mass_range", "targets_from", "hold_s", "episode_targets")
 
 
 def read_commands(path: str, key: str) -> tuple[dict[str, Any], dict[tuple[int, int], tuple[float, float]]]:
@@ -48,7 +51,10 @@ def read_commands(path: str, key: str) -> tuple[dict[str, Any], dict[tuple[int, 
         raise CliError(f"cannot read play.py report {path}: {exc}") from None
     per = report.get("per_command") if isinstance(report, dict) else None
     if not isinstance(per, dict) or any(k not in per for k in ("pos_window_cm", "rot_window_deg")):
-        raise CliError(f"{path} is not a play.py report (no per_command errors)")
+        if isinstance(report, dict) and report.get("evaluation") is None and "fallen_targets" in report:
+            raise CliError(f"{path} is a deploy.py report from before its per-target errors "
+                           "(deploy.py writes them since 2026-12-20); run it again")
+        raise CliError(f"{path} is not a play.py or deploy.py report (no per_command errors)")
     if "world" not in per or "command" not in per:
         raise CliError(f"{path} does not say which command each error is (per_command.world / .command): "
                        "play.py writes them since 2026-12-18; evaluate again")
@@ -82,7 +88,15 @@ def paired_figures(a: list[float], b: list[float]) -> dict[str, float]:
             "share_b_better": share, "share_b_better_95": [share - spread, share + spread]}
 
 
+def failures(report: dict) -> int | None:
+    """Episodes ending fallen (play.py), or targets ending fallen (deploy.py)."""
+    return report.get("failures", report.get("fallen_targets"))
+
+
 def compare(ra: dict, ca: dict, rb: dict, cb: dict) -> dict[str, Any]:
+    kinds = [r.get("evaluation", "play") for r in (ra, rb)]  # play.py's reports carry no "evaluation"
+    if kinds[0] != kinds[1]:
+        raise CliError(f"a is a {kinds[0]}.py report and b a {kinds[1]}.py one: their commands do not pair")
     differs = {k: (ra.get(k), rb.get(k)) for k in PROTOCOL if ra.get(k) != rb.get(k)}
     differs.update({k: (ra[k], rb[k]) for k in CONDITIONS if k in ra and k in rb and ra[k] != rb[k]})
     if differs:
@@ -91,8 +105,8 @@ def compare(ra: dict, ca: dict, rb: dict, cb: dict) -> dict[str, Any]:
     keys = sorted(ca.keys() & cb.keys())
     if not keys:
         raise CliError("no command is in both reports: not the same seed and worlds?")
-    out: dict[str, Any] = {"paired": len(keys), "only_a": len(ca.keys() - cb.keys()), "only_b": len(cb.keys() - ca.keys()),
-                           "failures_a": ra.get("failures"), "failures_b": rb.get("failures")}
+    out: dict[str, Any] = {"evaluation": kinds[0], "paired": len(keys), "only_a": len(ca.keys() - cb.keys()),
+                           "only_b": len(cb.keys() - ca.keys()), "failures_a": failures(ra), "failures_b": failures(rb)}
     for j, (name, _) in enumerate(ERRORS):
         out[name] = paired_figures([ca[k][j] for k in keys], [cb[k][j] for k in keys])
     return out
@@ -101,7 +115,8 @@ def compare(ra: dict, ca: dict, rb: dict, cb: dict) -> dict[str, Any]:
 def format_comparison(result: dict, a: str, b: str) -> str:
     lines = [f"a: {a}", f"b: {b}",
              f"{result['paired']} commands in both; only in a {result['only_a']}, only in b {result['only_b']}; "
-             f"episodes ending fallen: a {result['failures_a']}, b {result['failures_b']}",
+             f"{'targets' if result['evaluation'] == 'deploy' else 'episodes'} ending fallen: "
+             f"a {result['failures_a']}, b {result['failures_b']}",
              f"{'window error':<20}{'mean a':>9}{'mean b':>9}{'b - a':>9}{'95 % interval':>20}"
              f"{'median a':>10}{'median b':>10}{'median b/a':>12}{'b better (95 %)':>22}"]
     for name, label in ERRORS:
