@@ -1,14 +1,15 @@
 """Compile on this (CPU) machine the CUDA kernels a GPU training run loads, into a warp cache
 tarball the device kit restores (``.devkit/warp-cache.tar.xz``, carried in the first call).
 
-    pip install --no-deps --target /tmp/kit warp-lang==1.19.0 mujoco==4.0.1 mujoco-core==4.0.1
+    pip install --no-deps --target /tmp/kit warp-lang==1.19.0 mujoco==4.0.1 mujoco-core==4.0.1 mujoco-warp==4.0.0
     PYTHONPATH=/tmp/kit python scripts/warp_aot.py [out.tar.xz] [key=value ... for train.py]
 
 A fresh GPU machine otherwise spends 80-100 s compiling before its first step. Warp's NVRTC
 compiles for a GPU architecture without a GPU or driver (``wp.compile_aot_module``); the GPU
 machines are sm_90 (H100, H200) with a driver older than Warp's toolkit, where Warp loads
-``.sm90.cubin`` files. The kernel cache is per Warp version, so run this under the kit's
-warp-lang (``../shared/device/pack.sh``'s pin), not the one installed here.
+``.sm90.cubin`` files. The kernel cache is per Warp version and per kernel source, so run this
+under the kit's warp-lang and mujoco-warp (``../shared/device/pack.sh``'s pins), not the ones
+installed here: mujoco_warp 4.2.0's kernels hash differently from the kit's 4.0.0.
 
 The module set is what a short CPU training run loads (the task's model, its terrain, the
 reset path). A CPU launch loads each module's block_dim=1 variant; this compiles each module's
