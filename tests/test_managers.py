@@ -173,6 +173,21 @@ def test_failures_and_time_outs_are_reported_apart():
     assert not tm.terminated.any() and not tm.time_outs.any()
 
 
+def test_the_termination_penalty_is_paid_by_failed_worlds_in_the_step_they_fail_not_by_time_outs():
+    from wbpose.tasks.pose_tracking.mdp.rewards import terminated
+
+    env = fake_env(max_episode_length=10, fell=worlds(0, 1), flag=torch.zeros(N))
+    env.episode_length_buf = torch.tensor([3, 10, 3, 12])  # world 1 fails as it times out: a failure
+    env.termination_manager = termination_manager(env)
+    rm = RewardManager({"termination": RewardTermCfg(terminated, weight=-500.0)}, env)
+    env.termination_manager.compute()
+    assert rm.compute(DT).tolist() == pytest.approx([-500.0 * DT, -500.0 * DT, 0.0, 0.0])
+    env.fell = worlds(2)
+    env.episode_length_buf = torch.tensor([0, 0, 4, 0])
+    env.termination_manager.compute()
+    assert rm.compute(DT).tolist() == pytest.approx([0.0, 0.0, -500.0 * DT, 0.0])
+
+
 def test_termination_log_gives_the_last_cause_of_finished_worlds():
     env = fake_env(max_episode_length=10, fell=worlds(0), flag=torch.zeros(N))
     env.episode_length_buf = torch.tensor([3, 10, 3, 3])

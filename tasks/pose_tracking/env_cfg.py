@@ -92,6 +92,9 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "joint_acc": RewardTermCfg(rewards.joint_acc_l2, weight=-3e-6),
             "action_rate": RewardTermCfg(rewards.action_rate_l2, weight=-5e-2),
             "target_limits": RewardTermCfg(rewards.target_beyond_limits_l1, weight=-1.3),
+            # not in the paper, off (weight 0: never evaluated): a penalty on base and knee contact,
+            # x dt like the rest, e.g. env.rewards.termination.weight=-500 costs 10 at the fall
+            "termination": RewardTermCfg(rewards.terminated, weight=0.0),
         }
         self.terminations = {
             "time_out": TerminationTermCfg(terminations.time_out, time_out=True),

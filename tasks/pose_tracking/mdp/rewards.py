@@ -82,3 +82,10 @@ def target_beyond_limits_l1(env) -> torch.Tensor:
     q = env.action_manager.targets
     s = env.state
     return ((q - s.joint_upper).clamp(min=0.0) + (s.joint_lower - q).clamp(min=0.0)).sum(-1)
+
+
+def terminated(env) -> torch.Tensor:
+    """1 in the step a world's episode ends in a failure (a termination term other than a
+    time-out), else 0: with a negative weight, a penalty on falling (Isaac Lab's
+    ``is_terminated``). The env computes terminations before rewards, so this is the step's."""
+    return env.termination_manager.terminated.float()
