@@ -302,7 +302,6 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         cmd = meta.get("command", {})
         per_episode = float(cmd.get("episode_length_s", 0.0)) / float(cmd.get("resampling_time_s", 1.0))
         episode_targets = 0 if targets is not None else max(int(round(per_episode)), 0)
-    targets_from = "file" if targets is not None else "sampled"
     targets = targets if targets is not None else sample_targets(meta, num_targets, seed)
 
     handle = _open_viewer(robot) if viewer else None
@@ -346,13 +345,14 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         handle.close()
     lat = np.asarray(latencies[5:] or latencies) * 1e3
     deg = 180.0 / math.pi
+    pos_cm, rot_deg = [100 * r[0] for r in records], [deg * r[1] for r in records]
     return {
         "evaluation": "deploy", "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)",
-        "targets": len(records), "targets_from": targets_from, "seed": seed,
+        "targets": len(records), "seed": seed,
         "episode_targets": episode_targets, "fallen_targets": falls, "fall_tilt_deg": FALL_TILT_DEG,
         "hold_s": hold_s, "window_s": window_s,
-        "position_error_window_cm": percentiles([100 * r[0] for r in records]),
-        "orientation_error_window_deg": percentiles([deg * r[1] for r in records]),
+        "position_error_window_cm": percentiles(pos_cm),
+        "orientation_error_window_deg": percentiles(rot_deg),
         "position_error_final_cm": percentiles([100 * r[2] for r in records]),
         "orientation_error_final_deg": percentiles([deg * r[3] for r in records]),
         "inference_latency_ms": {"mean": float(lat.mean()), "p99": float(np.percentile(lat, 99)),
@@ -360,8 +360,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         # each target's errors, as play.py's per_command: one robot (world 0), the target's index as
         # its command, so that `python -m wbpose.apps.compare` pairs two policies' runs target by target
         "per_command": {"world": [0] * len(records), "command": list(range(len(records))),
-                        "pos_window_cm": [100 * r[0] for r in records], "rot_window_deg": [deg * r[1] for r in records],
-                        "fallen": [r[4] for r in records]},
+                        "pos_window_cm": pos_cm, "rot_window_deg": rot_deg, "fallen": [r[4] for r in records]},
     }
 
 
@@ -395,8 +394,7 @@ def main(argv: list[str]) -> int:
     lat = result["inference_latency_ms"]
     print(f"inference latency (CPU, batch 1, 1 thread): mean {lat['mean']:.3f} ms, p99 {lat['p99']:.3f} ms")
     report = Path(args["report"]) if args["report"] else Path("logs/deploy") / (Path(args["policy"]).stem + "_report.json")
-    if args["targets"]:
-        result["targets_from"] = args["targets"]
+    result["targets_from"] = args["targets"] or "sampled"  # the seed says which, when sampled
     write_report(report, result)
     print(f"report written to {report}")
     return 0
