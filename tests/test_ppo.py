@@ -122,13 +122,16 @@ def test_recurrent_or_other_optimisers_take_rsl_rl_update():
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a GPU")
+@pytest.mark.parametrize("critic_lr", [None, 3e-3])
 @pytest.mark.parametrize("desired_kl", [1.0, 1e-4])
-def test_cuda_graph_update_matches_eager(desired_kl):
+def test_cuda_graph_update_matches_eager(desired_kl, critic_lr):
     """The captured mini-batch update (3 eager warm-ups, capture at the 4th of 6, then replays)
-    gives the eager update's parameters, learning rate and losses; a load captures again."""
+    gives the eager update's parameters, learning rate and losses; a load captures again. With
+    a critic rate of its own, the graph's second parameter group reads it."""
     actor, critic = _models()
-    eager = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=desired_kl)
-    graph = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=desired_kl, cuda_graph=True)
+    eager = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=desired_kl, critic_learning_rate=critic_lr)
+    graph = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=desired_kl, cuda_graph=True,
+                       critic_learning_rate=critic_lr)
     assert graph.cuda_graph and not eager.cuda_graph
     for it in range(3):
         eager_losses = _update(eager, it)
@@ -190,6 +193,77 @@ def test_freeze_actor_refuses_rsl_rl_update_and_negative_counts():
         _algorithm(SyncFreePPO, actor, critic, optimizer="sgd").freeze_actor(3)
     with pytest.raises(ValueError, match=">= 0"):
         _algorithm(SyncFreePPO, actor, critic).freeze_actor(-1)
+
+
+@pytest.mark.parametrize("device", ["cpu", CUDA])
+def test_a_critic_rate_of_its_own_trains_the_critic_at_it_and_the_actor_as_before(device):
+    """critic_learning_rate=1e-3 with the shared rate at the schedule's floor (a resumed run at a
+    small std): the actor's parameters and learning rate come out exactly as with one shared
+    rate (its loss, gradient clipping and Adam are its own), the critic moves far more than at
+    the floor, and its rate stays 1e-3 whatever the KL rule does to the actor's."""
+    actor, critic = _models()
+    shared = _algorithm(SyncFreePPO, actor, critic, device, desired_kl=1e-4, learning_rate=1e-5)
+    own = _algorithm(SyncFreePPO, actor, critic, device, desired_kl=1e-4, learning_rate=1e-5,
+                     critic_learning_rate=1e-3)
+    assert shared.critic_learning_rate is None and len(shared.optimizer.param_groups) == 1
+    assert own.critic_learning_rate == pytest.approx(1e-3) and len(own.optimizer.param_groups) == 2
+    n_actor = sum(p.numel() for p in own.actor.parameters())
+    start = _params(own)
+    _update(shared, 0)
+    _update(own, 0)  # the same rollout: the critic has not differed yet
+    assert own.learning_rate == pytest.approx(shared.learning_rate, rel=1e-6)
+    torch.testing.assert_close(_params(own)[:n_actor], _params(shared)[:n_actor], rtol=0, atol=0)
+    moved_own = float((_params(own) - start)[n_actor:].abs().max())
+    moved_shared = float((_params(shared) - start)[n_actor:].abs().max())
+    assert moved_own > 20 * moved_shared > 0
+    _update(own, 1)  # the actor's rate has moved with the KL; the critic's has not
+    assert float(own.optimizer.param_groups[1]["lr"]) == pytest.approx(1e-3)
+    assert own.learning_rate != pytest.approx(1e-3)
+
+
+def test_a_critic_rate_of_its_own_keeps_rsl_rl_checkpoints():
+    """Saved as rsl_rl's one group at the actor's rate, which rsl_rl's PPO loads; loaded back
+    (from ours or rsl_rl's) into two groups that go on exactly as the algorithm that saved it."""
+    actor, critic = _models()
+    own = _algorithm(SyncFreePPO, actor, critic, desired_kl=1e-4, critic_learning_rate=3e-3)
+    _update(own, 0)
+    saved = own.save()
+    groups = saved["optimizer_state_dict"]["param_groups"]
+    assert len(groups) == 1 and groups[0]["lr"] == pytest.approx(own.learning_rate)
+    assert groups[0]["params"] == list(range(len(list(own.actor.parameters())) + len(list(own.critic.parameters()))))
+    ref = _algorithm(PPO, actor, critic, desired_kl=1e-4)
+    ref.load(copy.deepcopy(saved), None, True)
+    agains = []
+    for source in (saved, ref.save()):
+        again = _algorithm(SyncFreePPO, actor, critic, desired_kl=1e-4, critic_learning_rate=3e-3)
+        again.load(copy.deepcopy(source), None, True)
+        assert [float(g["lr"]) for g in again.optimizer.param_groups] == pytest.approx([own.learning_rate, 3e-3])
+        assert all(isinstance(g["lr"], torch.Tensor) for g in again.optimizer.param_groups)
+        agains.append(again)
+    for alg in (own, *agains):
+        _update(alg, 1)
+    for again in agains:
+        torch.testing.assert_close(_params(again), _params(own), rtol=0, atol=0)
+
+
+def test_a_critic_rate_of_its_own_refuses_what_cannot_take_it():
+    from wbpose.agents import AgentCfg
+    from wbpose.cli import CliError
+
+    actor, critic = _models()
+    with pytest.raises(ValueError, match="SyncFreePPO's own update"):
+        _algorithm(SyncFreePPO, actor, critic, optimizer="sgd", critic_learning_rate=1e-3)
+    with pytest.raises(ValueError, match="must be > 0"):
+        _algorithm(SyncFreePPO, actor, critic, critic_learning_rate=0.0)
+    with pytest.raises(ValueError, match="takes no other critic_lr"):
+        _algorithm(SyncFreePPO, actor, critic, critic_learning_rate=1e-3).freeze_actor(2, critic_lr=1e-3)
+    cfg = AgentCfg()
+    assert "critic_learning_rate" not in cfg.to_rsl_rl()["algorithm"]  # None: rsl_rl's one rate
+    cfg.algorithm.critic_learning_rate = 1e-4
+    assert cfg.to_rsl_rl()["algorithm"]["critic_learning_rate"] == pytest.approx(1e-4)
+    cfg.algorithm.class_name = "PPO"
+    with pytest.raises(CliError, match="critic_learning_rate needs agent.algorithm.class_name"):
+        cfg.to_rsl_rl()
 
 
 def test_cuda_graph_is_off_on_the_cpu():

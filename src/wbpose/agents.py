@@ -24,6 +24,10 @@ class PPOCfg:
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
     learning_rate: float = 1e-3
+    critic_learning_rate: float | None = None
+    """SyncFreePPO: the critic's own fixed learning rate (None: the actor's, as in rsl_rl, one rate
+    for both). The adaptive schedule reads the actor's KL alone; at a small action std it holds
+    a shared rate at its 1e-5 floor, and the critic with it (wbpose.ppo)."""
     schedule: str = "adaptive"
     gamma: float = 0.99
     lam: float = 0.95
@@ -65,8 +69,18 @@ class AgentCfg:
         cfg = to_dict(self)
         algorithm = cfg["algorithm"]
         graph = algorithm.pop("cuda_graph")
-        if _is_sync_free(algorithm["class_name"]):  # rsl_rl's own PPO takes no such argument
+        critic_lr = algorithm.pop("critic_learning_rate")
+        if _is_sync_free(algorithm["class_name"]):  # rsl_rl's own PPO takes no such arguments
             algorithm["cuda_graph"] = graph
+            if critic_lr is not None:
+                if not critic_lr > 0:
+                    raise CliError(f"agent.algorithm.critic_learning_rate={critic_lr}: must be > 0 (or null: "
+                                   "the actor's rate)")
+                algorithm["critic_learning_rate"] = float(critic_lr)
+        elif critic_lr is not None:
+            raise CliError(f"agent.algorithm.critic_learning_rate needs agent.algorithm.class_name="
+                           f"wbpose.ppo:SyncFreePPO (this run: {algorithm['class_name']}; rsl_rl's PPO has one "
+                           "rate for actor and critic)")
         for key in ("actor", "critic"):
             model = cfg[key]
             _check_activation(f"agent.{key}.activation", model["activation"])

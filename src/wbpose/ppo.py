@@ -17,6 +17,13 @@ With ``cuda_graph=True`` (``agent.algorithm.cuda_graph=true``; CUDA and one GPU 
 mini-batch update is also replayed as one captured CUDA graph, its inputs gathered into fixed
 buffers (docs/benchmarks.md says what has been measured of it).
 
+``critic_learning_rate=<lr>`` gives the critic its own fixed learning rate (a second parameter
+group of the same Adam) while the actor's follows the KL rule; rsl_rl has one rate for both.
+The KL rule reads the actor alone, and at a small action std a tiny step of the actor's means is
+a large KL: a policy at a std of 0.01-0.04 holds the shared rate at its 1e-5 floor, where the
+critic learns a hundredth as fast as at the configured 1e-3 (docs/training.md, thirty-third
+session). Checkpoints still hold one group (at the actor's rate), so rsl_rl's PPO loads them.
+
 ``freeze_actor(n)`` makes the next ``n`` updates train the critic alone (the actor's loss
 scaled by a device-side 0, the learning rate held): a critic warm-up for a run whose actor
 starts from a trained policy (``train.py init_policy=``), so that the first policy updates see
@@ -39,7 +46,8 @@ from tensordict import TensorDict
 
 
 class SyncFreePPO(PPO):
-    def __init__(self, *args, optimizer: str = "adam", cuda_graph: bool = False, **kwargs) -> None:
+    def __init__(self, *args, optimizer: str = "adam", cuda_graph: bool = False,
+                 critic_learning_rate: float | None = None, **kwargs) -> None:
         super().__init__(*args, optimizer=optimizer, **kwargs)
         self._fast = (optimizer == "adam" and self.rnd is None and self.symmetry is None
                       and not (self.actor.is_recurrent or self.critic.is_recurrent))
@@ -52,10 +60,35 @@ class SyncFreePPO(PPO):
         self._sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy losses summed
         self._actor_gain = torch.ones((), device=self.device)  # 0 while the actor is frozen
         self._frozen_updates, self._restart_lr = 0, 1e-5
+        self._critic_lr = None
+        """The critic's own learning rate (a 0-d device tensor), or None: the actor's."""
+        if critic_learning_rate is not None:
+            if not self._fast:
+                raise ValueError("critic_learning_rate needs SyncFreePPO's own update (Adam, no RND, symmetry "
+                                 "or recurrence)")
+            if not critic_learning_rate > 0:
+                raise ValueError(f"critic_learning_rate must be > 0, got {critic_learning_rate}")
+            self._critic_lr = torch.tensor(float(critic_learning_rate), device=self.device)
         if self._fast:
-            params = chain(self.actor.parameters(), self.critic.parameters())
             self._lr = torch.tensor(float(self.learning_rate), device=self.device)
-            self.optimizer = torch.optim.Adam(params, lr=self._lr, fused=True, capturable=self.cuda_graph)
+            self.optimizer = torch.optim.Adam(self._param_groups(), lr=self._lr, fused=True,
+                                              capturable=self.cuda_graph)
+
+    def _param_groups(self) -> list[dict]:
+        """rsl_rl's parameters, actor first: one group, or with a critic rate two (the same order,
+        so the optimiser's per-parameter state is numbered as in one group)."""
+        params = list(dict.fromkeys(chain(self.actor.parameters(), self.critic.parameters())))
+        if self._critic_lr is None:
+            return [{"params": params}]
+        n = self._actor_param_count()
+        return [{"params": params[:n]}, {"params": params[n:], "lr": self._critic_lr}]
+
+    def _actor_param_count(self) -> int:
+        return len(list(dict.fromkeys(self.actor.parameters())))
+
+    @property
+    def critic_learning_rate(self) -> float | None:
+        return None if self._critic_lr is None else float(self._critic_lr)
 
     # -- critic warm-up ------------------------------------------------------------------------
 
@@ -78,6 +111,9 @@ class SyncFreePPO(PPO):
             raise ValueError("freeze_actor needs SyncFreePPO's own update (Adam, no RND, symmetry or recurrence)")
         if critic_lr is not None and not critic_lr > 0:
             raise ValueError(f"freeze_actor: critic_lr must be > 0, got {critic_lr}")
+        if critic_lr is not None and self._critic_lr is not None:
+            raise ValueError(f"the critic learns at its own critic_learning_rate ({float(self._critic_lr):g}); "
+                             "a warm-up takes no other critic_lr")
         self._frozen_updates, self._restart_lr = int(updates), float(restart_lr)
         self._actor_gain.fill_(0.0 if updates else 1.0)
         if updates:  # zero gradients move nothing only from zero moments
@@ -119,8 +155,9 @@ class SyncFreePPO(PPO):
         """After a load: the groups read the device learning rate again, Adam runs fused."""
         self._lr = torch.tensor(float(self.learning_rate), device=self.device)
         self._graph = None  # new optimiser state tensors: capture again
-        for group in self.optimizer.param_groups:
-            group.update(lr=self._lr, fused=True, foreach=None, capturable=self.cuda_graph)
+        for i, group in enumerate(self.optimizer.param_groups):
+            lr = self._critic_lr if i == 1 else self._lr
+            group.update(lr=lr, fused=True, foreach=None, capturable=self.cuda_graph)
         for state in self.optimizer.state.values():
             if "step" in state:  # fused Adam keeps its step count on the parameters' device
                 state["step"] = state["step"].to(device=self.device, dtype=torch.float32)
@@ -254,7 +291,11 @@ class SyncFreePPO(PPO):
     def save(self) -> dict:
         saved = super().save()
         if self._fast:
-            for group in saved["optimizer_state_dict"]["param_groups"]:
+            state = saved["optimizer_state_dict"]
+            groups = state["param_groups"]
+            if len(groups) == 2:  # rsl_rl's one group: the critic's rate is the config's, not the file's
+                state["param_groups"] = [{**groups[0], "params": groups[0]["params"] + groups[1]["params"]}]
+            for group in state["param_groups"]:
                 group.update(lr=float(self._lr), fused=None, capturable=False)
         if self._frozen_updates:  # a checkpoint inside the critic warm-up resumes inside it
             saved["actor_warmup"] = {"updates": self._frozen_updates, "restart_lr": self._restart_lr}
@@ -262,6 +303,8 @@ class SyncFreePPO(PPO):
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
         self._graph = None  # the optimiser's state tensors are replaced: capture again
+        if self._critic_lr is not None and (load_cfg is None or load_cfg.get("optimizer")):
+            loaded_dict = {**loaded_dict, "optimizer_state_dict": self._split_groups(loaded_dict["optimizer_state_dict"])}
         resumed = super().load(loaded_dict, load_cfg, strict)
         if self._fast:
             self._adopt_device_lr()
@@ -269,6 +312,17 @@ class SyncFreePPO(PPO):
         if warmup and (load_cfg is None or load_cfg.get("optimizer", False)):  # training resumes
             self.freeze_actor(int(warmup["updates"]), float(warmup["restart_lr"]))
         return resumed
+
+
+    def _split_groups(self, state: dict) -> dict:
+        """A checkpoint's one group (rsl_rl's format) as this optimiser's two: actor, critic."""
+        groups = state["param_groups"]
+        if len(groups) != 1:
+            return state
+        n = self._actor_param_count()
+        ids = groups[0]["params"]
+        return {**state, "param_groups": [{**groups[0], "params": ids[:n]},
+                                          {**groups[0], "params": ids[n:], "lr": float(self._critic_lr)}]}
 
 
 def _update_normalization_in_place(model, obs) -> None:

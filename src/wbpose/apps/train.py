@@ -127,7 +127,8 @@ def main(argv: list[str]) -> int:
         run_dir = log_root / task.name / (stamp + (f"_{args['run_name']}" if args["run_name"] else ""))
     std_records = _records(run_dir / "params" / "action_std.yaml") if "action_std" in overrides else []
     warm_resumed = resuming and "critic_warmup" in overrides  # a reward changed mid-run
-    critic_lr = float(agent_cfg.algorithm.learning_rate)  # the warm-up's rate after a resume
+    own_critic_lr = agent_cfg.algorithm.critic_learning_rate  # the critic's rate throughout, warm-up too
+    critic_lr = float(own_critic_lr or agent_cfg.algorithm.learning_rate)  # the warm-up's rate after a resume
     warm_records = _records(run_dir / "params" / "warmup.yaml") if warm_resumed else []
 
     import torch
@@ -145,7 +146,8 @@ def main(argv: list[str]) -> int:
         if lead:
             print(f"resuming {run_dir} from {resume_from.name} at iteration {start}")
         if warm_resumed and args["critic_warmup"] > 0:
-            _warm_critic(runner, args["critic_warmup"], agent_cfg.algorithm.class_name, critic_lr)
+            _warm_critic(runner, args["critic_warmup"], agent_cfg.algorithm.class_name,
+                         None if own_critic_lr else critic_lr)
             if lead:
                 print(f"the critic alone trains for the first {args['critic_warmup']} iterations, at learning rate "
                       f"{critic_lr:g}")
