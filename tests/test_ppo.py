@@ -90,6 +90,23 @@ def test_sync_free_update_matches_rsl_rl(desired_kl, device):
     assert torch.allclose(_params(fast), _params(ref), atol=1e-5 * float(moved) + 1e-6, rtol=1e-4)
 
 
+def test_the_update_reports_the_kl_its_schedule_reads():
+    """update()['kl']: the mean KL between the rollout's policy and each mini-batch's, which the
+    adaptive rule compares with desired_kl (rsl_rl logs no KL): zero for a step that moves
+    nothing, larger for a larger step. With desired_kl far below it, the rule lowers the rate
+    at every mini-batch but the first (which starts at the rollout's policy: KL 0)."""
+    actor, critic = _models()
+    kls = {}
+    for lr in (1e-12, 1e-3, 1e-2):
+        alg = _algorithm(SyncFreePPO, actor, critic, schedule="fixed", learning_rate=lr)
+        kls[lr] = _update(alg, 0)["kl"]
+    assert 0 <= kls[1e-12] < 1e-9 and kls[1e-2] > kls[1e-3] > 1e-6
+    alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=1e-7)  # every mini-batch far above it
+    assert _update(alg, 0)["kl"] > 2e-7
+    per_update = alg.num_learning_epochs * alg.num_mini_batches
+    assert alg.learning_rate == pytest.approx(max(1e-5, 1e-3 / 1.5 ** (per_update - 1)), rel=1e-5)
+
+
 def test_checkpoints_cross_load():
     actor, critic = _models()
     fast = _algorithm(SyncFreePPO, actor, critic, desired_kl=1e-4)

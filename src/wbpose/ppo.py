@@ -11,7 +11,9 @@ KL-adaptive learning rate, but:
   ``torch.where`` from each mini-batch's KL, and read by a fused Adam (one kernel for all
   parameters instead of a few per parameter);
 - the losses are summed on the device and read once, with the learning rate, after the last
-  mini-batch.
+  mini-batch. So is the KL between the rollout's policy and each mini-batch's, which the
+  adaptive rule reads: ``update()`` returns its mean as ``kl`` (logged as ``Loss/kl``, and in
+  the console as "Mean kl loss"), which rsl_rl does not log.
 
 With ``cuda_graph=True`` (``agent.algorithm.cuda_graph=true``; CUDA and one GPU only) each
 mini-batch update is also replayed as one captured CUDA graph, its inputs gathered into fixed
@@ -57,7 +59,7 @@ class SyncFreePPO(PPO):
         as one captured CUDA graph: CUDA only, one GPU; elsewhere the eager update runs."""
         self._lr = None
         self._graph = None
-        self._sums = torch.zeros(3, device=self.device)  # value, surrogate, entropy losses summed
+        self._sums = torch.zeros(4, device=self.device)  # value, surrogate, entropy losses and the KL summed
         self._actor_gain = torch.ones((), device=self.device)  # 0 while the actor is frozen
         self._frozen_updates, self._restart_lr = 0, 1e-5
         self._critic_lr = None
@@ -192,7 +194,7 @@ class SyncFreePPO(PPO):
         updates = self.num_learning_epochs * self.num_mini_batches
         *means, lr = torch.cat((self._sums / updates, self._lr.view(1))).tolist()  # the one read
         self.learning_rate = lr
-        return {"value": means[0], "surrogate": means[1], "entropy": means[2]}
+        return {"value": means[0], "surrogate": means[1], "entropy": means[2], "kl": means[3]}
 
     def _minibatch(self, obs, actions, old_values, advantages, returns, old_log_prob, old_params,
                    capturing: bool = False) -> None:
@@ -208,9 +210,9 @@ class SyncFreePPO(PPO):
             log_prob = self.actor.get_output_log_prob(actions)
             values = self.critic(obs)
             entropy = self.actor.output_entropy.mean()
-            if self.desired_kl is not None and self.schedule == "adaptive":
-                with torch.no_grad():
-                    kl = self.actor.get_kl_divergence(old_params, self.actor.output_distribution_params).mean()
+            with torch.no_grad():  # logged always (Loss/kl), the schedule's input where adaptive
+                kl = self.actor.get_kl_divergence(old_params, self.actor.output_distribution_params).mean()
+                if self.desired_kl is not None and self.schedule == "adaptive":
                     if self.is_multi_gpu:  # every rank then takes the same decision
                         torch.distributed.all_reduce(kl, op=torch.distributed.ReduceOp.SUM)
                         kl = kl / self.gpu_world_size
@@ -233,7 +235,7 @@ class SyncFreePPO(PPO):
         torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
         torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
         self.optimizer.step()
-        self._sums += torch.stack((value_loss.detach(), surrogate.detach(), entropy.detach()))
+        self._sums += torch.stack((value_loss.detach(), surrogate.detach(), entropy.detach(), kl.float()))
 
     # -- the captured update ------------------------------------------------------------------
 
