@@ -2,7 +2,8 @@
 # Device call after the devkit prefix: a benchmark first (bench: the env benchmark, flat + rough,
 # 4096 envs, same states; ppoab: the CUDA tests of wbpose.ppo, then bench ppo at 4096 envs flat
 # for rsl_rl's PPO, SyncFreePPO eager and SyncFreePPO with its CUDA graph (the default), and the
-# chunk trains with cuda_graph=false if those tests failed; nobench: none), then the GPU tests in the background
+# chunk trains with cuda_graph=false if those tests failed; ppotests: those tests and that fallback
+# alone, under 100 s; nobench: none), then the GPU tests in the background
 # while a training chunk of the rough mix runs until <deadline> seconds after the call started.
 # Figures, logs, checkpoint and warp cache under $OUT (at most 8 files: out_limit).
 #   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|nobench] [key=value ... for train.py]
@@ -33,10 +34,10 @@ if [ "$bench" = bench ]; then
   bash scripts/gpu_check.sh env
   echo "bench done at ${SECONDS}s"
 fi
-if [ "$bench" = ppoab ]; then
+if [ "$bench" = ppoab ] || [ "$bench" = ppotests ]; then
   timeout 100 python -m pytest -q tests/test_ppo.py > "$OUT/ppo_tests.log" 2>&1; graph_ok=$?
   tail -n 3 "$OUT/ppo_tests.log"
-  for v in algorithm.class_name=PPO algorithm.cuda_graph=false check_for_nan=true; do
+  [ "$bench" = ppoab ] && for v in algorithm.class_name=PPO algorithm.cuda_graph=false check_for_nan=true; do
     timeout 100 python -m wbpose.bench ppo --task pose_tracking_flat --worlds 4096 --iterations 10 --agent $v 2>&1 \
       | grep -vE "$GPU_LOG_FILTER" | tail -n 1 | tee -a "$OUT/ppo_ab.txt"
   done
