@@ -18,7 +18,7 @@ ls "$root/$task"/*/model_*.pt >/dev/null 2>&1 && resume="resume=true"
 echo "[$name] $task for ${seconds}s ${resume:-new run} $*"
 timeout --signal=TERM --kill-after=30 "$seconds" python train.py task="$task" log_root="$root" $resume \
   agent.save_interval=25 "$@" > "$out/train_full.log" 2>&1
-grep -E "Learning iteration|Steps per second|Mean reward|Mean episode length|error_window|terrain_levels|resuming|Error|Traceback" \
+grep -E "Learning iteration|Steps per second|Mean reward|Mean kl loss|Mean episode length|error_window|terrain_levels|resuming|Error|Traceback" \
   "$out/train_full.log" > "$out/train.log"
 run=$(ls -d "$root/$task"/*/ | tail -n 1)
 cp "$(ls -v "$run"/model_*.pt | tail -n 1)" "$out/run/"
