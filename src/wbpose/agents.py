@@ -26,7 +26,7 @@ class PPOCfg:
     learning_rate: float = 1e-3
     critic_learning_rate: float | None = None
     """SyncFreePPO: the critic's own fixed learning rate (None: the actor's, as in rsl_rl, one rate
-    for both). The adaptive schedule reads the actor's KL alone; at a small action std it holds
+    for both). The adaptive schedule reads the actor's KL alone; where that KL stays high it holds
     a shared rate at its 1e-5 floor, and the critic with it (wbpose.ppo)."""
     schedule: str = "adaptive"
     gamma: float = 0.99

@@ -21,10 +21,11 @@ buffers (docs/benchmarks.md says what has been measured of it).
 
 ``critic_learning_rate=<lr>`` gives the critic its own fixed learning rate (a second parameter
 group of the same Adam) while the actor's follows the KL rule; rsl_rl has one rate for both.
-The KL rule reads the actor alone, and at a small action std a tiny step of the actor's means is
-a large KL: a policy at a std of 0.01-0.04 holds the shared rate at its 1e-5 floor, where the
-critic learns a hundredth as fast as at the configured 1e-3 (docs/training.md, thirty-third
-session). Checkpoints still hold one group (at the actor's rate), so rsl_rl's PPO loads them.
+The KL rule reads the actor alone. The shipped policy's run has held the shared rate at the
+rule's 1e-5 floor since its fifth stage (a KL of 0.012-0.025 per update there, against a target
+of 0.01, at action stds of 0.02-0.1), so its critic has learned at a hundredth of the configured
+1e-3 (docs/training.md, thirty-third session). Checkpoints still hold one group (at the actor's
+rate), so rsl_rl's PPO loads them.
 
 ``freeze_actor(n)`` makes the next ``n`` updates train the critic alone (the actor's loss
 scaled by a device-side 0, the learning rate held): a critic warm-up for a run whose actor
@@ -314,7 +315,6 @@ class SyncFreePPO(PPO):
         if warmup and (load_cfg is None or load_cfg.get("optimizer", False)):  # training resumes
             self.freeze_actor(int(warmup["updates"]), float(warmup["restart_lr"]))
         return resumed
-
 
     def _split_groups(self, state: dict) -> dict:
         """A checkpoint's one group (rsl_rl's format) as this optimiser's two: actor, critic."""
