@@ -341,3 +341,38 @@ def test_the_logged_medians_ignore_a_far_off_world_that_moves_the_means(pose_env
     finally:
         cmd._last.copy_(saved[0])
         cmd.has_completed.copy_(saved[1])
+
+
+def test_play_records_each_fall_with_its_command_its_time_in_it_and_its_cause(pose_env):
+    """play.py's rollout on legs driven splayed: every world falls within 3 s, in its first command
+    (no command completes before 4 s). Each fall is recorded once, with the command index and the
+    time into it that the world had in the step it fell (read here before each step), the failure
+    term that ended it, and its terrain; the printed report counts the causes."""
+    from wbpose.apps.play import format_report, rollout
+
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    before = []
+
+    def splayed(obs):
+        before.append((cmd.command_index.clone(), cmd.time_in_command.clone()))
+        action = torch.zeros(4, 18)
+        action[:, :12] = 3.0 * torch.tensor([1.0, -1.0, 1.0] * 4)
+        return action
+
+    report = rollout(pose_env, splayed, episodes=1, max_steps=150)
+    before.append((cmd.command_index.clone(), cmd.time_in_command.clone()))
+    falls = report["per_failure"]
+    assert report["failures"] == 4 and sorted(falls["world"]) == [0, 1, 2, 3] and report["commands"] == 0
+    for w, command, t, cause, terrain in zip(*(falls[k] for k in ("world", "command", "time_in_command_s",
+                                                                   "cause", "terrain"))):
+        step = next(k for k in range(len(before) - 1) if before[k + 1][0][w] != before[k][0][w])
+        assert command == int(before[step][0][w])
+        assert t == pytest.approx(float(before[step][1][w]) + pose_env.step_dt, abs=1e-5) and 0 < t < 3.0
+        assert cause in ("base_contact", "knee_contact", "base_contact+knee_contact") and terrain == "flat"
+    counts = {c: falls["cause"].count(c) for c in set(falls["cause"])}
+    line = format_report({**report, "position_error_window_cm": {"mean": 0, "median": 0, "p90": 0},
+                          "orientation_error_window_deg": {"mean": 0, "median": 0, "p90": 0},
+                          "position_error_final_cm": {"mean": 0, "median": 0, "p90": 0},
+                          "orientation_error_final_deg": {"mean": 0, "median": 0, "p90": 0}}).splitlines()[0]
+    assert line.endswith("(" + ", ".join(f"{c} {n}" for c, n in sorted(counts.items())) + ")")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -72,12 +73,18 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     # which command each record is: (world, its index in the world's stream of targets), so that
     # two policies' reports pair command by command (python -m wbpose.apps.compare)
     ids: dict[str, list[int]] = {"world": [], "command": []}
+    # each fall: the world, the command it fell in (numbered as above), how long into that command,
+    # the failure term(s) that ended it, its terrain
+    falls: dict[str, list] = {"world": [], "command": [], "time_in_command_s": [], "cause": [], "terrain": []}
+    terms = env.termination_manager
+    failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
     failures = 0
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
+            time_in_command = cmd.time_in_command.clone()  # a fall's reset zeroes it within the step
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
             if recorder is not None and steps <= video_steps:
@@ -90,7 +97,14 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             terrain_records += [terrain_of_world[i] for i in worlds.tolist()]
             ids["world"] += worlds.tolist()
             ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
-            failures += int((extras["terminated"] & active).sum())
+            fell = (extras["terminated"] & active).nonzero().flatten()
+            if len(fell):
+                failures += len(fell)
+                falls["world"] += fell.tolist()
+                falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
+                falls["time_in_command_s"] += (time_in_command[fell] + env.step_dt).tolist()
+                falls["cause"] += ["+".join(n for n in failure_terms if bool(terms.term_dones[n][w])) for w in fell.tolist()]
+                falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
             finished += (dones & active).long()
     deg = 180.0 / math.pi
     per_terrain = {}
@@ -114,11 +128,14 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
                         "terrain": terrain_records, **ids},
+        "per_failure": falls,
     }
 
 
 def format_report(result: dict[str, Any]) -> str:
-    lines = [f"commands {result['commands']}   episodes {result['episodes']}   failures {result['failures']}",
+    causes = Counter(result.get("per_failure", {}).get("cause", []))
+    by_cause = f" ({', '.join(f'{name} {n}' for name, n in sorted(causes.items()))})" if causes else ""
+    lines = [f"commands {result['commands']}   episodes {result['episodes']}   failures {result['failures']}{by_cause}",
              f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}{'paper mean':>12}"]
     for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
                 "orientation_error_final_deg"):
