@@ -15,7 +15,9 @@
 Every completed command contributes its position error |dp| and orientation error (angle of
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
 median and 90th percentile next to the paper's figures. The task's events stay on (EE payload,
-EE impulses, base pushes); observation noise is off.
+EE impulses, base pushes); observation noise is off. A world that falls (a failure term, not a
+time-out) counts in the failures, not in the errors; the report's ``per_failure`` says, for
+each fall, the command it fell in, how long into it, and the term that ended the episode.
 """
 
 from __future__ import annotations
