@@ -6,7 +6,7 @@
 # alone, under 100 s; nobench: none), then the GPU tests in the background
 # while a training chunk of the rough mix runs until <deadline> seconds after the call started.
 # Figures, logs, checkpoint and warp cache under $OUT (at most 8 files: out_limit).
-#   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|nobench] [key=value ... for train.py]
+#   bash scripts/session_b.sh <deadline seconds> [bench|ppoab|ppotests|nobench] [key=value ... for train.py]
 # With B_ARGS="key=value ..." set, a second chunk (.runs/b, those options plus the ppoab fallback)
 # trains at the same time on the same GPU: an A/B by iteration, not a throughput figure.
 # NO_TESTS=1 skips the GPU tests (the chunk has the GPU to itself: ~1320 iterations per 560 s

@@ -376,3 +376,15 @@ def test_play_records_each_fall_with_its_command_its_time_in_it_and_its_cause(po
                           "position_error_final_cm": {"mean": 0, "median": 0, "p90": 0},
                           "orientation_error_final_deg": {"mean": 0, "median": 0, "p90": 0}}).splitlines()[0]
     assert line.endswith("(" + ", ".join(f"{c} {n}" for c, n in sorted(counts.items())) + ")")
+
+
+def test_play_names_a_world_reset_for_diverging_unstable(pose_env):
+    """A world thrown faster than SimCfg.max_base_speed (15 m/s in this env) is reset as a failure
+    with no failure term: its fall's cause reads "unstable", not an empty name."""
+    from wbpose.apps.play import rollout
+
+    restart(pose_env)
+    pose_env.sim.qvel[0, 0] = 40.0  # the base's x velocity, m/s
+    report = rollout(pose_env, lambda obs: torch.zeros(4, 18), episodes=1, max_steps=1)
+    assert report["failures"] == 1 and report["per_failure"]["world"] == [0]
+    assert report["per_failure"]["cause"] == ["unstable"]

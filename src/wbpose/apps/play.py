@@ -16,8 +16,9 @@ Every completed command contributes its position error |dp| and orientation erro
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
 median and 90th percentile next to the paper's figures. The task's events stay on (EE payload,
 EE impulses, base pushes); observation noise is off. A world that falls (a failure term, not a
-time-out) counts in the failures, not in the errors; the report's ``per_failure`` says, for
-each fall, the command it fell in, how long into it, and the term that ended the episode.
+time-out) counts in the failures; the command it fell in has no errors, unless it ended in the
+same step. The report's ``per_failure`` says, for each fall, the command it fell in, how long
+into it, and the term that ended the episode ("unstable": none, the simulation diverged).
 """
 
 from __future__ import annotations
@@ -105,7 +106,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                 falls["world"] += fell.tolist()
                 falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
                 falls["time_in_command_s"] += (time_in_command[fell] + env.step_dt).tolist()
-                falls["cause"] += ["+".join(n for n in failure_terms if bool(terms.term_dones[n][w])) for w in fell.tolist()]
+                falls["cause"] += ["+".join(n for n in failure_terms if bool(terms.term_dones[n][w])) or "unstable"
+                                   for w in fell.tolist()]  # no term: diverged (SimCfg.max_speed, max_base_speed)
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
             finished += (dones & active).long()
     deg = 180.0 / math.pi
