@@ -81,7 +81,6 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     falls: dict[str, list] = {"world": [], "command": [], "time_in_command_s": [], "cause": [], "terrain": []}
     terms = env.termination_manager
     failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
-    failures = 0
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
@@ -102,12 +101,14 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
             fell = (extras["terminated"] & active).nonzero().flatten()
             if len(fell):
-                failures += len(fell)
                 falls["world"] += fell.tolist()
                 falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
                 falls["time_in_command_s"] += (time_in_command[fell] + env.step_dt).tolist()
-                falls["cause"] += ["+".join(n for n in failure_terms if bool(terms.term_dones[n][w])) or "unstable"
-                                   for w in fell.tolist()]  # no term: diverged (SimCfg.max_speed, max_base_speed)
+                # the terms that ended each episode (the manager's last_cause, set by the step's reset);
+                # none: the world diverged (SimCfg.max_speed, max_base_speed)
+                ended_by = torch.stack([terms.last_cause[n][fell] for n in failure_terms], dim=-1).tolist()
+                falls["cause"] += ["+".join(n for n, hit in zip(failure_terms, row) if hit) or "unstable"
+                                   for row in ended_by]
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
             finished += (dones & active).long()
     deg = 180.0 / math.pi
@@ -123,7 +124,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "per_terrain": per_terrain,
         "commands": len(records["pos_window"]),
         "episodes": int(finished.clamp(max=episodes).sum()),
-        "failures": failures,
+        "failures": len(falls["world"]),
         "position_error_window_cm": percentiles([100.0 * x for x in records["pos_window"]]),
         "orientation_error_window_deg": percentiles([deg * x for x in records["rot_window"]]),
         "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
