@@ -10,6 +10,7 @@ no pushes or EE impulses, EE mass 1 kg; speeds excepted):
     python scripts/probe_policy.py far [policy=...] [num_envs=64] [episodes=2] [threshold=10] [mass=1.0]
     python scripts/probe_policy.py stuck [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
+    python scripts/probe_policy.py drift [policy=...] [num_envs=64] [commands=6] [mass=1.0] [disturb=1]
 
 shift: 3 s on a target, then the target moved by 0 / 2 / 5 / 10 / 20 / 40 cm in a random
 direction, 3 s more; prints how far the EE followed along the shift and the errors before and
@@ -70,6 +71,13 @@ position error over 10 cm) against the rest, and their share of the error sums: 
 arm joint is at its range's end, aims beyond it, or saturates its drive. noise_from= / action_std=
 as for time: whether the training rollouts' noise meets the stuck states the deterministic policy does.
 
+drift: episodes of commands= commands (4 s each; the task's episodes hold 3), one episode's
+length: per place in the episode, the errors, the falls, and the stance at each command's end
+(how far the feet and the base stand from where the episode started them, the base's drop, the
+leg joints' distance from their reset angles): whether falls grow with the time the robot has
+stood, as a stance that drifts would make them, or stay with the arm's moves. disturb=1 keeps
+the task's pushes and EE impulses and draws the payload from U[0, 2] kg (the flat protocol's).
+
 speeds: unlike the others, the rough mix with pushes, EE impulses and PPO-like action noise, one
 episode: the largest base speed, base angular speed and joint speed reached (median, p99.9, max
 over worlds and steps), which the unstable-world bounds must stay clear of.
@@ -93,12 +101,14 @@ NO_BODY_OFFSET = {"body_offset_xy": 0.0, "body_offset_z": (0.0, 0.0), "body_offs
 
 def make_env(num_envs: int, resampling_time_s: float | None = None, body_transform: bool = True,
              mass: float = 1.0, body_offset: dict | None = None, seed: int | None = None,
-             arm_start: float | None = None):
+             arm_start: float | None = None, episode_s: float | None = None, disturb: bool = False):
     """pose_tracking_flat on the CPU, without pushes or EE impulses, a fixed EE payload (kg),
     observation noise off (also scripts/oracle_reach.py's env); ``body_offset``: the command's
     body_offset_* params to use instead of the task's; ``seed``: the env's (other commands);
     ``arm_start``: that share of the resets starts the arm in a workspace configuration (the
-    training-only arm_start event, on here; every world reset again so the first episode has it)."""
+    training-only arm_start event, on here; every world reset again so the first episode has it);
+    ``episode_s``: the episode length instead of the task's 12 s; ``disturb``: keep the pushes and
+    EE impulses, and the task's payload range instead of ``mass``."""
     cfg = tasks.get("pose_tracking_flat").env_cfg()
     cfg.scene.num_envs, cfg.device = num_envs, "cpu"
     if seed is not None:
@@ -109,9 +119,12 @@ def make_env(num_envs: int, resampling_time_s: float | None = None, body_transfo
     if not body_transform:
         params.update(NO_BODY_OFFSET)
     params.update(body_offset or {})
-    for name in ("ee_impulse", "push_base"):
-        cfg.events.pop(name)
-    cfg.events["ee_mass"].params["mass_range"] = (mass, mass)
+    if episode_s is not None:
+        cfg.episode_length_s = episode_s
+    if not disturb:
+        for name in ("ee_impulse", "push_base"):
+            cfg.events.pop(name)
+        cfg.events["ee_mass"].params["mass_range"] = (mass, mass)
     if arm_start is not None:
         cfg.events["arm_start"].params["probability"] = arm_start
     env = ManagerBasedRLEnv(cfg)
@@ -648,6 +661,55 @@ def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
             print(f"    {what} (these / the rest): {cells}")
 
 
+def probe_drift(policy: str, num_envs: int, commands: int, mass: float, disturb: bool) -> None:
+    env = make_env(num_envs, mass=mass, episode_s=commands * 4.0, disturb=disturb)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    sites, foot_ids = env.sim.view("site_xpos"), torch.tensor(env.sim.foot_site_ids)
+    feet_start = sites[:, foot_ids].clone()
+    legs = 12
+
+    def stance() -> torch.Tensor:  # (N, 5): mean and largest foot shift (cm), base shift and drop (cm), leg joints (rad)
+        shift = (sites[:, foot_ids, :2] - feet_start[..., :2]).norm(dim=-1) * 100
+        base = (s.base_pos_w - env.reset_base_pos_w) * 100
+        joints = (s.joint_pos - env.reset_joint_pos)[:, :legs].abs().mean(-1)
+        return torch.stack((shift.mean(-1), shift.amax(-1), base[:, :2].norm(dim=-1), -base[:, 2], joints), -1)
+
+    held = StepBefore(lambda: (stance(), cmd.episode_commands))
+    rows = []  # place, fell, position (cm), orientation (deg), the stance's five
+
+    def record():
+        fell = env.extras["terminated"]
+        done = cmd.just_completed & ~fell
+        st, k = held.values
+        for idx, f in ((done.nonzero().flatten(), False), (fell.nonzero().flatten(), True)):
+            if len(idx):
+                err = (torch.full((len(idx), 2), math.nan) if f else
+                       torch.stack((cmd.last["pos_window"][idx] * 100, cmd.last["rot_window"][idx].rad2deg()), -1))
+                rows.append(torch.cat((k[idx, None] + 1, torch.full((len(idx), 1), float(f)), err, st[idx]), -1))
+        reset = env.episode_length_buf == 0  # worlds reset in this step (falls, time-outs): their new start
+        feet_start[reset] = sites[:, foot_ids][reset]
+        held.update()
+
+    run.steps(env.max_episode_length, record)
+    r = torch.cat(rows)
+    print(f"{policy}, {num_envs} worlds x one episode of {commands} commands ({commands * 4:g} s), "
+          + ("pushes, EE impulses and the task's payloads" if disturb else f"EE mass {mass} kg, no pushes or impulses")
+          + f": {int((r[:, 1] == 0).sum())} commands completed, {int(r[:, 1].sum())} falls")
+    print("  place  done  falls   mean / median cm  over 10 cm   deg   | at the end (or the fall): feet shift mean / max (cm), "
+          "base shift (cm), base drop (cm), leg joints from reset (rad)")
+    for place in range(1, commands + 1):
+        m = r[:, 0] == place
+        ok, fl = m & (r[:, 1] == 0), m & (r[:, 1] > 0)
+        if not m.any():
+            continue
+        pe = r[ok, 2]
+        errs = (f"{pe.mean():6.2f} / {pe.median():5.2f}   {(pe > 10).float().mean() * 100:5.1f} %  {r[ok, 3].mean():6.2f}"
+                if ok.any() else " " * 36)
+        stance_ok = " / ".join(f"{v:.2f}" for v in r[ok, 4:].mean(0).tolist()) if ok.any() else "-"
+        stance_fl = (" | falls " + " / ".join(f"{v:.2f}" for v in r[fl, 4:].mean(0).tolist())) if fl.any() else ""
+        print(f"  {place:5d} {int(ok.sum()):5d} {int(fl.sum()):6d}   {errs}   | {stance_ok}{stance_fl}")
+
+
 def probe_speeds(policy: str, num_envs: int, std: float) -> None:
     """The largest speeds of training-like rollouts (the rough mix with its pushes, EE impulses
     and curriculum levels, Gaussian action noise of ``std``), one episode: what the
@@ -698,9 +760,12 @@ if __name__ == "__main__":
                    float(opts["arm_start"]) if "arm_start" in opts else None)
     elif mode == "stuck":
         probe_stuck(policy, int(opts.get("num_envs", 64)), opts)
+    elif mode == "drift":
+        probe_drift(policy, int(opts.get("num_envs", 64)), int(opts.get("commands", 6)),
+                    float(opts.get("mass", 1.0)), opts.get("disturb", "0") not in ("0", "false"))
     elif mode == "speeds":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
     else:
-        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|far|stuck|speeds "
+        sys.exit("usage: python scripts/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|far|stuck|speeds|drift "
                  "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] [env_seed=<n> (stuck)] "
-                 "[mass=<kg> (sag, tail, far)] [arm_start=<share> (tail)] [episodes=<n>] [threshold=<cm> (far)] [action_std=<std> (speeds)]")
+                 "[mass=<kg> (sag, tail, far)] [arm_start=<share> (tail)] [episodes=<n>] [threshold=<cm> (far)] [action_std=<std> (speeds)] [commands=<n>] [disturb=1] (drift)")
