@@ -18,6 +18,7 @@ algorithm:
   num_learning_epochs: 5
   num_mini_batches: 4
   learning_rate: 0.001
+  critic_learning_rate: null
   schedule: adaptive
   gamma: 0.99
   lam: 0.95

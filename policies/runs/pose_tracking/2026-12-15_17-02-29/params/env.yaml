@@ -242,6 +242,11 @@ rewards:
     params: {}
     weight: -1.3
     scale_by_dt: true
+  termination:
+    func: wbpose.tasks.pose_tracking.mdp.rewards:terminated
+    params: {}
+    weight: 0.0
+    scale_by_dt: true
 terminations:
   time_out:
     func: wbpose.tasks.pose_tracking.mdp.terminations:time_out
