@@ -370,12 +370,50 @@ def test_play_records_each_fall_with_its_command_its_time_in_it_and_its_cause(po
         assert command == int(before[step][0][w])
         assert t == pytest.approx(float(before[step][1][w]) + pose_env.step_dt, abs=1e-5) and 0 < t < 3.0
         assert cause in ("base_contact", "knee_contact", "base_contact+knee_contact") and terrain == "flat"
+    assert falls["place"] == [1, 1, 1, 1]  # each fell in its episode's first command
     counts = {c: falls["cause"].count(c) for c in set(falls["cause"])}
     line = format_report({**report, "position_error_window_cm": {"mean": 0, "median": 0, "p90": 0},
                           "orientation_error_window_deg": {"mean": 0, "median": 0, "p90": 0},
                           "position_error_final_cm": {"mean": 0, "median": 0, "p90": 0},
                           "orientation_error_final_deg": {"mean": 0, "median": 0, "p90": 0}}).splitlines()[0]
     assert line.endswith("(" + ", ".join(f"{c} {n}" for c, n in sorted(counts.items())) + ")")
+
+
+def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_after_a_fall(pose_env):
+    """With 0.2 s commands, a world completes one every 10 steps. The legs driven splayed from step
+    35 make each world fall once, in a later command; from its reset it stands again. Each world's
+    completed commands are numbered 1, 2, 3, ... up to its fall, the fall takes the next number,
+    and the commands after the fall are numbered from 1 again."""
+    from wbpose.apps.play import rollout
+
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    saved = cmd.resampling_time_s
+    fallen = torch.zeros(4, dtype=torch.bool)
+    steps = [0]
+
+    def splay_once(obs):
+        if steps[0] > 35:
+            fallen.logical_or_(pose_env.episode_length_buf == 0)  # reset in the last step
+        steps[0] += 1
+        action = torch.zeros(4, 18)
+        splay = (steps[0] > 35) & ~fallen
+        action[splay, :12] = 3.0 * torch.tensor([1.0, -1.0, 1.0] * 4)
+        return action
+
+    try:
+        cmd.resampling_time_s = 0.2
+        report = rollout(pose_env, splay_once, episodes=2, max_steps=260)
+    finally:
+        cmd.resampling_time_s = saved
+    per, falls = report["per_command"], report["per_failure"]
+    assert sorted(falls["world"]) == [0, 1, 2, 3] and all(p > 3 for p in falls["place"])
+    for w, fall_command, fall_place in zip(falls["world"], falls["command"], falls["place"]):
+        mine = [(c, p) for ww, c, p in zip(per["world"], per["command"], per["place"]) if ww == w]
+        before = [p for c, p in mine if c < fall_command]
+        after = [p for c, p in mine if c > fall_command]
+        assert before == list(range(1, len(before) + 1)) and fall_place == len(before) + 1
+        assert len(after) >= 2 and after == list(range(1, len(after) + 1))
 
 
 def test_play_names_a_world_reset_for_diverging_unstable(pose_env):

@@ -19,6 +19,8 @@ EE impulses, base pushes); observation noise is off. A world that falls (a failu
 time-out) counts in the failures; the command it fell in has no errors, unless it ended in the
 same step. The report's ``per_failure`` says, for each fall, the command it fell in, how long
 into it, and the term that ended the episode ("unstable": none, the simulation diverged).
+``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
+first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out).
 """
 
 from __future__ import annotations
@@ -75,15 +77,17 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     terrain_records: list[str] = []
     # which command each record is: (world, its index in the world's stream of targets), so that
     # two policies' reports pair command by command (python -m wbpose.apps.compare)
-    ids: dict[str, list[int]] = {"world": [], "command": []}
-    # each fall: the world, the command it fell in (numbered as above), how long into that command,
-    # the failure term(s) that ended it, its terrain
-    falls: dict[str, list] = {"world": [], "command": [], "time_in_command_s": [], "cause": [], "terrain": []}
+    ids: dict[str, list[int]] = {"world": [], "command": [], "place": []}
+    # each fall: the world, the command it fell in (numbered as above) and its place in the episode,
+    # how long into that command, the failure term(s) that ended it, its terrain
+    falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [], "cause": [],
+                              "terrain": []}
     terms = env.termination_manager
     failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
+    first = cmd.command_index.clone()  # each world's first command of the episode it is in
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
             time_in_command = cmd.time_in_command.clone()  # a fall's reset zeroes it within the step
@@ -99,10 +103,12 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             terrain_records += [terrain_of_world[i] for i in worlds.tolist()]
             ids["world"] += worlds.tolist()
             ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
+            ids["place"] += (cmd.command_index[worlds] - first[worlds]).tolist()
             fell = (extras["terminated"] & active).nonzero().flatten()
             if len(fell):
                 falls["world"] += fell.tolist()
                 falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
+                falls["place"] += (cmd.command_index[fell] - first[fell]).tolist()
                 falls["time_in_command_s"] += (time_in_command[fell] + env.step_dt).tolist()
                 # the terms that ended each episode (the manager's last_cause, set by the step's reset);
                 # none: the world diverged (SimCfg.max_speed, max_base_speed)
@@ -111,6 +117,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                                    for row in ended_by]
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
             finished += (dones & active).long()
+            first = torch.where(dones, cmd.command_index, first)  # a reset drew the new episode's first
     deg = 180.0 / math.pi
     per_terrain = {}
     for name in sorted(set(terrain_records)):
