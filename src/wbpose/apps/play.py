@@ -87,10 +87,12 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
-    first = cmd.command_index.clone()  # each world's first command of the episode it is in
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
-            time_in_command = cmd.time_in_command.clone()  # a fall's reset zeroes it within the step
+            # read before the step: a reset within it zeroes both; a command's place in its episode
+            # is one more than the commands the episode had completed before it
+            time_in_command = cmd.time_in_command.clone()
+            place = cmd.episode_commands.long() + 1
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
             if recorder is not None and steps <= video_steps:
@@ -103,12 +105,12 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             terrain_records += [terrain_of_world[i] for i in worlds.tolist()]
             ids["world"] += worlds.tolist()
             ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
-            ids["place"] += (cmd.command_index[worlds] - first[worlds]).tolist()
+            ids["place"] += place[worlds].tolist()
             fell = (extras["terminated"] & active).nonzero().flatten()
             if len(fell):
                 falls["world"] += fell.tolist()
                 falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
-                falls["place"] += (cmd.command_index[fell] - first[fell]).tolist()
+                falls["place"] += place[fell].tolist()
                 falls["time_in_command_s"] += (time_in_command[fell] + env.step_dt).tolist()
                 # the terms that ended each episode (the manager's last_cause, set by the step's reset);
                 # none: the world diverged (SimCfg.max_speed, max_base_speed)
@@ -117,7 +119,6 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                                    for row in ended_by]
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
             finished += (dones & active).long()
-            first = torch.where(dones, cmd.command_index, first)  # a reset drew the new episode's first
     deg = 180.0 / math.pi
     per_terrain = {}
     for name in sorted(set(terrain_records)):
