@@ -13,6 +13,7 @@
 # against ~860 beside the tests).
 # GPU_TESTS_K=<pytest -k expression> runs only those GPU tests (scripts/device_env.sh).
 # NO_CACHE=1 leaves the warp cache out (a later call on the same machine compiled nothing new).
+# MID=1: each chunk also brings back its checkpoint nearest the chunk's middle (scripts/train_chunk.sh).
 # EVAL_S=<seconds> keeps that much of the call for scripts/evaluate.sh on .runs/a's newest
 # checkpoint after the chunk (flat, mass sweep, terrains at 4096 worlds; reports in $OUT/eval).
 # FROM_KEPT=1: a machine without .runs/a/pose_tracking starts it from the run kept in git
