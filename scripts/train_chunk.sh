@@ -26,10 +26,11 @@ timeout --signal=TERM --kill-after=30 "$seconds" python train.py task="$task" lo
 grep -E "Learning iteration|Steps per second|Mean reward|Mean kl loss|Mean episode length|error_window|terrain_levels|resuming|Error|Traceback" \
   "$out/train_full.log" > "$out/train.log"
 run=$(ls -d "$root/$task"/*/ | tail -n 1)
-cp "$(ls -v "$run"/model_*.pt | tail -n 1)" "$out/run/"
-if [ -n "${MID:-}" ]; then  # the middle one of the checkpoints this chunk wrote, the last excluded
+mapfile -t ckpts < <(ls -v "$run"/model_*.pt)
+cp "${ckpts[-1]}" "$out/run/"
+if [ -n "${MID:-}" ]; then  # the middle one of the checkpoints this chunk wrote (never the last, copied above)
   new=()
-  for f in $(ls -v "$run"/model_*.pt); do [ "$(iteration "$f")" -gt "$start" ] && new+=("$f"); done
+  for f in "${ckpts[@]}"; do [ "$(iteration "$f")" -gt "$start" ] && new+=("$f"); done
   [ ${#new[@]} -ge 2 ] && cp "${new[$(( (${#new[@]} - 1) / 2 ))]}" "$out/run/"
 fi
 cp "$run"/params/*.yaml "$out/run/"  # flat: the device brings back no sub-folder this deep
