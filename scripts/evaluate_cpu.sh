@@ -14,6 +14,9 @@
 # mass_<kg>.json, terrains_level<k>.json, deploy.json), seed_<n>.json and seeds_pooled.json (the
 # four seeds' commands together); one summary line per
 # run goes to <out>/summary.txt.
+# PLAY_ARGS="key=value ..." go to every play.py run and to the export (e.g. the command
+# integrator: PLAY_ARGS="env.commands.ee_pose.params.integral_gain=1.0"; the exported file's
+# policy.json then carries it, so the seeds and deploy runs have it too).
 set -euo pipefail
 ck=$1; out=$2; shift 2
 parts=("$@"); [ ${#parts[@]} -gt 0 ] || parts=(flat seeds deploy)
@@ -44,14 +47,16 @@ play() {  # <label> key=value ...
   local label=$1; shift
   # backend=warp: mujoco_warp's physics whatever the run trained on (a checkpoint's run may
   # record env.sim.backend=mujoco), so that figures compare across runs
-  python play.py "$@" backend=warp report="$out/$label.json" > "$out/$label.log" 2>&1 \
+  # shellcheck disable=SC2086  # PLAY_ARGS is a list of key=value words
+  python play.py "$@" ${PLAY_ARGS:-} backend=warp report="$out/$label.json" > "$out/$label.log" 2>&1 \
     || { echo "play.py failed for $label: see $out/$label.log" >&2; exit 1; }
   summary "$label" "$out/$label.json"
 }
 
 export_policy() {
   if [ ! -f "$policy" ] || [ "$policy" -ot "$ck" ]; then
-    python play.py checkpoint="$ck" num_envs=8 episodes=1 "${flat[@]}" export=true > "$out/export.log" 2>&1 \
+    # shellcheck disable=SC2086
+    python play.py checkpoint="$ck" num_envs=8 episodes=1 "${flat[@]}" ${PLAY_ARGS:-} export=true > "$out/export.log" 2>&1 \
       || { echo "export failed: see $out/export.log" >&2; exit 1; }
   fi
 }

@@ -151,3 +151,73 @@ def test_the_sensor_observation_equals_the_env_observation(pose_env, exported):
         mujoco.mj_forward(robot.model, robot.data)
         mine = build(robot, env.action_manager.action[w].double().numpy(), cmd.target_keypoints_w[w].double().numpy())
         np.testing.assert_allclose(mine, obs["policy"][w].double().numpy(), atol=1e-5)
+
+
+def test_the_deploy_integrator_follows_the_env_command_and_removes_a_settled_offset(pose_env, exported):
+    from wbpose.deploy import CommandIntegrator
+
+    _, policy = exported
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    integ_meta = meta["command"]["integrator"]
+    assert integ_meta["gain"] == 0.0 and integ_meta["limit_m"] > 0  # exported from a run without it: off
+    settings = {"gain": 1.5, "start_s": 0.11, "limit_m": 0.05, "max_error_m": 0.05}  # from the 6th step
+    env = pose_env
+    env.reset()
+    cmd, s = env.command("ee_pose"), env.state
+    saved = cmd.integral_gain, cmd.integral_start_s
+    dt = env.step_dt
+    try:
+        cmd.integral_gain, cmd.integral_start_s = settings["gain"], settings["start_s"]
+        cmd.set_targets(s.ee_pos_w + torch.tensor([[0.03, 0.0, 0.0], [0.0, 0.0, -0.04], [0.1, 0.0, 0.0], [0.0] * 3]),
+                        s.ee_quat_w)
+        target, current = cmd.target_keypoints_w[:2].double().numpy(), cmd.keypoints_w[:2].double().numpy()
+        for _ in range(60):  # held still: the env's term and deploy's see the same errors
+            cmd.update(dt)
+        for w in range(2):
+            one = CommandIntegrator(settings, dt)
+            for step in range(60):
+                one.update(target[w], current[w], (step + 1) * dt)
+            np.testing.assert_allclose(one.observed(target[w]) - target[w], cmd.target_offset_w[w].double().numpy(),
+                                       atol=1e-5)
+            assert np.linalg.norm(one.offset, axis=1).max() > 0.01
+    finally:
+        cmd.integral_gain, cmd.integral_start_s = saved
+        cmd.target_offset_w.zero_()
+    # a toy loop that settles 2 cm short of what it observes (a proportional loop's sag): the
+    # integrator asks for more until the real error is gone; without it the 2 cm stay
+    target = np.array([[0.5, 0.0, 0.4]] * 3)
+    for gain, left in ((0.0, 0.02), (1.0, 0.0)):
+        loop = CommandIntegrator({**settings, "gain": gain}, 0.02)
+        p = np.zeros((3, 3)) + target - np.array([0.0, 0.0, 0.03])
+        loop.restart()
+        for step in range(200):
+            goal = loop.observed(target)
+            p += 0.3 * (goal - np.array([0.0, 0.0, 0.02]) - p)
+            loop.update(target, p, (step + 1) * 0.02)
+        assert np.linalg.norm(target - p, axis=1).max() == pytest.approx(left, abs=2e-3)
+    with pytest.raises(Exception, match="integral_gain must be >= 0"):
+        CommandIntegrator(settings, 0.02, gain=-1.0)
+
+
+def test_play_runs_an_exported_policy_with_the_integrator_of_its_policy_json(exported, tmp_path):
+    from wbpose import tasks
+    from wbpose.apps.play import integrator_overrides
+
+    work, policy = exported
+    settings = {"gain": 1.0, "start_s": 0.5, "limit_m": 0.04, "max_error_m": 0.06}
+    task = tasks.get("pose_tracking_flat")
+    key = "env.commands.ee_pose.params.integral_"
+    assert integrator_overrides(task, {"command": {"integrator": settings}}, {}) == {
+        key + "gain": 1.0, key + "start_s": 0.5, key + "limit": 0.04, key + "max_error": 0.06}
+    assert integrator_overrides(task, {"command": {"integrator": settings}}, {key + "gain": 0.0}) == {}
+    assert integrator_overrides(task, {}, {}) == {}
+    with_it = tmp_path / "with" / "policy.pt"
+    with_it.parent.mkdir()
+    with_it.write_bytes(policy.read_bytes())
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    meta["command"]["integrator"].update(settings)
+    with_it.with_suffix(".json").write_text(json.dumps(meta))
+    for extra, expect in (((), settings), ((key + "gain=0",), None)):
+        run_script("play.py", f"policy={with_it}", "num_envs=2", "max_steps=5", "device=cpu",
+                   f"report={tmp_path / 'r.json'}", *extra, cwd=work)
+        assert json.loads((tmp_path / "r.json").read_text())["integrator"] == expect

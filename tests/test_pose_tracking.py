@@ -49,6 +49,64 @@ def test_a_known_offset_and_rotation_give_the_right_errors(pose_env):
     assert torch.allclose(quat_error_angle(s.ee_quat_w, cmd.target_quat_w), torch.full((4,), math.pi / 2), atol=1e-4)
 
 
+def test_the_integral_term_moves_the_observed_targets_of_near_keypoints_and_restarts_with_each_command(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    s = pose_env.state
+    assert cmd.integral_gain == 0.0  # off in the task (training)
+    shift = torch.tensor([[0.02, 0.0, 0.0], [0.0, -0.03, 0.0], [0.2, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    saved = cmd.integral_gain, cmd.integral_start_s
+    try:
+        cmd.integral_gain, cmd.integral_start_s = 2.0, 0.0
+        cmd.set_targets(s.ee_pos_w + shift, s.ee_quat_w)
+        dt, steps = pose_env.step_dt, 5
+        for _ in range(steps):  # no physics step: the keypoints stay, the errors are the shifts
+            cmd.update(dt)
+        err = cmd.target_keypoints_w - cmd.keypoints_w
+        expect = torch.zeros(4, 3, 3)
+        expect[:2] = steps * 2.0 * dt * err[:2]  # worlds 0-1 within 5 cm; world 2 20 cm off: none
+        assert torch.allclose(cmd.target_offset_w, expect, atol=1e-6)
+        assert cmd.target_offset_w[0, :, 0].abs().min() > 0.003
+        assert torch.allclose(cmd.keypoint_dist, shift.norm(dim=-1, keepdim=True).expand(4, 3), atol=1e-5)  # measured: unmoved
+        observed = quat_apply(s.base_quat_w[:, None, :].expand(4, 3, 4), cmd.keypoint_error_b.view(4, 3, 3))
+        assert torch.allclose(observed, err + expect, atol=1e-5)
+        for _ in range(200):  # held at integral_limit
+            cmd.update(dt)
+        length = cmd.target_offset_w.norm(dim=-1)
+        assert torch.allclose(length[:2], torch.full((2, 3), cmd.integral_limit), atol=1e-5)
+        assert torch.all(length[2] == 0.0) and torch.all(length[3] < 1e-5)  # far off: none; on target: ~0
+        cmd.resample(torch.tensor([True, False, False, False]))
+        assert torch.all(cmd.target_offset_w[0] == 0.0) and torch.all(cmd.target_offset_w[1].norm(dim=-1) > 0.04)
+    finally:
+        cmd.integral_gain, cmd.integral_start_s = saved
+        cmd.target_offset_w.zero_()
+
+
+def test_the_integral_term_waits_for_its_start_and_refuses_bad_settings(pose_env):
+    restart(pose_env)
+    cmd = pose_env.command("ee_pose")
+    s = pose_env.state
+    saved = cmd.integral_gain
+    try:
+        cmd.integral_gain = 1.0  # start at the task's 1 s: 50 steps at 50 Hz
+        cmd.set_targets(s.ee_pos_w + torch.tensor([0.01, 0.0, 0.0]), s.ee_quat_w)
+        for _ in range(round(cmd.integral_start_s / pose_env.step_dt) - 1):
+            cmd.update(pose_env.step_dt)
+        assert torch.all(cmd.target_offset_w == 0.0)
+        cmd.update(pose_env.step_dt)
+        cmd.update(pose_env.step_dt)
+        assert torch.all(cmd.target_offset_w[..., 0] > 0.0)
+    finally:
+        cmd.integral_gain = saved
+        cmd.target_offset_w.zero_()
+    from wbpose.tasks.pose_tracking.mdp.commands import KeypointPoseCommand
+
+    with pytest.raises(ValueError, match="integral_gain >= 0"):
+        KeypointPoseCommand(pose_env, integral_gain=-1.0)
+    with pytest.raises(ValueError, match="integral_limit, integral_max_error > 0"):
+        KeypointPoseCommand(pose_env, integral_limit=0.0)
+
+
 def draw_targets(env, sampler, draws, offsets=None):
     """(draws * N) targets from the command's resampling kernel with ``sampler`` swapped in."""
     cmd = env.command("ee_pose")

@@ -2,6 +2,7 @@
 
     python deploy.py policy=<exported/policy.pt> [targets=<poses.yaml|json>] [num_targets=10]
                      [seed=0] [hold_s=4.0] [viewer=false] [report=<file.json>] [mjcf=<robot.xml>]
+                     [integral_gain=<1/s>]
 
 Reads only policy.pt (TorchScript) and policy.json beside it; imports neither the environment
 nor the managers (a test checks), so it is the reference for integrating the policy on
@@ -14,8 +15,11 @@ observation from what the robot has:
 - the keypoint command: for each of the 3 keypoints, target minus current position in the
   base frame; current keypoints come from forward kinematics of the encoders placed at the
   estimated base pose (here the simulator's; on the robot, the state estimator's),
-and writes PD targets q* = action_scale * a + q_def, which the MJCF's position actuators track
-at the simulation rate (``sim_dt``); the leg drives' torque follows policy.json's ``motor_model``
+  with the targets moved by policy.json's command integrator when it has one
+  (``command.integrator``, its rule spelled out there; ``integral_gain=0`` turns it off, another
+  value replaces the file's gain),
+and writes PD targets q* = action_scale * a + q_def, which the MJCF's position actuators track at
+the simulation rate (``sim_dt``); the leg drives' torque follows policy.json's ``motor_model``
 (the DC-motor torque-speed line), applied before every substep as in training.
 
 Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
@@ -49,7 +53,7 @@ FALL_TILT_DEG = 60.0
 """A target at whose end the base is tilted more than this counts as fallen (reported)."""
 
 DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
-            "viewer": False, "report": "", "mjcf": "", "episode_targets": -1}
+            "viewer": False, "report": "", "mjcf": "", "episode_targets": -1, "integral_gain": -1.0}
 
 
 # ----------------------------------------------------------------------------- small math (numpy)
@@ -199,6 +203,41 @@ class ObservationBuilder:
         return obs
 
 
+class CommandIntegrator:
+    """policy.json's ``command.integrator``: the integral term on the observed target keypoints
+    (the task's command, mdp/commands.py, in numpy). ``gain`` replaces the file's when given."""
+
+    def __init__(self, settings: dict, control_dt: float, gain: float | None = None):
+        self.gain = float(settings.get("gain", 0.0) if gain is None else gain)
+        if self.gain < 0.0:
+            raise CliError(f"integral_gain must be >= 0, got {self.gain}")
+        self.start_s = float(settings.get("start_s", 1.0))
+        self.limit = float(settings.get("limit_m", 0.05))
+        self.max_error = float(settings.get("max_error_m", 0.05))
+        self.dt = control_dt
+        self.offset = np.zeros((0, 3))
+
+    def settings(self) -> dict | None:
+        if self.gain == 0.0:
+            return None
+        return {"gain": self.gain, "start_s": self.start_s, "limit_m": self.limit, "max_error_m": self.max_error}
+
+    def restart(self) -> None:
+        self.offset = np.zeros((0, 3))
+
+    def observed(self, target_kp: np.ndarray) -> np.ndarray:
+        return target_kp + self.offset if len(self.offset) else target_kp
+
+    def update(self, target_kp: np.ndarray, current_kp: np.ndarray, time_s: float) -> None:
+        if self.gain == 0.0 or time_s < self.start_s:
+            return
+        err = target_kp - current_kp
+        on = np.linalg.norm(err, axis=1, keepdims=True) < self.max_error
+        off = (self.offset if len(self.offset) else np.zeros_like(err)) + self.gain * self.dt * on * err
+        length = np.linalg.norm(off, axis=1, keepdims=True)
+        self.offset = off * (self.limit / np.maximum(length, self.limit))
+
+
 # ----------------------------------------------------------------------------- targets
 def load_targets(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     import yaml
@@ -266,7 +305,7 @@ def _check_metadata(meta: dict, policy_path: Path) -> None:
 
 
 def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
-        viewer: bool, mjcf: str, episode_targets: int = -1) -> dict[str, Any]:
+        viewer: bool, mjcf: str, episode_targets: int = -1, integral_gain: float | None = None) -> dict[str, Any]:
     import torch
 
     if not policy_path.is_file():
@@ -290,6 +329,8 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     robot = Robot(Path(mjcf), meta)
     build = ObservationBuilder(meta)
     decimation = int(round(float(meta["control_dt"]) / float(meta["sim_dt"])))
+    control_dt = float(meta["control_dt"])
+    integ = CommandIntegrator((meta.get("command") or {}).get("integrator") or {}, control_dt, integral_gain)
     scale = np.asarray(meta["action_scale"], dtype=float)
     q_def = np.asarray(meta["default_joint_pos"], dtype=float)
     window_s = float(meta.get("command", {}).get("reward_window_s", 2.0))
@@ -320,9 +361,10 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         target_pos = start_pos + rotate(frame, pos_h)
         target_quat = quat_mul(frame, quat_h)
         target_kp = build.keypoints_w(target_pos, target_quat)
+        integ.restart()
         pos_err, rot_err = [], []
         for step in range(hold_steps):
-            obs = build(robot, action, target_kp)
+            obs = build(robot, action, integ.observed(target_kp))
             x = torch.as_tensor(obs, dtype=torch.float32)[None]
             t0 = time.perf_counter()
             with torch.no_grad():
@@ -334,6 +376,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
                 robot.step()
             if handle is not None:
                 handle.sync()
+            integ.update(target_kp, build.keypoints_w(*robot.ee_pose()), (step + 1) * control_dt)
             if step >= hold_steps - window_steps:
                 ee_pos, ee_quat = robot.ee_pose()
                 pos_err.append(float(np.linalg.norm(ee_pos - target_pos)))
@@ -350,7 +393,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         "evaluation": "deploy", "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)",
         "targets": len(records), "seed": seed,
         "episode_targets": episode_targets, "fallen_targets": falls, "fall_tilt_deg": FALL_TILT_DEG,
-        "hold_s": hold_s, "window_s": window_s,
+        "hold_s": hold_s, "window_s": window_s, "integrator": integ.settings(),
         "position_error_window_cm": percentiles(pos_cm),
         "orientation_error_window_deg": percentiles(rot_deg),
         "position_error_final_cm": percentiles([100 * r[2] for r in records]),
@@ -384,7 +427,8 @@ def main(argv: list[str]) -> int:
     if args["report"]:
         check_output_path(args["report"], "report")
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
-                 args["viewer"], args["mjcf"], args["episode_targets"])
+                 args["viewer"], args["mjcf"], args["episode_targets"],
+                 None if args["integral_gain"] == -1.0 else args["integral_gain"])
     print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}")
     print(f"{'metric':<30}{'mean':>9}{'median':>9}{'p90':>9}")
     for key in ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",

@@ -57,6 +57,12 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "body_offset_z": (-0.3, 0.1),
             "body_offset_rpy": 0.5235987755982988,
             "min_height": 0.08,
+            # the integral term on the observed targets (mdp/commands.py): off in training; the
+            # shipped controller's gain is in its policy.json (docs/training.md, thirty-seventh session)
+            "integral_gain": 0.0,
+            "integral_start_s": 1.0,
+            "integral_limit": 0.05,
+            "integral_max_error": 0.05,
         })}
         c = {"command": COMMAND}
         self.observations = {

@@ -15,7 +15,9 @@
 Every completed command contributes its position error |dp| and orientation error (angle of
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
 median and 90th percentile next to the paper's figures. The task's events stay on (EE payload,
-EE impulses, base pushes); observation noise is off. A world that falls (a failure term, not a
+EE impulses, base pushes); observation noise is off. An exported policy whose policy.json has a
+command integrator (``command.integrator``, mdp/commands.py) plays with it, as deploy.py runs it,
+unless the command line sets ``env.commands.<name>.params.integral_*``. A world that falls (a failure term, not a
 time-out) counts in the failures; the command it fell in has no errors, unless it ended in the
 same step. The report's ``per_failure`` says, for each fall, the command it fell in, how long
 into it, and the term that ended the episode ("unstable": none, the simulation diverged).
@@ -244,6 +246,31 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
     return str(task_name), str(policy_file), run_dir, ckpt, shipped
 
 
+INTEGRATOR_PARAMS = {"gain": "integral_gain", "start_s": "integral_start_s", "limit_m": "integral_limit",
+                     "max_error_m": "integral_max_error"}
+
+
+def integrator_overrides(task, meta: dict, overrides: dict) -> dict:
+    """An exported policy's command integrator (policy.json ``command.integrator``) as env
+    overrides of the task's commands that have one, unless the command line sets any of them."""
+    integ = (meta.get("command") or {}).get("integrator") or {}
+    out: dict = {}
+    for name, term in task.env_cfg().commands.items():
+        prefix = f"env.commands.{name}.params."
+        if "integral_gain" not in (term.params or {}) or any(k.startswith(prefix + "integral_") for k in overrides):
+            continue
+        out.update({prefix + param: integ[key] for key, param in INTEGRATOR_PARAMS.items() if key in integ})
+    return out
+
+
+def integrator_in_use(env) -> dict | None:
+    """The primary command's integral term as the report records it (None when off)."""
+    cmd = env.command_manager.primary
+    if not getattr(cmd, "integral_gain", 0.0):
+        return None
+    return {key: float(getattr(cmd, param)) for key, param in INTEGRATOR_PARAMS.items()}
+
+
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
     if overrides.get("video") is True:
@@ -260,6 +287,8 @@ def main(argv: list[str]) -> int:
     if run_dir is not None and (run_dir / "params").is_dir():
         cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
     cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
+    if policy_file:
+        cfg_overrides.update(integrator_overrides(task, load_policy_metadata(Path(policy_file)), cfg_overrides))
     env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA)
     if args["episodes"] < 1:
         raise CliError("episodes must be >= 1")
@@ -310,8 +339,13 @@ def main(argv: list[str]) -> int:
     result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"])
     result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device),
               "seed": env_cfg.seed, "terrain": args["terrain"] or "all", "level": args["level"],
-              **evaluation_conditions(env, env_cfg), **result}
+              **evaluation_conditions(env, env_cfg), "integrator": integrator_in_use(env), **result}
     print(f"task {task.name}   policy {source}   envs {env.num_envs}   device {env.device}")
+    if result["integrator"]:
+        i = result["integrator"]
+        print(f"command integrator: gain {i['gain']:g}/s from {i['start_s']:g} s into each command, keypoints "
+              f"within {100 * i['max_error_m']:g} cm, offsets up to {100 * i['limit_m']:g} cm "
+              f"(env.commands.<name>.params.integral_gain=0: the policy alone)")
     print(format_report(result))
     if args["report"]:
         report = Path(args["report"])

@@ -7,6 +7,15 @@ three vertices of a cube centred on the EE (Portela et al. 2025): their target-m
 differences in the base frame are the observed command, their distances drive the rewards.
 
 Everything rewards, observations, curricula and play read is computed once per step here.
+
+An integral term (``integral_gain`` > 0; off in training) moves the *observed* targets, never the
+measured ones: from ``integral_start_s`` into a command, each keypoint within
+``integral_max_error`` of its target accumulates ``integral_gain`` x its error per second into an
+offset (at most ``integral_limit`` long) that the observation adds to its target-minus-current
+difference. A policy that settles short of a target (a proportional loop's offset: the arm's sag
+under gravity and payload) is thereby asked for a little more until the real error is gone;
+keypoints far off (another arm configuration, an end stop) do not wind it up. The offsets start
+from zero with every command.
 """
 
 from __future__ import annotations
@@ -47,8 +56,17 @@ class KeypointPoseCommand:
         body_offset_rpy: float = math.pi / 6,
         min_height: float = 0.08,
         max_tries: int = 8,
+        integral_gain: float = 0.0,
+        integral_start_s: float = 1.0,
+        integral_limit: float = 0.05,
+        integral_max_error: float = 0.05,
     ):
         from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate, resolve_path
+
+        if min(integral_gain, integral_start_s) < 0.0 or min(integral_limit, integral_max_error) <= 0.0:
+            raise ValueError(f"the command's integral term needs integral_gain >= 0, integral_start_s >= 0 and "
+                             f"integral_limit, integral_max_error > 0 (got {integral_gain}, {integral_start_s}, "
+                             f"{integral_limit}, {integral_max_error})")
 
         self.env = env
         n, dev = env.num_envs, env.device
@@ -107,6 +125,13 @@ class KeypointPoseCommand:
         wp.launch(kernels.seed_states, dim=n, inputs=[seed, wp.from_torch(self._rng_states, dtype=wp.uint32)],
                   device=env.sim.device)
         self._no_map = torch.zeros(1, 1, device=dev)
+        self.integral_gain = float(integral_gain)
+        self.integral_start_s = float(integral_start_s)
+        self.integral_limit = float(integral_limit)
+        self.integral_max_error = float(integral_max_error)
+        self.target_offset_w = torch.zeros(n, 3, 3, device=dev)
+        """What the integral term adds to each observed target keypoint (world frame, m); zero
+        while ``integral_gain`` is 0."""
         self.update_keypoints()
 
     # --------------------------------------------------------------- geometry
@@ -145,6 +170,8 @@ class KeypointPoseCommand:
     def keypoint_error_b(self) -> torch.Tensor:
         """(N, 9): target minus current keypoint positions, in the current base frame."""
         diff = self.target_keypoints_w - self.keypoints_w
+        if self.integral_gain > 0.0:
+            diff = diff + self.target_offset_w
         return quat_apply_inverse(self.env.state.base_quat_w[:, None, :], diff).reshape(-1, 9)
 
     # --------------------------------------------------------------- per step
@@ -159,6 +186,18 @@ class KeypointPoseCommand:
             f(self.best_dist), f(self.progress), f(self.pos_error), f(self.rot_error), f(self.in_window),
             f(self.ended), f(self._win), f(self._last), f(self.has_completed), f(self.just_completed),
             f(self._episode)])
+        if self.integral_gain > 0.0:
+            self._integrate(dt)
+
+    def _integrate(self, dt: float) -> None:
+        """The integral term: from ``integral_start_s`` into the command, each keypoint closer than
+        ``integral_max_error`` to its target adds ``integral_gain * dt`` times its error to its
+        offset, whose length is held at ``integral_limit`` at most."""
+        err = self.target_keypoints_w - self.keypoints_w
+        on = (self.time_in_command >= self.integral_start_s)[:, None] & (self.keypoint_dist < self.integral_max_error)
+        off = torch.addcmul(self.target_offset_w, on[..., None].to(err.dtype), err, value=self.integral_gain * dt)
+        length = torch.linalg.vector_norm(off, dim=-1, keepdim=True)
+        torch.mul(off, self.integral_limit / length.clamp(min=self.integral_limit), out=self.target_offset_w)
 
     # --------------------------------------------------------------- sampling
     def resample(self, mask: torch.Tensor) -> None:
@@ -184,6 +223,7 @@ class KeypointPoseCommand:
         self.progress.masked_fill_(mask, 0.0)
         self.time_in_command.masked_fill_(mask, 0.0)
         self._win.masked_fill_(mask[:, None], 0.0)
+        self.target_offset_w.masked_fill_(mask[:, None, None], 0.0)
         self.ended.logical_and_(~mask)
         self.in_window.logical_and_(~mask)
 
