@@ -342,6 +342,7 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     run("play.py", f"checkpoint={run_dir}", "num_envs=4", "max_steps=205", "export=true", "device=cpu",
         f"report={evals / 'flat.json'}", cwd=work)
     shutil.copy(evals / "flat.json", evals / "mass_2.5.json")  # the sweep's files are read the same way
+    shutil.copy(evals / "flat.json", evals / "flat_no_integrator.json")  # ... and the policy-alone row
     run("deploy.py", f"policy={run_dir / 'exported' / 'policy.pt'}", "num_targets=1", "hold_s=0.5",
         f"report={evals / 'deploy.json'}", cwd=work)
     out = run("-m", "wbpose.apps.ship", f"exported={run_dir / 'exported'}", f"eval={evals}",
@@ -352,6 +353,9 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     assert meta["evaluation"]["flat"]["commands"] == 4 and "per_command" not in meta["evaluation"]["flat"]
     assert meta["evaluation"]["flat"]["position_error_window_cm"] == report["position_error_window_cm"]
     assert list(meta["evaluation"]["mass_sweep"]) == ["2.5"]
+    assert meta["evaluation"]["flat"]["integrator"] is None  # the run's command has none
+    assert meta["evaluation"]["flat_no_integrator"]["commands"] == 4
+    assert "| the same, the policy alone (no command integrator) | 4 |" in out.stdout
     assert meta["training"] == {"iterations": 2, "gpu_minutes": 0.0, "card": "CPU", "recipe": ""}
     assert meta["joint_names"][0] == "LF_HAA" and meta["observation"]["dim"] == 54
     assert (tmp_path / "policies" / "pose_tracking_alma.pt").read_bytes() == (run_dir / "exported" / "policy.pt").read_bytes()

@@ -2,7 +2,9 @@
 
     exported=<run>/exported     what ``play.py export=true`` wrote (policy.pt + policy.json)
     eval=<folder>               play.py JSON reports (scripts/evaluate.sh): flat.json, mass_<kg>.json,
-                                terrains_level<k>.json, and deploy.py's deploy.json; any may be missing
+                                terrains_level<k>.json, and deploy.py's deploy.json; any may be missing;
+                                flat_no_integrator.json: the flat protocol with the command integrator
+                                off, when the others ran with it
     name=pose_tracking_alma     out=policies   plot=true (histograms of flat.json, needs matplotlib)
     iterations=<N> gpu_minutes=<M> card=<GPU name> recipe=<one line: task, overrides, chunks>
 
@@ -61,7 +63,8 @@ def _check_figures(entry: Any, keys: tuple[str, ...], where: str, count: str) ->
 
 def summarise(report: dict[str, Any]) -> dict[str, Any]:
     """A report without its per-command lists: counts and the statistics of each figure."""
-    out = {k: report[k] for k in ("task", "commands", "episodes", "failures", "num_envs", "device") if k in report}
+    out = {k: report[k] for k in ("task", "commands", "episodes", "failures", "num_envs", "device", "integrator")
+           if k in report}
     out.update({k: report[k] for k in FIGURES if k in report})
     return out
 
@@ -69,7 +72,7 @@ def summarise(report: dict[str, Any]) -> dict[str, Any]:
 def summarise_deploy(path: Path) -> dict[str, Any]:
     """deploy.py's report (the exported policy alone on C MuJoCo) without its per-target lists."""
     report = _read_report(path, "deploy.py", "targets")
-    keys = ("backend", "targets", "episode_targets", "fallen_targets", *FIGURES, "inference_latency_ms")
+    keys = ("backend", "targets", "episode_targets", "fallen_targets", *FIGURES, "inference_latency_ms", "integrator")
     return {k: report[k] for k in keys if k in report}
 
 
@@ -81,6 +84,9 @@ def collect_evaluation(folder: Path) -> dict[str, Any]:
     flat = folder / "flat.json"
     if flat.is_file():
         evaluation["flat"] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(flat))}
+    alone = folder / "flat_no_integrator.json"  # the same protocol with the command integrator off
+    if alone.is_file():
+        evaluation["flat_no_integrator"] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(alone))}
     sweep = {}
     for path in sorted(folder.glob("mass_*.json")):
         m = re.fullmatch(r"mass_([0-9.]+)\.json", path.name)
@@ -126,6 +132,10 @@ def markdown_table(evaluation: dict[str, Any]) -> str:
         rows.append(f"| flat, EE mass U[0, 2] kg | {r['commands']} | {fmt(r, 'position_error_window_cm')} | "
                     f"{fmt(r, 'orientation_error_window_deg')} | {PAPER_FLAT_MEAN['position_error_window_cm']} cm / "
                     f"{PAPER_FLAT_MEAN['orientation_error_window_deg']} deg |")
+    if "flat_no_integrator" in evaluation:
+        r = evaluation["flat_no_integrator"]
+        rows.append(f"| the same, the policy alone (no command integrator) | {r['commands']} | "
+                    f"{fmt(r, 'position_error_window_cm')} | {fmt(r, 'orientation_error_window_deg')} | |")
     for kg, r in evaluation.get("mass_sweep", {}).items():
         p = paper_sweep.get(kg)
         ref = f"{p[0]} cm / {p[1]} deg" if p else ""
