@@ -211,11 +211,14 @@ class CommandIntegrator:
         self.gain = float(settings.get("gain", 0.0) if gain is None else gain)
         if self.gain < 0.0:
             raise CliError(f"integral_gain must be >= 0, got {self.gain}")
-        self.start_s = float(settings.get("start_s", 1.0))
-        self.limit = float(settings.get("limit_m", 0.05))
-        self.max_error = float(settings.get("max_error_m", 0.05))
+        if self.gain > 0.0 and not {"start_s", "limit_m", "max_error_m"} <= settings.keys():
+            raise CliError("policy.json has no command.integrator settings to run integral_gain with "
+                           "(re-export it: python play.py checkpoint=<model_N.pt> export=true)")
+        self.start_s = float(settings.get("start_s", 0.0))
+        self.limit = float(settings.get("limit_m", 0.0))
+        self.max_error = float(settings.get("max_error_m", 0.0))
         self.dt = control_dt
-        self.offset = np.zeros((0, 3))
+        self.offset: np.ndarray | float = 0.0
 
     def settings(self) -> dict | None:
         if self.gain == 0.0:
@@ -223,17 +226,17 @@ class CommandIntegrator:
         return {"gain": self.gain, "start_s": self.start_s, "limit_m": self.limit, "max_error_m": self.max_error}
 
     def restart(self) -> None:
-        self.offset = np.zeros((0, 3))
+        self.offset = 0.0
 
     def observed(self, target_kp: np.ndarray) -> np.ndarray:
-        return target_kp + self.offset if len(self.offset) else target_kp
+        return target_kp + self.offset
 
     def update(self, target_kp: np.ndarray, current_kp: np.ndarray, time_s: float) -> None:
-        if self.gain == 0.0 or time_s < self.start_s:
+        if time_s < self.start_s:
             return
         err = target_kp - current_kp
         on = np.linalg.norm(err, axis=1, keepdims=True) < self.max_error
-        off = (self.offset if len(self.offset) else np.zeros_like(err)) + self.gain * self.dt * on * err
+        off = self.offset + self.gain * self.dt * on * err
         length = np.linalg.norm(off, axis=1, keepdims=True)
         self.offset = off * (self.limit / np.maximum(length, self.limit))
 
@@ -376,7 +379,8 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
                 robot.step()
             if handle is not None:
                 handle.sync()
-            integ.update(target_kp, build.keypoints_w(*robot.ee_pose()), (step + 1) * control_dt)
+            if integ.gain > 0.0:
+                integ.update(target_kp, build.keypoints_w(*robot.ee_pose()), (step + 1) * control_dt)
             if step >= hold_steps - window_steps:
                 ee_pos, ee_quat = robot.ee_pose()
                 pos_err.append(float(np.linalg.norm(ee_pos - target_pos)))

@@ -255,16 +255,8 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
             "body_offset_rpy": cmd.body_offset_rpy, "min_height": cmd.min_height,
             "target_frame": "heading frame of the base at the episode's start (yaw only, base position)",
         }
-        if hasattr(cmd, "integral_gain"):
-            meta["command"]["integrator"] = {
-                "gain": cmd.integral_gain, "start_s": cmd.integral_start_s, "limit_m": cmd.integral_limit,
-                "max_error_m": cmd.integral_max_error,
-                "rule": "per control step, from start_s into each command: for each keypoint k with "
-                        "|p_target_k - p_current_k| < max_error_m, offset_k += gain * control_dt * "
-                        "(p_target_k - p_current_k), then |offset_k| held at limit_m at most (world frame); "
-                        "the observed command uses p_target_k + offset_k; offsets start at 0 with each "
-                        "command; gain 0: off",
-            }
+        if hasattr(cmd, "integrator"):
+            meta["command"]["integrator"] = {**cmd.integrator(), "rule": cmd.INTEGRATOR_RULE}
     if cmd is not None and hasattr(cmd, "keypoints_ee"):
         meta["keypoints"] = {
             "offsets_ee": cmd.keypoints_ee.cpu().tolist(),

@@ -246,29 +246,25 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
     return str(task_name), str(policy_file), run_dir, ckpt, shipped
 
 
-INTEGRATOR_PARAMS = {"gain": "integral_gain", "start_s": "integral_start_s", "limit_m": "integral_limit",
-                     "max_error_m": "integral_max_error"}
-
-
 def integrator_overrides(task, meta: dict, overrides: dict) -> dict:
     """An exported policy's command integrator (policy.json ``command.integrator``) as env
-    overrides of the task's commands that have one, unless the command line sets any of them."""
+    overrides of the task's commands that have one (``INTEGRATOR_PARAMS``), unless the command
+    line sets any of them."""
     integ = (meta.get("command") or {}).get("integrator") or {}
     out: dict = {}
     for name, term in task.env_cfg().commands.items():
+        params = getattr(term.func, "INTEGRATOR_PARAMS", None)
         prefix = f"env.commands.{name}.params."
-        if "integral_gain" not in (term.params or {}) or any(k.startswith(prefix + "integral_") for k in overrides):
+        if params is None or any(k.startswith(prefix + "integral_") for k in overrides):
             continue
-        out.update({prefix + param: integ[key] for key, param in INTEGRATOR_PARAMS.items() if key in integ})
+        out.update({prefix + param: integ[key] for key, param in params.items() if key in integ})
     return out
 
 
 def integrator_in_use(env) -> dict | None:
     """The primary command's integral term as the report records it (None when off)."""
     cmd = env.command_manager.primary
-    if not getattr(cmd, "integral_gain", 0.0):
-        return None
-    return {key: float(getattr(cmd, param)) for key, param in INTEGRATOR_PARAMS.items()}
+    return cmd.integrator() if getattr(cmd, "integral_gain", 0.0) else None
 
 
 def main(argv: list[str]) -> int:

@@ -81,12 +81,10 @@ def collect_evaluation(folder: Path) -> dict[str, Any]:
     if not folder.is_dir():
         raise CliError(f"evaluation folder not found: {folder}")
     evaluation: dict[str, Any] = {}
-    flat = folder / "flat.json"
-    if flat.is_file():
-        evaluation["flat"] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(flat))}
-    alone = folder / "flat_no_integrator.json"  # the same protocol with the command integrator off
-    if alone.is_file():
-        evaluation["flat_no_integrator"] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(alone))}
+    for name in ("flat", "flat_no_integrator"):  # the second: the same protocol, the command integrator off
+        flat = folder / f"{name}.json"
+        if flat.is_file():
+            evaluation[name] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(flat))}
     sweep = {}
     for path in sorted(folder.glob("mass_*.json")):
         m = re.fullmatch(r"mass_([0-9.]+)\.json", path.name)

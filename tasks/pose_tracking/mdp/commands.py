@@ -21,6 +21,7 @@ from zero with every command.
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import mujoco
 import torch
@@ -42,6 +43,17 @@ def cube_keypoints(size: float) -> torch.Tensor:
 
 
 class KeypointPoseCommand:
+    INTEGRATOR_PARAMS: ClassVar[dict[str, str]] = {
+        "gain": "integral_gain", "start_s": "integral_start_s", "limit_m": "integral_limit",
+        "max_error_m": "integral_max_error"}
+    """The integral term's settings as policy.json's ``command.integrator`` names them, and the
+    constructor parameters (and attributes) that hold them."""
+    INTEGRATOR_RULE = ("per control step, from start_s into each command: for each keypoint k with "
+                       "|p_target_k - p_current_k| < max_error_m, offset_k += gain * control_dt * "
+                       "(p_target_k - p_current_k), then |offset_k| held at limit_m at most (world frame); "
+                       "the observed command uses p_target_k + offset_k; offsets start at 0 with each "
+                       "command; gain 0: off")
+
     def __init__(
         self,
         env,
@@ -133,6 +145,10 @@ class KeypointPoseCommand:
         """What the integral term adds to each observed target keypoint (world frame, m); zero
         while ``integral_gain`` is 0."""
         self.update_keypoints()
+
+    def integrator(self) -> dict[str, float]:
+        """The integral term's settings, keyed as policy.json's ``command.integrator``."""
+        return {key: getattr(self, param) for key, param in self.INTEGRATOR_PARAMS.items()}
 
     # --------------------------------------------------------------- geometry
     @staticmethod
