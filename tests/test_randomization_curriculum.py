@@ -20,7 +20,8 @@ class FakeCommand:
 
 
 def fake_env(levels, pos, rot_deg, count, num_levels=5):
-    env = SimpleNamespace(terrain_levels=torch.tensor(levels), terrain_origins=torch.zeros(num_levels, 3, 3))
+    env = SimpleNamespace(terrain_levels=torch.tensor(levels), terrain_origins=torch.zeros(num_levels, 3, 3),
+                          terrain_types=torch.arange(len(levels)) % 3)
     env.command = lambda name, c=FakeCommand(pos, rot_deg, count): c
     env.curriculum_mask = torch.ones(len(levels), dtype=torch.bool)
     return env
@@ -61,13 +62,25 @@ def test_curriculum_state_survives_a_checkpoint():
     assert env.terrain_levels.tolist() == [4, 1, 2]
 
 
-def test_levels_of_another_env_count_start_over_with_a_warning():
-    env = fake_env([1, 2, 3], pos=[0.1] * 3, rot_deg=[1.0] * 3, count=[1.0] * 3)
+def test_levels_of_another_env_count_come_from_checkpoint_envs_of_the_same_terrain_type():
+    # a 12-env checkpoint (types 0, 1, 2, 0, 1, 2, ...) resumed with 300 envs: type 0 had levels 0 / 1,
+    # type 1 levels 2 / 3, type 2 level 4 alone
+    saved = torch.tensor([0, 2, 4, 1, 3, 4, 0, 2, 4, 1, 3, 4])
+    env = fake_env([0] * 300, pos=[0.1] * 300, rot_deg=[1.0] * 300, count=[1.0] * 300)
     term = TerrainLevels(env, max_init_level=0)
-    env.terrain_levels.copy_(torch.tensor([1, 1, 1]))
-    with pytest.warns(UserWarning, match="checkpoint holds 2 envs, this run has 3"):
-        term.load_state_dict({"levels": torch.tensor([4, 5])})
-    assert env.terrain_levels.tolist() == [1, 1, 1]
+    torch.manual_seed(0)
+    with pytest.warns(UserWarning, match="checkpoint holds 12 envs, this run has 300"):
+        term.load_state_dict({"levels": saved})
+    levels, types = env.terrain_levels, env.terrain_types
+    assert set(levels[types == 0].tolist()) == {0, 1}
+    assert set(levels[types == 1].tolist()) == {2, 3}
+    assert set(levels[types == 2].tolist()) == {4}
+    # fewer envs than terrain types in the checkpoint: the missing types draw from any env
+    env = fake_env([0] * 6, pos=[0.1] * 6, rot_deg=[1.0] * 6, count=[1.0] * 6)
+    term = TerrainLevels(env, max_init_level=0)
+    with pytest.warns(UserWarning, match="checkpoint holds 1 envs, this run has 6"):
+        term.load_state_dict({"levels": torch.tensor([3])})
+    assert env.terrain_levels.tolist() == [3] * 6
 
 
 def test_initial_levels_are_drawn_up_to_max_init_level():

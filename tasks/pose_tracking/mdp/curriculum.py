@@ -20,6 +20,7 @@ class TerrainLevels:
         self.down = (down_position_m, math.radians(down_orientation_deg))
         self.levels = env.terrain_levels
         self.num_levels = int(env.terrain_origins.shape[0])
+        self.types, self.num_types = env.terrain_types, int(env.terrain_origins.shape[1])
         top = min(max_init_level, self.num_levels - 1)
         self.levels.copy_(torch.randint(0, top + 1, self.levels.shape, device=self.levels.device))
 
@@ -42,9 +43,20 @@ class TerrainLevels:
         levels = state["levels"].to(self.levels.device)
         if levels.shape == self.levels.shape:
             self.levels.copy_(levels)
-        else:  # e.g. resuming a 4096-env run with 8192 envs: the policy carries over, levels do not
-            warnings.warn(f"terrain levels: the checkpoint holds {levels.shape[0]} envs, this run has "
-                          f"{self.levels.shape[0]}; every env starts from its initial level again")
+            return
+        # another env count (a 4096-env GPU run resumed with 1024 on the CPU, or with 8192): each
+        # env takes the level of a random checkpoint env of its own terrain type (env i has type
+        # i % columns in both runs), so the curriculum goes on where it was instead of starting over
+        saved, n = levels.clamp(0, self.num_levels - 1), self.levels.shape[0]
+        warnings.warn(f"terrain levels: the checkpoint holds {saved.shape[0]} envs, this run has {n}; each env "
+                      f"takes the level of a random checkpoint env of its terrain type")
+        if saved.shape[0] == 0:
+            return
+        types, cols = self.types, self.num_types
+        per_type = ((saved.shape[0] - types + cols - 1) // cols).clamp(min=0)
+        pick = types + cols * (torch.rand(n, device=types.device) * per_type).long().clamp(max=(per_type - 1).clamp(min=0))
+        anywhere = torch.randint(saved.shape[0], (n,), device=types.device)
+        self.levels.copy_(saved[torch.where(per_type > 0, pick, anywhere)])
 
 
 class TrackingStd:
