@@ -255,7 +255,7 @@ def integrator_overrides(task, meta: dict, overrides: dict) -> dict:
     for name, term in task.env_cfg().commands.items():
         params = getattr(term.func, "INTEGRATOR_PARAMS", None)
         prefix = f"env.commands.{name}.params."
-        if params is None or any(k.startswith(prefix + "integral_") for k in overrides):
+        if params is None or any(prefix + param in overrides for param in params.values()):
             continue
         out.update({prefix + param: integ[key] for key, param in params.items() if key in integ})
     return out

@@ -82,9 +82,9 @@ def collect_evaluation(folder: Path) -> dict[str, Any]:
         raise CliError(f"evaluation folder not found: {folder}")
     evaluation: dict[str, Any] = {}
     for name in ("flat", "flat_no_integrator"):  # the second: the same protocol, the command integrator off
-        flat = folder / f"{name}.json"
-        if flat.is_file():
-            evaluation[name] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(flat))}
+        path = folder / f"{name}.json"
+        if path.is_file():
+            evaluation[name] = {"ee_added_mass_kg": [0.0, 2.0], **summarise(_read_report(path))}
     sweep = {}
     for path in sorted(folder.glob("mass_*.json")):
         m = re.fullmatch(r"mass_([0-9.]+)\.json", path.name)

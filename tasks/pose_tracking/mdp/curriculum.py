@@ -46,17 +46,18 @@ class TerrainLevels:
             return
         # another env count (a 4096-env GPU run resumed with 1024 on the CPU, or with 8192): each
         # env takes the level of a random checkpoint env of its own terrain type (env i has type
-        # i % columns in both runs), so the curriculum goes on where it was instead of starting over
-        saved, n = levels.clamp(0, self.num_levels - 1), self.levels.shape[0]
-        warnings.warn(f"terrain levels: the checkpoint holds {saved.shape[0]} envs, this run has {n}; each env "
-                      f"takes the level of a random checkpoint env of its terrain type")
-        if saved.shape[0] == 0:
-            return
-        types, cols = self.types, self.num_types
-        per_type = ((saved.shape[0] - types + cols - 1) // cols).clamp(min=0)
-        pick = types + cols * (torch.rand(n, device=types.device) * per_type).long().clamp(max=(per_type - 1).clamp(min=0))
-        anywhere = torch.randint(saved.shape[0], (n,), device=types.device)
-        self.levels.copy_(saved[torch.where(per_type > 0, pick, anywhere)])
+        # i % columns in both runs, env.py), so the curriculum goes on where it was instead of
+        # starting over; a type the checkpoint lacks draws from all of it. Once, at load: a loop is fine.
+        warnings.warn(f"terrain levels: the checkpoint holds {levels.shape[0]} envs, this run has "
+                      f"{self.levels.shape[0]}; each env takes the level of a random checkpoint env "
+                      f"of its terrain type")
+        saved = levels.clamp(0, self.num_levels - 1)
+        saved_types = torch.arange(saved.shape[0], device=saved.device) % self.num_types
+        for t in range(self.num_types):
+            mine = self.types == t
+            pool = saved[saved_types == t]
+            pool = pool if len(pool) else saved
+            self.levels[mine] = pool[torch.randint(len(pool), (int(mine.sum()),), device=saved.device)]
 
 
 class TrackingStd:
