@@ -472,6 +472,14 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
         after = [p for c, p in mine if c > fall_command]
         assert before == list(range(1, len(before) + 1)) and fall_place == len(before) + 1
         assert len(after) >= 2 and after == list(range(1, len(after) + 1))
+    # per_place sums up per_command's errors by place: its counts and means are those of the
+    # commands with that place
+    assert sorted(report["per_place"]) == sorted(str(p) for p in set(per["place"]))
+    for place, entry in report["per_place"].items():
+        errors = [e for e, p in zip(per["pos_window_cm"], per["place"]) if str(p) == place]
+        assert entry["commands"] == len(errors)
+        assert entry["position_error_window_cm"]["mean"] == pytest.approx(sum(errors) / len(errors), rel=1e-6)
+    assert sum(e["commands"] for e in report["per_place"].values()) == report["commands"]
 
 
 def test_play_names_a_world_reset_for_diverging_unstable(pose_env):

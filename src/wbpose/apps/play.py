@@ -22,7 +22,8 @@ time-out) counts in the failures; the command it fell in has no errors, unless i
 same step. The report's ``per_failure`` says, for each fall, the command it fell in, how long
 into it, and the term that ended the episode ("unstable": none, the simulation diverged).
 ``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
-first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out).
+first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out), and
+``per_place`` sums the errors up by that place.
 """
 
 from __future__ import annotations
@@ -130,8 +131,19 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
             "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
         }
+    # by place in the episode: the first command starts from the reset's q_def, the later ones from
+    # wherever the last target left the arm (docs/training.md, thirty-ninth session)
+    per_place = {}
+    for place in sorted(set(ids["place"])):
+        sel = [i for i, p in enumerate(ids["place"]) if p == place]
+        per_place[str(place)] = {
+            "commands": len(sel),
+            "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
+            "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
+        }
     return {
         "per_terrain": per_terrain,
+        "per_place": per_place,
         "commands": len(records["pos_window"]),
         "episodes": int(finished.clamp(max=episodes).sum()),
         "failures": len(falls["world"]),
@@ -157,11 +169,14 @@ def format_report(result: dict[str, Any]) -> str:
         s = result[key]
         ref = f"{PAPER_FLAT_MEAN[key]:.2f}" if key in PAPER_FLAT_MEAN else ""
         lines.append(f"{key:<30}{s['mean']:>9.2f}{s['median']:>9.2f}{s['p90']:>9.2f}{ref:>12}")
-    if len(result.get("per_terrain", {})) > 1:
-        lines.append(f"{'per terrain (window means)':<30}{'commands':>9}{'pos cm':>9}{'rot deg':>9}")
-        for name, r in result["per_terrain"].items():
-            lines.append(f"{name:<30}{r['commands']:>9}{r['position_error_window_cm']['mean']:>9.2f}"
-                         f"{r['orientation_error_window_deg']['mean']:>9.2f}")
+    groups = [("per terrain (window means)", "", result.get("per_terrain", {})),
+              ("per place in episode", "command ", result.get("per_place", {}))]
+    for title, label, table in groups:
+        if len(table) > 1:
+            lines.append(f"{title:<30}{'commands':>9}{'pos cm':>9}{'rot deg':>9}")
+            for name, r in table.items():
+                lines.append(f"{label + name:<30}{r['commands']:>9}{r['position_error_window_cm']['mean']:>9.2f}"
+                             f"{r['orientation_error_window_deg']['mean']:>9.2f}")
     return "\n".join(lines)
 
 
