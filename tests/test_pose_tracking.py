@@ -450,7 +450,14 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
     fallen = torch.zeros(4, dtype=torch.bool)
     steps = [0]
 
+    drawn = {}  # (world, command index) -> its target and the reset base pose, as the step before saw them
+    # episodes that started turned by 0.7 rad (until their fall's reset): the heading frame turns with them
+    pose_env.reset_base_quat_w.copy_(torch.tensor([math.cos(0.35), 0.0, 0.0, math.sin(0.35)]).expand(4, 4))
+
     def splay_once(obs):
+        for w in range(4):
+            drawn[(w, int(cmd.command_index[w]))] = (cmd.target_pos_w[w].tolist(), pose_env.reset_base_pos_w[w].tolist(),
+                                                     pose_env.reset_base_quat_w[w].tolist())
         if steps[0] > 35:
             fallen.logical_or_(pose_env.episode_length_buf == 0)  # reset in the last step
         steps[0] += 1
@@ -480,6 +487,15 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
         assert entry["commands"] == len(errors)
         assert entry["position_error_window_cm"]["mean"] == pytest.approx(sum(errors) / len(errors), rel=1e-6)
     assert sum(e["commands"] for e in report["per_place"].values()) == report["commands"]
+    # each target where it was drawn, in the heading frame of its episode's start: the world offset
+    # from the reset base turned by minus that base's yaw (z unchanged)
+    assert len(per["target_heading_m"]) == report["commands"]
+    for w, c, got in zip(per["world"], per["command"], per["target_heading_m"]):
+        target, base, (qw, qx, qy, qz) = drawn[(w, c)]
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        dx, dy, dz = (t - b for t, b in zip(target, base))
+        want = (math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy, dz)
+        assert got == pytest.approx(want, abs=1e-5)
 
 
 def test_play_names_a_world_reset_for_diverging_unstable(pose_env):

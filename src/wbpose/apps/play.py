@@ -23,7 +23,9 @@ same step. The report's ``per_failure`` says, for each fall, the command it fell
 into it, and the term that ended the episode ("unstable": none, the simulation diverged).
 ``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
 first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out), and
-``per_place`` sums the errors up by that place.
+``per_place`` sums the errors up by that place. ``per_command``'s ``target_heading_m`` is each
+target's position where the sampler drew it: in the heading frame of the base at the episode's
+start (x forward, z up, m), so that errors can be sorted by where the targets were.
 """
 
 from __future__ import annotations
@@ -72,6 +74,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     """Run until every world finished ``episodes`` episodes; gather per-command figures."""
     import torch
 
+    from wbpose.utils.math import quat_apply_inverse, yaw_quat
+
     env.set_training(False)
     cmd = env.command_manager.primary
     finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
@@ -81,6 +85,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     # which command each record is: (world, its index in the world's stream of targets), so that
     # two policies' reports pair command by command (python -m wbpose.apps.compare)
     ids: dict[str, list[int]] = {"world": [], "command": [], "place": []}
+    targets: list[list[float]] = []
     # each fall: the world, the command it fell in (numbered as above) and its place in the episode,
     # how long into that command, the failure term(s) that ended it, its terrain
     falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [], "cause": [],
@@ -96,6 +101,9 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             # is one more than the commands the episode had completed before it
             time_in_command = cmd.time_in_command.clone()
             place = cmd.episode_commands.long() + 1
+            # each target where the sampler drew it: in the heading frame of the base at its episode's
+            # start (a completion resamples it and a reset moves that frame within the step)
+            target_h = quat_apply_inverse(yaw_quat(env.reset_base_quat_w), cmd.target_pos_w - env.reset_base_pos_w)
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
             if recorder is not None and steps <= video_steps:
@@ -109,6 +117,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             ids["world"] += worlds.tolist()
             ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
             ids["place"] += place[worlds].tolist()
+            targets += target_h[worlds].tolist()
             fell = (extras["terminated"] & active).nonzero().flatten()
             if len(fell):
                 falls["world"] += fell.tolist()
@@ -154,7 +163,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "paper_flat_mean": PAPER_FLAT_MEAN,
         "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
-                        "terrain": terrain_records, **ids},
+                        "terrain": terrain_records, **ids, "target_heading_m": targets},
         "per_failure": falls,
     }
 
