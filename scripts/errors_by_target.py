@@ -10,11 +10,11 @@ row's share of all the position error.
 
 import json
 import sys
+from itertools import pairwise
 from pathlib import Path
 
 import mujoco
 import numpy as np
-
 from wbpose.robots.alma import ALMA
 
 TRUNK_BINS = (-1.0, 0.0, 0.1, 0.2, 0.3, 0.5, 10.0)
@@ -50,7 +50,7 @@ def load(paths: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
 
 def table(title: str, key: np.ndarray, edges, pos: np.ndarray, rot: np.ndarray, far_cm: float) -> None:
     print(f"{title:<24}{'commands':>9}{'> far':>8}{'pos cm':>8}{'rot deg':>8}{'of error':>9}")
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in pairwise(edges):
         m = (key >= lo) & (key < hi)
         if m.any():
             print(f"{f'[{lo:g}, {hi:g})':<24}{m.sum():>9}{100 * (pos[m] > far_cm).mean():>7.1f}%"
