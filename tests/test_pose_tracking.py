@@ -457,7 +457,7 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
     def splay_once(obs):
         for w in range(4):
             drawn[(w, int(cmd.command_index[w]))] = (cmd.target_pos_w[w].tolist(), pose_env.reset_base_pos_w[w].tolist(),
-                                                     pose_env.reset_base_quat_w[w].tolist())
+                                                     pose_env.reset_base_quat_w[w].tolist(), cmd.target_quat_w[w].tolist())
         if steps[0] > 35:
             fallen.logical_or_(pose_env.episode_length_buf == 0)  # reset in the last step
         steps[0] += 1
@@ -489,13 +489,17 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
     assert sum(e["commands"] for e in report["per_place"].values()) == report["commands"]
     # each target where it was drawn, in the heading frame of its episode's start: the world offset
     # from the reset base turned by minus that base's yaw (z unchanged)
-    assert len(per["target_heading_m"]) == report["commands"]
-    for w, c, got in zip(per["world"], per["command"], per["target_heading_m"]):
-        target, base, (qw, qx, qy, qz) = drawn[(w, c)]
+    # and its orientation there: the heading's inverse times the world orientation, (cos, 0, 0, -sin)(yaw/2) x q
+    assert len(per["target_heading_m"]) == len(per["target_heading_quat"]) == report["commands"]
+    for w, c, got, got_q in zip(per["world"], per["command"], per["target_heading_m"], per["target_heading_quat"]):
+        target, base, (qw, qx, qy, qz), (tw, tx, ty, tz) = drawn[(w, c)]
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         dx, dy, dz = (t - b for t, b in zip(target, base))
         want = (math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy, dz)
         assert got == pytest.approx(want, abs=1e-5)
+        hc, hs = math.cos(yaw / 2.0), -math.sin(yaw / 2.0)
+        want_q = (hc * tw - hs * tz, hc * tx - hs * ty, hc * ty + hs * tx, hc * tz + hs * tw)
+        assert got_q == pytest.approx(want_q, abs=1e-5)
 
 
 def test_play_names_a_world_reset_for_diverging_unstable(pose_env):

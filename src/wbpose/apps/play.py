@@ -25,7 +25,9 @@ into it, and the term that ended the episode ("unstable": none, the simulation d
 first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out), and
 ``per_place`` sums the errors up by that place. ``per_command``'s ``target_heading_m`` is each
 target's position where the sampler drew it: in the heading frame of the base at the episode's
-start (x forward, z up, m), so that errors can be sorted by where the targets were.
+start (x forward, z up, m), and ``target_heading_quat`` its orientation there (w, x, y, z), so
+that errors can be sorted by where the targets were and the commands run again
+(scripts/errors_by_target.py, scripts/rerun_from_reset.py).
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     """Run until every world finished ``episodes`` episodes; gather per-command figures."""
     import torch
 
-    from wbpose.utils.math import quat_apply_inverse, yaw_quat
+    from wbpose.utils.math import quat_apply_inverse, quat_conj, quat_mul, yaw_quat
 
     env.set_training(False)
     cmd = env.command_manager.primary
@@ -86,6 +88,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     # two policies' reports pair command by command (python -m wbpose.apps.compare)
     ids: dict[str, list[int]] = {"world": [], "command": [], "place": []}
     targets: list[list[float]] = []
+    target_quats: list[list[float]] = []
     # each fall: the world, the command it fell in (numbered as above) and its place in the episode,
     # how long into that command, the failure term(s) that ended it, its terrain
     falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [], "cause": [],
@@ -103,7 +106,9 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             place = cmd.episode_commands.long() + 1
             # each target where the sampler drew it: in the heading frame of the base at its episode's
             # start (a completion resamples it and a reset moves that frame within the step)
-            target_h = quat_apply_inverse(yaw_quat(env.reset_base_quat_w), cmd.target_pos_w - env.reset_base_pos_w)
+            heading = yaw_quat(env.reset_base_quat_w)
+            target_h = quat_apply_inverse(heading, cmd.target_pos_w - env.reset_base_pos_w)
+            target_quat_h = quat_mul(quat_conj(heading), cmd.target_quat_w)
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
             if recorder is not None and steps <= video_steps:
@@ -118,6 +123,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
             ids["place"] += place[worlds].tolist()
             targets += target_h[worlds].tolist()
+            target_quats += target_quat_h[worlds].tolist()
             fell = (extras["terminated"] & active).nonzero().flatten()
             if len(fell):
                 falls["world"] += fell.tolist()
@@ -163,7 +169,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "paper_flat_mean": PAPER_FLAT_MEAN,
         "per_command": {"pos_window_cm": [100.0 * x for x in records["pos_window"]],
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
-                        "terrain": terrain_records, **ids, "target_heading_m": targets},
+                        "terrain": terrain_records, **ids, "target_heading_m": targets,
+                        "target_heading_quat": target_quats},
         "per_failure": falls,
     }
 
