@@ -35,8 +35,8 @@ def pick_commands(per: dict, far_cm: float, near_every: int) -> tuple[list[dict]
 def rerun(env, act, commands: list[dict]) -> list[dict]:
     """Each command again in its world from a fresh reset; in batches, one command per world each."""
     cmd = env.command_manager.primary
-    n, steps = env.num_envs, int(round(cmd.resampling_time_s / env.step_dt))
-    window = int(round(cmd.reward_window_s / env.step_dt))
+    n, steps = env.num_envs, round(cmd.resampling_time_s / env.step_dt)
+    window = round(cmd.reward_window_s / env.step_dt)
     queue: dict[int, list[dict]] = {}
     for r in commands:
         queue.setdefault(int(r["world"]), []).append(r)
