@@ -3,8 +3,8 @@ payload and terrain), but from a fresh reset at q_def: do they fail from the sta
 or only from where the last target left the robot? As a control, every ``near_every``-th of the
 commands that ended within ``far_cm`` goes through the same. Each target is set in the new
 episode's heading frame (the report's ``per_command.target_heading_m`` / ``_quat``), the
-integrator's offsets start at zero, and the window mean is taken over the same last
-``reward_window_s`` of the command's ``resampling_time_s`` as in play.py. The policy, task, worlds
+integrator's offsets start at zero, and the errors are the command's own window means, as in
+play.py. The policy, task, worlds
 and seed are the report's (they decide each world's payload), and so are its terrain and level; CPU:
 
     python scripts/rerun_from_reset.py <report.json> [policy=policies/pose_tracking_alma.pt] [far_cm=5]
@@ -33,44 +33,36 @@ def pick_commands(per: dict, far_cm: float, near_every: int) -> tuple[list[dict]
 
 
 def rerun(env, act, commands: list[dict]) -> list[dict]:
-    """Each command again in its world from a fresh reset; in batches, one command per world each."""
+    """Each command again in its world from a fresh reset; in batches, one command per world each.
+    Its errors are the command's own window means at its completion (``cmd.last``, as play.py)."""
     cmd = env.command_manager.primary
-    n, steps = env.num_envs, round(cmd.resampling_time_s / env.step_dt)
-    window = round(cmd.reward_window_s / env.step_dt)
+    n = env.num_envs
     queue: dict[int, list[dict]] = {}
     for r in commands:
         queue.setdefault(int(r["world"]), []).append(r)
     every = torch.ones(n, dtype=torch.bool, device=env.device)
-    saved, cmd.resampling_time_s = cmd.resampling_time_s, math.inf  # no resample within the rerun
     out = []
-    try:
-        for batch in range(max((len(q) for q in queue.values()), default=0)):
-            env._reset(every, episode_ended=False)
-            env.command_manager.resample(every)
-            pos, quat = cmd.target_pos_w.clone(), cmd.target_quat_w.clone()
-            heading = yaw_quat(env.reset_base_quat_w)
-            here = [(w, q[batch]) for w, q in queue.items() if batch < len(q)]
-            for w, r in here:
-                pos[w] = env.reset_base_pos_w[w] + quat_apply(heading[w], torch.tensor(r["target_heading_m"]))
-                quat[w] = quat_mul(heading[w], torch.tensor(r["target_heading_quat"]))
-            cmd.set_targets(pos, quat)
-            cmd.time_in_command.zero_()
-            cmd.target_offset_w.zero_()
-            cmd.best_dist.copy_(cmd.keypoint_dist)
-            obs = env.get_observations()
-            pos_sum, rot_sum = torch.zeros(n), torch.zeros(n)
-            fell = torch.zeros(n, dtype=torch.bool)
-            for step in range(steps):
-                obs, _, _, extras = env.step(act(obs))
-                fell |= extras["terminated"].cpu()
-                if step >= steps - window:
-                    pos_sum += cmd.pos_error.cpu()
-                    rot_sum += cmd.rot_error.cpu()
-            for w, r in here:
-                out.append({**r, "rerun_pos_cm": 100.0 * float(pos_sum[w]) / window,
-                            "rerun_rot_deg": math.degrees(float(rot_sum[w]) / window), "rerun_fell": bool(fell[w])})
-    finally:
-        cmd.resampling_time_s = saved
+    for batch in range(max((len(q) for q in queue.values()), default=0)):
+        env._reset(every, episode_ended=False)
+        env.command_manager.resample(every)  # timers, windows and integrator offsets start again
+        pos, quat = cmd.target_pos_w.clone(), cmd.target_quat_w.clone()
+        heading = yaw_quat(env.reset_base_quat_w)
+        here = [(w, q[batch]) for w, q in queue.items() if batch < len(q)]
+        for w, r in here:
+            pos[w] = env.reset_base_pos_w[w] + quat_apply(heading[w], torch.tensor(r["target_heading_m"]))
+            quat[w] = quat_mul(heading[w], torch.tensor(r["target_heading_quat"]))
+        cmd.set_targets(pos, quat)
+        cmd.best_dist.copy_(cmd.keypoint_dist)  # the progress reward's start, from the new targets
+        obs = env.get_observations()
+        fell = torch.zeros(n, dtype=torch.bool, device=env.device)
+        done = torch.zeros(n, dtype=torch.bool, device=env.device)
+        while not bool((done | fell).all()):
+            obs, _, _, extras = env.step(act(obs))
+            fell |= extras["terminated"] & ~done
+            done |= cmd.just_completed & ~fell
+        for w, r in here:
+            out.append({**r, "rerun_pos_cm": 100.0 * float(cmd.last["pos_window"][w]),
+                        "rerun_rot_deg": math.degrees(float(cmd.last["rot_window"][w])), "rerun_fell": bool(fell[w])})
     return out
 
 

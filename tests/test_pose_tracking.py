@@ -488,8 +488,8 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
         assert entry["position_error_window_cm"]["mean"] == pytest.approx(sum(errors) / len(errors), rel=1e-6)
     assert sum(e["commands"] for e in report["per_place"].values()) == report["commands"]
     # each target where it was drawn, in the heading frame of its episode's start: the world offset
-    # from the reset base turned by minus that base's yaw (z unchanged)
-    # and its orientation there: the heading's inverse times the world orientation, (cos, 0, 0, -sin)(yaw/2) x q
+    # from the reset base turned by minus that base's yaw (z unchanged), and the orientation the
+    # heading's inverse times the world one, (cos, 0, 0, -sin)(yaw / 2) x q
     assert len(per["target_heading_m"]) == len(per["target_heading_quat"]) == report["commands"]
     for w, c, got, got_q in zip(per["world"], per["command"], per["target_heading_m"], per["target_heading_quat"]):
         target, base, (qw, qx, qy, qz), (tw, tx, ty, tz) = drawn[(w, c)]

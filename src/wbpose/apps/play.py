@@ -138,24 +138,23 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
             finished += (dones & active).long()
     deg = 180.0 / math.pi
-    per_terrain = {}
-    for name in sorted(set(terrain_records)):
-        sel = [i for i, t in enumerate(terrain_records) if t == name]
-        per_terrain[name] = {
-            "commands": len(sel),
-            "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
-            "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
-        }
+
+    def grouped(keys: list) -> dict[str, dict]:
+        """The window errors summed up per value of ``keys`` (one per completed command)."""
+        out = {}
+        for key in sorted(set(keys)):
+            sel = [i for i, k in enumerate(keys) if k == key]
+            out[str(key)] = {
+                "commands": len(sel),
+                "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
+                "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
+            }
+        return out
+
+    per_terrain = grouped(terrain_records)
     # by place in the episode: the first command starts from the reset's q_def, the later ones from
     # wherever the last target left the arm (docs/training.md, thirty-ninth session)
-    per_place = {}
-    for place in sorted(set(ids["place"])):
-        sel = [i for i, p in enumerate(ids["place"]) if p == place]
-        per_place[str(place)] = {
-            "commands": len(sel),
-            "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
-            "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
-        }
+    per_place = grouped(ids["place"])
     return {
         "per_terrain": per_terrain,
         "per_place": per_place,
