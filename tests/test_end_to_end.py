@@ -333,6 +333,35 @@ def test_an_interrupted_training_saves_its_last_iteration(tmp_path, sig):
     assert "interrupted: saved" in rest
 
 
+def test_a_stop_signal_that_lands_in_a_finaliser_still_ends_training_at_the_next_step(pose_env):
+    """CI once saw SIGTERM's KeyboardInterrupt raised inside warp's array.__del__, where Python
+    prints it and carries on; training then ran on past the 120 s the test above waits."""
+    import signal
+
+    import torch
+
+    from wbpose.apps.train import stop_on_signals
+    from wbpose.envs.rsl_rl import RslRlVecEnv
+
+    vec = RslRlVecEnv(pose_env)
+    before = signal.getsignal(signal.SIGTERM)
+
+    class Finalised:
+        def __del__(self):
+            signal.raise_signal(signal.SIGTERM)  # its handler runs here, inside the finaliser
+
+    actions = torch.zeros(vec.num_envs, vec.num_actions)
+    with stop_on_signals(vec):
+        vec.step(actions)  # no signal yet: steps as usual
+        Finalised()
+        assert vec.stop_signal == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):
+            vec.step(actions)
+        with pytest.raises(KeyboardInterrupt):  # a second signal stops at once
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
 def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     import shutil
 

@@ -25,6 +25,7 @@ logs, saves checkpoints and writes params/.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 from pathlib import Path
 
@@ -55,6 +56,28 @@ def distributed_settings(distributed: bool, environ: dict, device: str, seed: in
     if device not in ("", "cuda", f"cuda:{local}"):
         raise CliError(f"distributed=true puts rank {rank} on cuda:{local}; drop device= or pass device=cuda")
     return {"rank": rank, "local_rank": local, "world_size": world, "device": f"cuda:{local}", "seed": seed + rank}
+
+
+@contextlib.contextmanager
+def stop_on_signals(vec):
+    """SIGINT (Ctrl-C) and SIGTERM (what `timeout` sends; INT is ignored by default in background
+    jobs of a script) end training at the vec env's next step, as a KeyboardInterrupt; a second
+    signal raises at once. The caller's handlers are put back at the end (main called from Python).
+    """
+    import signal
+
+    def _stop(signum, frame):
+        if vec.stop_signal is not None:
+            raise KeyboardInterrupt
+        vec.stop_signal = signum
+
+    handlers = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in handlers.items():
+            if handler is not None:  # None: installed outside Python, cannot be put back from it
+                signal.signal(sig, handler)
 
 
 def _warm_critic(runner, updates: int, class_name: str, critic_lr: float | None = None) -> None:
@@ -190,29 +213,18 @@ def main(argv: list[str]) -> int:
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
                  "was": old}], sort_keys=False))
     iterations = int(agent_cfg.max_iterations)
-    import signal
-
-    def _stop(signum, frame):
-        raise KeyboardInterrupt
-    # Ctrl-C and `timeout` (TERM, or INT: ignored by default in background jobs of a script)
-    # both end training through the KeyboardInterrupt handler below, which saves.
-    # (put back at the end: main called from Python leaves the caller's handlers as they were)
-    handlers = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        # a resumed run too (as Isaac Lab's and legged_gym's train scripts do): its worlds all start
-        # an episode at once, and without random lengths they would keep their commands in step
-        # for the whole chunk, every batch of one phase of the 4 s command
-        runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len)
-    except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save
-        if lead:
-            last = run_dir / f"model_{runner.current_learning_iteration}.pt"
-            runner.save(str(last))
-            print(f"interrupted: saved {last}")
-        return 130
-    finally:
-        for sig, handler in handlers.items():
-            if handler is not None:  # None: installed outside Python, cannot be put back from it
-                signal.signal(sig, handler)
+    with stop_on_signals(vec):
+        try:
+            # a resumed run too (as Isaac Lab's and legged_gym's train scripts do): its worlds all start
+            # an episode at once, and without random lengths they would keep their commands in step
+            # for the whole chunk, every batch of one phase of the 4 s command
+            runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len)
+        except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save
+            if lead:
+                last = run_dir / f"model_{runner.current_learning_iteration}.pt"
+                runner.save(str(last))
+                print(f"interrupted: saved {last}")
+            return 130
     if lead:
         print(f"run folder: {run_dir}")
     return 0

@@ -17,6 +17,10 @@ class RslRlVecEnv(VecEnv):
         self.max_episode_length = env.max_episode_length
         self.device = env.device
         self.cfg = to_dict(env.cfg)
+        # set by train.py's SIGINT/SIGTERM handler: the next step ends training (KeyboardInterrupt).
+        # A handler that raised itself could land inside a finaliser (warp's array.__del__), where
+        # Python prints the exception and carries on: training then ran on to max_iterations.
+        self.stop_signal: int | None = None
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
@@ -34,6 +38,8 @@ class RslRlVecEnv(VecEnv):
         return self._td(self.env.get_observations())
 
     def step(self, actions: torch.Tensor):
+        if self.stop_signal is not None:
+            raise KeyboardInterrupt(f"signal {self.stop_signal}")
         obs, rewards, dones, extras = self.env.step(actions)
         extras = dict(extras)
         extras["time_outs"] = extras["time_outs"].float()
