@@ -244,6 +244,7 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("play.py", ["env.events.ee_mass.mode=foo"], "event 'ee_mass': mode 'foo' is not one of"),
     ("play.py", ["env.events.ee_mass.params.mass_range=[3,2]"], "mass_range must be [lo, hi] kg with lo <= hi"),
     ("train.py", ["task=pose_tracking_flat", "backend=jax"], "env.sim.backend: unknown physics backend 'jax'"),
+    ("play.py", ["env.sim.cone=cubic"], "env.sim: unknown friction cone 'cubic'; choose from pyramidal, elliptic"),
 ])
 def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
     out = run(script, "device=cpu", "log_root=logs", *args, cwd=tmp_path, check=False)

@@ -46,6 +46,29 @@ def test_settled_states_are_stable_on_every_terrain_type(rough_env):
             assert (q[:, 2] - ground > 0.3).all()  # standing on the surface, not inside it
 
 
+def test_settled_states_are_cached_per_contact_options(rough_env, tmp_path, monkeypatch):
+    """Another env.sim.cone / impratio settles again (the states depend on the contacts); the
+    same ones load what was cached."""
+    import numpy as np
+
+    from wbpose.envs import initial_states as ist
+
+    monkeypatch.setenv("WBPOSE_CACHE", str(tmp_path))
+    settled = []
+
+    def settle(robot, terrain, mjm, **params):  # the cache's keying alone, without the physics
+        settled.append(params)
+        rows, cols = terrain.cell_origins.shape[:2]
+        return {"qpos": np.zeros((rows, cols, 1, mjm.nq), np.float32), "valid": np.ones((rows, cols, 1), bool)}
+
+    monkeypatch.setattr(ist, "settle", settle)
+    env = rough_env
+    for solver in (None, {}, {"impratio": 1.0}, {"impratio": 1.0}, {"cone": "elliptic"}, None):
+        ist.load_or_settle(env.robot, env.terrain, env.sim.mjm, per_cell=1, solver=solver)
+    assert len(settled) == 3  # the MJCF's options, impratio 1, the elliptic cone
+    assert len(list((tmp_path / "initial_states").glob("*.npz"))) == 3
+
+
 def test_worlds_start_on_their_own_cell(rough_env):
     origins = rough_env.env_origins
     xy = rough_env.sim.qpos[:, :2]

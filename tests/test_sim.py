@@ -1,5 +1,6 @@
 """The simulation core on Warp's CPU device: views, stepping, resets, per-world fields, health."""
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -209,6 +210,27 @@ def test_a_world_c_mujoco_resets_by_itself_is_unstable(make_sim, tmp_path, monke
     sim.qvel[2, 8] = 1e11  # the same thread's next bad world is flagged too
     sim.step()
     assert sim.unstable().tolist() == [False, False, True]
+
+
+def test_the_friction_cone_and_impratio_reach_the_physics_and_bad_ones_are_clear_errors(make_sim):
+    """env.sim.cone / env.sim.impratio replace the MJCF's (pyramidal, 100): the contacts the host
+    backend solves are of the cone asked for (C MuJoCo: no kernels to compile for another cone)."""
+    kinds = {}
+    for cone in ("pyramidal", "elliptic"):
+        sim = make_sim(num_worlds=1, backend="mujoco", cone=cone, impratio=1.0)
+        for _ in range(3):
+            sim.step()
+        model, data = sim._host._models[0], sim._host._datas[0]
+        assert model.opt.impratio == 1.0 and data.ncon >= 4  # standing on its feet
+        kinds[cone] = {int(t) for t in data.efc_type[:data.nefc]}
+        assert not sim.unstable().any()
+    pyramid, ellipse = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC)
+    assert pyramid in kinds["pyramidal"] and ellipse not in kinds["pyramidal"]
+    assert ellipse in kinds["elliptic"] and pyramid not in kinds["elliptic"]
+    with pytest.raises(ValueError, match="unknown friction cone 'cubic'; choose from pyramidal, elliptic"):
+        make_sim(num_worlds=1, cone="cubic")
+    with pytest.raises(ValueError, match="impratio must be > 0"):
+        make_sim(num_worlds=1, impratio=0.0)
 
 
 def test_unknown_backend_or_a_gpu_for_the_host_backend_is_a_clear_error(alma):

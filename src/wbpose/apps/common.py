@@ -75,10 +75,15 @@ def _check_device(device: str) -> None:
 
 
 def _check_backend(env_cfg) -> None:
-    """A known physics backend; the host one (mujoco) runs on the CPU, which it picks when no
-    device is given."""
+    """A known physics backend (the host one, mujoco, runs on the CPU, which it picks when no
+    device is given) and known contact options."""
     from wbpose.sim import BACKENDS
+    from wbpose.sim.simulation import check_contact_options
 
+    try:
+        check_contact_options(env_cfg.sim.cone, env_cfg.sim.impratio)
+    except ValueError as exc:
+        raise CliError(f"env.sim: {exc}") from None
     backend = env_cfg.sim.backend
     if backend not in BACKENDS:
         raise CliError(f"env.sim.backend: unknown physics backend {backend!r}; choose from {', '.join(BACKENDS)}")

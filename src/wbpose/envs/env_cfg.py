@@ -35,6 +35,10 @@ class SimSettingsCfg:
     njmax: int = 160
     iterations: int = 10
     ls_iterations: int = 20
+    cone: str | None = None
+    """The friction cone, "pyramidal" or "elliptic"; None: the robot MJCF's (ALMA: pyramidal)."""
+    impratio: float | None = None
+    """Frictional-to-normal contact impedance ratio; None: the robot MJCF's (ALMA: 100)."""
     max_speed: float = 1000.0
     """A world with any |qvel| entry (m/s, rad/s) above this is reset and counted as diverged."""
     max_base_speed: float = 20.0

@@ -115,8 +115,11 @@ def load(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     return data, meta
 
 
-def load_or_settle(robot, terrain, mjm, device=None, **params) -> dict[str, np.ndarray]:
-    key = dataset_key(robot, terrain, params)
+def load_or_settle(robot, terrain, mjm, device=None, solver: dict | None = None, **params) -> dict[str, np.ndarray]:
+    """The cached dataset of these settings, else settled (on ``mjm``, as it is) and cached.
+    ``solver``: the contact options set in place of the MJCF's (env.sim's cone, impratio), which
+    key the cache too; none: the key of the MJCF's."""
+    key = dataset_key(robot, terrain, {**params, "solver": solver} if solver else params)
     path = cache_dir() / "initial_states" / f"{robot.name}_{key}.npz"
     if path.is_file():
         try:
@@ -124,7 +127,8 @@ def load_or_settle(robot, terrain, mjm, device=None, **params) -> dict[str, np.n
         except ValueError:
             pass  # a broken cache file is rebuilt
     data = settle(robot, terrain, mjm, device=device, **params)
-    save(path, data, {"robot": robot.name, "terrain_key": terrain.key(), "params": params, "source": "settle"})
+    save(path, data, {"robot": robot.name, "terrain_key": terrain.key(), "params": params, "solver": solver or {},
+                      "source": "settle"})
     valid = data["valid"]
     print(f"initial states: settled {valid.size} robots, kept {int(valid.sum())} "
           f"({100.0 * valid.mean():.0f} %), cached in {path}")

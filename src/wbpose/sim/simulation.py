@@ -67,6 +67,11 @@ class SimCfg:
     """Capture the step in a CUDA graph; None: on CUDA devices, not on CPU."""
     iterations: int = 10
     ls_iterations: int = 20
+    cone: str | None = None
+    """The friction cone, "pyramidal" or "elliptic"; None: the MJCF's."""
+    impratio: float | None = None
+    """Frictional-to-normal impedance ratio (> 0); None: the MJCF's. MuJoCo's XML reference
+    advises against high values with pyramidal cones (ALMA's MJCF: 100, pyramidal)."""
     max_speed: float = 1000.0
     """A world any of whose qvel entries (m/s, rad/s) exceeds this has diverged: unstable()."""
     backend: str = "warp"
@@ -114,6 +119,17 @@ def resolve_device(device: str | None) -> str:
     return name
 
 
+CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+
+
+def check_contact_options(cone: str | None, impratio: float | None) -> None:
+    """SimCfg's ``cone`` and ``impratio``: None (the MJCF's), or a known cone and a ratio > 0."""
+    if cone is not None and cone not in CONES:
+        raise ValueError(f"unknown friction cone {cone!r}; choose from {', '.join(CONES)}")
+    if impratio is not None and not impratio > 0.0:
+        raise ValueError(f"impratio must be > 0, got {impratio}")
+
+
 class Simulation:
     def __init__(self, mjm: mujoco.MjModel, robot: RobotCfg, cfg: SimCfg | None = None):
         self.cfg = cfg = cfg or SimCfg()
@@ -126,6 +142,11 @@ class Simulation:
         mjm.opt.timestep = cfg.timestep
         mjm.opt.iterations = cfg.iterations
         mjm.opt.ls_iterations = cfg.ls_iterations
+        check_contact_options(cfg.cone, cfg.impratio)
+        if cfg.cone is not None:
+            mjm.opt.cone = CONES[cfg.cone]
+        if cfg.impratio is not None:
+            mjm.opt.impratio = cfg.impratio
         self.device = resolve_device(cfg.device or ("cpu" if cfg.backend == "mujoco" else None))
         self.torch_device = torch.device(self.device)
         self.num_worlds = n = cfg.num_worlds

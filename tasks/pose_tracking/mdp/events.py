@@ -124,9 +124,11 @@ class ResetFromDataset:
         if env.terrain is None:
             raise ValueError("ResetFromDataset needs a terrain (env.scene.terrain)")
         if source == "settle":
-            data = ist.load_or_settle(env.robot, env.terrain, env.sim.mjm, device=env.sim.device, per_cell=per_cell,
-                                      duration_s=duration_s, max_tilt_deg=max_tilt_deg, spot_range=spot_range,
-                                      seed=seed)
+            # settling runs on the env's model (its contact options) at the default timestep and iterations
+            solver = {k: getattr(env.cfg.sim, k) for k in ("cone", "impratio") if getattr(env.cfg.sim, k) is not None}
+            data = ist.load_or_settle(env.robot, env.terrain, env.sim.mjm, device=env.sim.device, solver=solver,
+                                      per_cell=per_cell, duration_s=duration_s, max_tilt_deg=max_tilt_deg,
+                                      spot_range=spot_range, seed=seed)
         elif source == "file":
             data, meta = ist.load(Path(path))
             if meta.get("robot") != env.robot.name or meta.get("terrain_key") != env.terrain.key():
