@@ -74,9 +74,10 @@ def _check_device(device: str) -> None:
         raise CliError(str(exc)) from None
 
 
-def _check_backend(env_cfg) -> None:
-    """A known physics backend (the host one, mujoco, runs on the CPU, which it picks when no
-    device is given) and known contact options."""
+def _check_sim(env_cfg) -> None:
+    """env.sim's settings the Simulation would refuse, as CLI errors: known contact options and
+    a known physics backend (the host one, mujoco, runs on the CPU, which it picks when no device
+    is given)."""
     from wbpose.sim import BACKENDS
     from wbpose.sim.simulation import check_contact_options
 
@@ -135,7 +136,7 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     check_robot(env_cfg.scene.robot, "env.scene.robot")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
-    _check_backend(env_cfg)
+    _check_sim(env_cfg)
     return env_cfg, agent_cfg, own
 
 
