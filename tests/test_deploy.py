@@ -132,6 +132,39 @@ def test_the_deploy_robot_applies_the_leg_motor_model_of_policy_json(exported, a
     assert d.actuator_force[robot.actuators[elbow]] == pytest.approx(meta["effort_limit"][elbow], abs=1e-3)
 
 
+def test_contact_options_of_policy_json_reach_deploy_and_play(exported, alma, pose_env, monkeypatch):
+    """A policy trained on other contacts than the MJCF's (env.sim.cone, impratio) carries them
+    in policy.json; deploy's robot and play.py's env then use them, unless play is told others."""
+    from types import SimpleNamespace
+
+    from wbpose.apps.play import contact_overrides
+    from wbpose.cli import CliError
+    from wbpose.contacts import contact_options
+    from wbpose.deploy import Robot
+    from wbpose.rl import policy_metadata
+
+    _, policy = exported
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    assert "contact_options" not in meta  # trained on the MJCF's own
+    monkeypatch.setattr(pose_env.cfg.sim, "cone", "elliptic")
+    assert policy_metadata(pose_env, "pose_tracking_flat", None)["contact_options"] == {"cone": "elliptic"}
+    mjcf_own = Robot(Path(alma.mjcf), meta).model.opt
+    assert (mjcf_own.cone, mjcf_own.impratio) == (mujoco.mjtCone.mjCONE_PYRAMIDAL, 100.0)
+    options = contact_options(SimpleNamespace(cone="elliptic", impratio=1.0))
+    assert options == {"cone": "elliptic", "impratio": 1.0}
+    assert contact_options(SimpleNamespace(cone=None, impratio=None)) == {}
+    opt = Robot(Path(alma.mjcf), {**meta, "contact_options": options}).model.opt
+    assert (opt.cone, opt.impratio) == (mujoco.mjtCone.mjCONE_ELLIPTIC, 1.0)
+    for bad, message in (({"cone": "cubic"}, "unknown friction cone 'cubic'"), ({"impratio": 0}, "impratio"),
+                         ({"cone_type": "elliptic"}, "cone_type")):
+        with pytest.raises(CliError, match=message):
+            Robot(Path(alma.mjcf), {**meta, "contact_options": bad})
+    with_options = {"contact_options": options}
+    assert contact_overrides(with_options, {}) == {"env.sim.cone": "elliptic", "env.sim.impratio": 1.0}
+    assert contact_overrides(with_options, {"env.sim.impratio": 5.0}) == {}
+    assert contact_overrides(meta, {}) == {}
+
+
 def test_the_sensor_observation_equals_the_env_observation(pose_env, exported):
     from wbpose.deploy import ObservationBuilder, Robot
 

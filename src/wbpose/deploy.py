@@ -20,7 +20,9 @@ observation from what the robot has:
   value replaces the file's gain),
 and writes PD targets q* = action_scale * a + q_def, which the MJCF's position actuators track at
 the simulation rate (``sim_dt``); the leg drives' torque follows policy.json's ``motor_model``
-(the DC-motor torque-speed line), applied before every substep as in training.
+(the DC-motor torque-speed line), applied before every substep as in training. Contacts are
+the MJCF's, or the cone and impratio of policy.json's ``contact_options`` where the policy was
+trained with its own.
 
 Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
 the base at the start (yaw only, base position), as in training; or sampled from the task's
@@ -46,6 +48,7 @@ import numpy as np
 
 from wbpose.cli import CliError, parse_overrides, resolve
 from wbpose.config import check_output_path, load_policy_metadata
+from wbpose.contacts import apply_contact_options
 from wbpose.robot import dc_motor_limits
 from wbpose.utils.stats import percentiles, write_report
 
@@ -100,6 +103,10 @@ class Robot:
         except Exception as exc:
             raise CliError(f"could not compile robot file {mjcf}: {exc}") from None
         self.model.opt.timestep = float(meta["sim_dt"])
+        try:  # the cone and impratio the policy was trained with, where not the MJCF's
+            apply_contact_options(self.model, **(meta.get("contact_options") or {}))
+        except (TypeError, ValueError) as exc:
+            raise CliError(f"policy.json's contact_options: {exc}") from None
         self.data = mujoco.MjData(self.model)
         m = self.model
         try:  # the policy's joints, drives, EE site and IMU sensors, by name

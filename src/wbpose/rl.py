@@ -21,6 +21,7 @@ from rsl_rl.runners import OnPolicyRunner
 
 from wbpose.cli import CliError
 from wbpose.config import atomic_path, atomic_write_text, file_sha256, load_policy_metadata, to_dict
+from wbpose.contacts import contact_options
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -247,6 +248,9 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         },
         "num_actions": env.num_actions,
     }
+    contacts = contact_options(env.cfg.sim)
+    if contacts:  # trained on other contact options than the MJCF's: deploy.py and play.py use them too
+        meta["contact_options"] = contacts
     if cmd is not None and hasattr(cmd, "resampling_time_s"):
         meta["command"] = {
             "resampling_time_s": cmd.resampling_time_s, "reward_window_s": cmd.reward_window_s,

@@ -79,7 +79,7 @@ def _check_sim(env_cfg) -> None:
     a known physics backend (the host one, mujoco, runs on the CPU, which it picks when no device
     is given)."""
     from wbpose.sim import BACKENDS
-    from wbpose.sim.simulation import check_contact_options
+    from wbpose.contacts import check_contact_options
 
     try:
         check_contact_options(env_cfg.sim.cone, env_cfg.sim.impratio)

@@ -17,8 +17,9 @@ q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table
 median and 90th percentile next to the paper's figures. The task's events stay on (EE payload,
 EE impulses, base pushes); observation noise is off. An exported policy whose policy.json has a
 command integrator (``command.integrator``, mdp/commands.py) plays with it, as deploy.py runs it,
-unless the command line sets ``env.commands.<name>.params.integral_*``. A world that falls (a failure term, not a
-time-out) counts in the failures; the command it fell in has no errors, unless it ended in the
+unless the command line sets ``env.commands.<name>.params.integral_*``; likewise with the contact
+options it was trained with (``contact_options``), unless the command line sets ``env.sim.cone``
+or ``env.sim.impratio``. A world that falls (a failure term, not a time-out) counts in the failures; the command it fell in has no errors, unless it ended in the
 same step. The report's ``per_failure`` says, for each fall, the command it fell in, how long
 into it, and the term that ended the episode ("unstable": none, the simulation diverged).
 ``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
@@ -291,6 +292,16 @@ def integrator_overrides(task, meta: dict, overrides: dict) -> dict:
     return out
 
 
+def contact_overrides(meta: dict, overrides: dict) -> dict:
+    """An exported policy's contact options (policy.json ``contact_options``: the cone and
+    impratio it was trained with in place of the MJCF's) as env.sim overrides, unless the command
+    line sets either."""
+    options = meta.get("contact_options") or {}
+    if any(f"env.sim.{key}" in overrides for key in ("cone", "impratio")):
+        return {}
+    return {f"env.sim.{key}": options[key] for key in ("cone", "impratio") if key in options}
+
+
 def integrator_in_use(env) -> dict | None:
     """The primary command's integral term as the report records it (None when off)."""
     cmd = env.command_manager.primary
@@ -314,7 +325,8 @@ def main(argv: list[str]) -> int:
         cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
     cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
     if policy_file:
-        cfg_overrides.update(integrator_overrides(task, load_policy_metadata(Path(policy_file)), cfg_overrides))
+        meta = load_policy_metadata(Path(policy_file))
+        cfg_overrides.update({**integrator_overrides(task, meta, cfg_overrides), **contact_overrides(meta, cfg_overrides)})
     env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA)
     if args["episodes"] < 1:
         raise CliError("episodes must be >= 1")

@@ -20,6 +20,7 @@ import mujoco_warp as mjw
 import torch
 import warp as wp
 
+from wbpose.contacts import apply_contact_options
 from wbpose.robot import RobotCfg
 from wbpose.sim.model import CONTACT_GROUPS, contact_layout, home_state
 
@@ -119,17 +120,6 @@ def resolve_device(device: str | None) -> str:
     return name
 
 
-CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
-
-
-def check_contact_options(cone: str | None, impratio: float | None) -> None:
-    """SimCfg's ``cone`` and ``impratio``: None (the MJCF's), or a known cone and a ratio > 0."""
-    if cone is not None and cone not in CONES:
-        raise ValueError(f"unknown friction cone {cone!r}; choose from {', '.join(CONES)}")
-    if impratio is not None and not impratio > 0.0:
-        raise ValueError(f"impratio must be > 0, got {impratio}")
-
-
 class Simulation:
     def __init__(self, mjm: mujoco.MjModel, robot: RobotCfg, cfg: SimCfg | None = None):
         self.cfg = cfg = cfg or SimCfg()
@@ -142,11 +132,7 @@ class Simulation:
         mjm.opt.timestep = cfg.timestep
         mjm.opt.iterations = cfg.iterations
         mjm.opt.ls_iterations = cfg.ls_iterations
-        check_contact_options(cfg.cone, cfg.impratio)
-        if cfg.cone is not None:
-            mjm.opt.cone = CONES[cfg.cone]
-        if cfg.impratio is not None:
-            mjm.opt.impratio = cfg.impratio
+        apply_contact_options(mjm, cfg.cone, cfg.impratio)
         self.device = resolve_device(cfg.device or ("cpu" if cfg.backend == "mujoco" else None))
         self.torch_device = torch.device(self.device)
         self.num_worlds = n = cfg.num_worlds
