@@ -12,6 +12,8 @@ from typing import Any
 import mujoco
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+OPTIONS = ("cone", "impratio")
+"""The names, alike in env.sim, policy.json's ``contact_options`` and apply_contact_options."""
 
 
 def check_contact_options(cone: str | None, impratio: float | None) -> None:
@@ -24,8 +26,7 @@ def check_contact_options(cone: str | None, impratio: float | None) -> None:
 
 def contact_options(sim_cfg: Any) -> dict[str, Any]:
     """The options a config sets in place of the MJCF's (an empty dict: the MJCF's own)."""
-    out = {"cone": getattr(sim_cfg, "cone", None), "impratio": getattr(sim_cfg, "impratio", None)}
-    return {k: v for k, v in out.items() if v is not None}
+    return {k: getattr(sim_cfg, k) for k in OPTIONS if getattr(sim_cfg, k) is not None}
 
 
 def apply_contact_options(mjm: mujoco.MjModel, cone: str | None = None, impratio: float | None = None) -> None:

@@ -19,9 +19,10 @@ EE impulses, base pushes); observation noise is off. An exported policy whose po
 command integrator (``command.integrator``, mdp/commands.py) plays with it, as deploy.py runs it,
 unless the command line sets ``env.commands.<name>.params.integral_*``; likewise with the contact
 options it was trained with (``contact_options``), unless the command line sets ``env.sim.cone``
-or ``env.sim.impratio``. A world that falls (a failure term, not a time-out) counts in the failures; the command it fell in has no errors, unless it ended in the
-same step. The report's ``per_failure`` says, for each fall, the command it fell in, how long
-into it, and the term that ended the episode ("unstable": none, the simulation diverged).
+or ``env.sim.impratio``. A world that falls (a failure term, not a time-out) counts in the
+failures; the command it fell in has no errors, unless it ended in the same step. The report's
+``per_failure`` says, for each fall, the command it fell in, how long into it, and the term that
+ended the episode ("unstable": none, the simulation diverged).
 ``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
 first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out), and
 ``per_place`` sums the errors up by that place. ``per_command``'s ``target_heading_m`` is each
@@ -296,10 +297,12 @@ def contact_overrides(meta: dict, overrides: dict) -> dict:
     """An exported policy's contact options (policy.json ``contact_options``: the cone and
     impratio it was trained with in place of the MJCF's) as env.sim overrides, unless the command
     line sets either."""
-    options = meta.get("contact_options") or {}
-    if any(f"env.sim.{key}" in overrides for key in ("cone", "impratio")):
+    from wbpose.contacts import OPTIONS  # imports mujoco: not at module level (choose_gl_backend first)
+
+    if any(f"env.sim.{key}" in overrides for key in OPTIONS):
         return {}
-    return {f"env.sim.{key}": options[key] for key in ("cone", "impratio") if key in options}
+    options = meta.get("contact_options") or {}
+    return {f"env.sim.{key}": options[key] for key in OPTIONS if key in options}
 
 
 def integrator_in_use(env) -> dict | None:
@@ -326,7 +329,7 @@ def main(argv: list[str]) -> int:
     cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
     if policy_file:
         meta = load_policy_metadata(Path(policy_file))
-        cfg_overrides.update({**integrator_overrides(task, meta, cfg_overrides), **contact_overrides(meta, cfg_overrides)})
+        cfg_overrides.update(integrator_overrides(task, meta, cfg_overrides) | contact_overrides(meta, cfg_overrides))
     env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA)
     if args["episodes"] < 1:
         raise CliError("episodes must be >= 1")

@@ -119,14 +119,15 @@ class ResetFromDataset:
 
     def __init__(self, env, source: str = "settle", path: str = "", per_cell: int = 16, duration_s: float = 2.0,
                  max_tilt_deg: float = 55.0, spot_range: float = 0.75, seed: int = 0):
+        from wbpose.contacts import contact_options
         from wbpose.envs import initial_states as ist
 
         if env.terrain is None:
             raise ValueError("ResetFromDataset needs a terrain (env.scene.terrain)")
         if source == "settle":
             # settling runs on the env's model (its contact options) at the default timestep and iterations
-            solver = {k: getattr(env.cfg.sim, k) for k in ("cone", "impratio") if getattr(env.cfg.sim, k) is not None}
-            data = ist.load_or_settle(env.robot, env.terrain, env.sim.mjm, device=env.sim.device, solver=solver,
+            data = ist.load_or_settle(env.robot, env.terrain, env.sim.mjm, device=env.sim.device,
+                                      solver=contact_options(env.cfg.sim),
                                       per_cell=per_cell, duration_s=duration_s, max_tilt_deg=max_tilt_deg,
                                       spot_range=spot_range, seed=seed)
         elif source == "file":
