@@ -107,6 +107,91 @@ def test_the_integral_term_waits_for_its_start_and_refuses_bad_settings(pose_env
         KeypointPoseCommand(pose_env, integral_limit=0.0)
 
 
+def test_hard_command_replay_stores_far_off_targets_and_draws_them_again_in_training_only(pose_env):
+    from wbpose.tasks.pose_tracking.mdp.commands import KeypointPoseCommand
+    from wbpose.utils.math import quat_conj, yaw_quat
+
+    restart(pose_env)
+    env, cmd = pose_env, pose_env.command("ee_pose")
+    assert cmd.replay_probability == 0.0  # off in the task
+
+    def rel_pose(pos_w, quat_w):  # a target in its episode's start heading frame
+        heading = yaw_quat(env.reset_base_quat_w)
+        return (quat_apply_inverse(heading, pos_w - env.reset_base_pos_w),
+                quat_mul(quat_conj(heading), quat_w))
+
+    saved = (cmd.replay_probability, cmd.replay_min_error, env.training_flag.clone(),
+             env.reset_base_quat_w.clone(), cmd._rng_states.clone())
+    try:
+        cmd.replay_probability, cmd.replay_min_error = 1.0, 0.05
+        env.training_flag.fill_(True)
+        hard_pos, hard_quat = rel_pose(cmd.target_pos_w, cmd.target_quat_w)
+        cmd.just_completed.fill_(True)
+        cmd.last["pos_window"].copy_(torch.tensor([0.10, 0.01, 0.20, 0.04]))  # worlds 0 and 2 ended far off
+        cmd._store_hard()
+        assert int(cmd.replay_pushed) == 2
+        assert torch.allclose(cmd._replay_pos[:2], hard_pos[[0, 2]], atol=1e-6)
+        assert torch.allclose(cmd._replay_quat[:2], hard_quat[[0, 2]], atol=1e-6)
+        cmd.just_completed.fill_(False)
+        cmd._store_hard()  # nothing completed: nothing stored
+        assert int(cmd.replay_pushed) == 2
+
+        # new episodes facing elsewhere: the stored poses come back in each world's new heading frame
+        turn = torch.tensor([math.cos(0.6), 0.0, 0.0, math.sin(0.6)])
+        env.reset_base_quat_w.copy_(quat_mul(turn.expand(4, 4), env.reset_base_quat_w))
+        before = int(cmd.replayed)
+        drawn = []
+        for _ in range(10):
+            cmd.resample(ALL)
+            pos, quat = rel_pose(cmd.target_pos_w, cmd.target_quat_w)
+            err = (pos[:, None, :] - hard_pos[None, [0, 2]]).norm(dim=-1)
+            which = err.argmin(-1)
+            assert err.min(-1).values.max() < 1e-4
+            assert quat_error_angle(quat, hard_quat[[0, 2]][which]).max() < 1e-3
+            drawn.append(which)
+        assert int(cmd.replayed) - before == 40
+        assert set(torch.cat(drawn).tolist()) == {0, 1}  # both stored poses drawn
+
+        # out of training (play): no replay, and the kernel's random stream as with replay off
+        env.training_flag.fill_(False)
+        states = cmd._rng_states.clone()
+        cmd.resample(ALL)
+        off = cmd.target_pos_w.clone()
+        assert (rel_pose(off, cmd.target_quat_w)[0][:, None, :] - hard_pos[None, [0, 2]]).norm(dim=-1).min() > 1e-3
+        cmd._rng_states.copy_(states)
+        cmd.replay_probability = 0.0
+        cmd.resample(ALL)
+        assert torch.equal(cmd.target_pos_w, off)
+        assert int(cmd.replayed) - before == 40
+    finally:
+        cmd.replay_probability, cmd.replay_min_error = saved[0], saved[1]
+        env.training_flag.copy_(saved[2])
+        env.reset_base_quat_w.copy_(saved[3])
+        cmd._rng_states.copy_(saved[4])
+        cmd.replay_pushed.zero_()
+        restart(env)
+
+    # a full ring keeps the newest poses
+    ring = KeypointPoseCommand(env, replay_probability=0.5, replay_buffer_size=2)
+    saved_flag = env.training_flag.clone()
+    try:
+        env.training_flag.fill_(True)
+        ring.just_completed.fill_(True)
+        ring.target_pos_w.copy_(env.reset_base_pos_w + torch.arange(4.0)[:, None])
+        for far in ([1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0]):  # worlds 0, 1 into slots 0, 1; then 2, 3 over them
+            ring.last["pos_window"].copy_(torch.tensor(far))
+            ring._store_hard()
+        newest = rel_pose(ring.target_pos_w, ring.target_quat_w)[0][[2, 3]]
+        assert int(ring.replay_pushed) == 4 and torch.allclose(ring._replay_pos[:2], newest, atol=1e-6)
+    finally:
+        env.training_flag.copy_(saved_flag)
+    for bad, match in (({"replay_probability": 1.5}, "0 <= replay_probability <= 1"),
+                       ({"replay_min_error": 0.0}, "replay_min_error > 0"),
+                       ({"replay_buffer_size": 0}, "replay_buffer_size >= 1")):
+        with pytest.raises(ValueError, match=match):
+            KeypointPoseCommand(env, **bad)
+
+
 def draw_targets(env, sampler, draws, offsets=None):
     """(draws * N) targets from the command's resampling kernel with ``sampler`` swapped in."""
     cmd = env.command("ee_pose")

@@ -63,6 +63,10 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "integral_start_s": 1.0,
             "integral_limit": 0.05,
             "integral_max_error": 0.05,
+            # hard-command replay in training (mdp/commands.py): off by default
+            "replay_probability": 0.0,
+            "replay_min_error": 0.05,
+            "replay_buffer_size": 4096,
         })}
         c = {"command": COMMAND}
         self.observations = {

@@ -16,6 +16,15 @@ difference. A policy that settles short of a target (a proportional loop's offse
 under gravity and payload) is thereby asked for a little more until the real error is gone;
 keypoints far off (another arm configuration, an end stop) do not wind it up. The offsets start
 from zero with every command.
+
+Hard-command replay (``replay_probability`` > 0; training only, off by default): the targets of
+commands whose window position error ended above ``replay_min_error`` go into a ring buffer of
+``replay_buffer_size`` poses, kept in the heading frame of their episode's start; a resample then
+takes one of them (uniformly) with that probability instead of a fresh draw, placed in the new
+episode's heading frame and checked against the ground as a fresh one is. The far-off commands,
+near and low targets where the arm ends in another configuration (docs/training.md, twenty-ninth
+and thirty-ninth sessions), are met more often than the sampler draws them. The buffer is not
+kept in checkpoints: a resumed run fills it again.
 """
 
 from __future__ import annotations
@@ -31,8 +40,10 @@ from wbpose.managers.base import masked_mean, masked_median
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
     quat_apply_inverse,
+    quat_conj,
     quat_mul,
     transform_points,
+    yaw_quat,
 )
 
 
@@ -72,6 +83,9 @@ class KeypointPoseCommand:
         integral_start_s: float = 1.0,
         integral_limit: float = 0.05,
         integral_max_error: float = 0.05,
+        replay_probability: float = 0.0,
+        replay_min_error: float = 0.05,
+        replay_buffer_size: int = 4096,
     ):
         from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate, resolve_path
 
@@ -79,6 +93,11 @@ class KeypointPoseCommand:
             raise ValueError(f"the command's integral term needs integral_gain >= 0, integral_start_s >= 0 and "
                              f"integral_limit, integral_max_error > 0 (got {integral_gain}, {integral_start_s}, "
                              f"{integral_limit}, {integral_max_error})")
+
+        if not 0.0 <= replay_probability <= 1.0 or replay_min_error <= 0.0 or int(replay_buffer_size) < 1:
+            raise ValueError(f"the command's hard-command replay needs 0 <= replay_probability <= 1, "
+                             f"replay_min_error > 0 and replay_buffer_size >= 1 (got {replay_probability}, "
+                             f"{replay_min_error}, {replay_buffer_size})")
 
         self.env = env
         n, dev = env.num_envs, env.device
@@ -144,6 +163,18 @@ class KeypointPoseCommand:
         self.target_offset_w = torch.zeros(n, 3, 3, device=dev)
         """What the integral term adds to each observed target keypoint (world frame, m); zero
         while ``integral_gain`` is 0."""
+        self.replay_probability = float(replay_probability)
+        self.replay_min_error = float(replay_min_error)
+        size = int(replay_buffer_size)
+        # the ring buffer's poses (heading frame of their episode's start; quaternions w, x, y, z) and
+        # one spare row that the worlds with nothing to store write to, so that a push needs no sync
+        self._replay_pos = torch.zeros(size + 1, 3, device=dev)
+        self._replay_quat = torch.zeros(size + 1, 4, device=dev)
+        self._replay_quat[:, 0] = 1.0
+        self.replay_pushed = torch.zeros(1, dtype=torch.long, device=dev)
+        """How many far-off commands have gone into the buffer (the newest ``replay_buffer_size`` stay)."""
+        self.replayed = torch.zeros(1, dtype=torch.int32, device=dev)
+        """Resamples that took a target from the buffer."""
         self.update_keypoints()
 
     def integrator(self) -> dict[str, float]:
@@ -204,6 +235,21 @@ class KeypointPoseCommand:
             f(self._episode)])
         if self.integral_gain > 0.0:
             self._integrate(dt)
+        if self.replay_probability > 0.0:
+            self._store_hard()
+
+    def _store_hard(self) -> None:
+        """Into the replay buffer: the targets of the commands that end now (in training) with a
+        window position error above ``replay_min_error``, in their episode's heading frame. Ring
+        positions come from a cumulative sum, so nothing waits on the host."""
+        env = self.env
+        hard = self.just_completed & (self.last["pos_window"] > self.replay_min_error) & env.training_flag
+        size = self._replay_pos.shape[0] - 1
+        slot = torch.where(hard, (self.replay_pushed + torch.cumsum(hard, 0) - 1) % size, size)
+        heading = yaw_quat(env.reset_base_quat_w)
+        self._replay_pos.index_copy_(0, slot, quat_apply_inverse(heading, self.target_pos_w - env.reset_base_pos_w))
+        self._replay_quat.index_copy_(0, slot, quat_mul(quat_conj(heading), self.target_quat_w))
+        self.replay_pushed += hard.sum()
 
     def _integrate(self, dt: float) -> None:
         """The integral term: from ``integral_start_s`` into the command, each keypoint closer than
@@ -234,7 +280,10 @@ class KeypointPoseCommand:
             f(grid), int(hmap is not None), wp.vec2(*origin), float(spacing), float(self.min_height),
             self.max_tries, f(self.keypoints_ee), f(env.state.ee_pos_w), f(env.state.ee_quat_w),
             f(self.target_pos_w), f(self.target_quat_w), f(self.target_keypoints_w), f(self.keypoints_w),
-            f(self.keypoint_dist), f(self.best_dist), f(self.fallbacks, wp.int32)])
+            f(self.keypoint_dist), f(self.best_dist), f(self.fallbacks, wp.int32),
+            self.replay_probability, wp.from_torch(env.training_flag.view(1), dtype=wp.bool),
+            f(self._replay_pos[:-1]), f(self._replay_quat[:-1]), f(self.replay_pushed, wp.int64),
+            f(self.replayed, wp.int32)])
         self.command_index.add_(mask.long())
         self.progress.masked_fill_(mask, 0.0)
         self.time_in_command.masked_fill_(mask, 0.0)
@@ -265,4 +314,7 @@ class KeypointPoseCommand:
             "Metrics/position_error_window_median_m": masked_median(self.last["pos_window"], done),
             "Metrics/orientation_error_window_median_deg": masked_median(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/fallback_targets_total": self.fallbacks.float().sum(),
+            **({"Metrics/replayed_targets_total": self.replayed.float().sum(),
+                "Metrics/replay_buffer_stored": self.replay_pushed.clamp(max=self._replay_pos.shape[0] - 1).float().sum()}
+               if self.replay_probability > 0.0 else {}),
         }

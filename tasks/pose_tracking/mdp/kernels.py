@@ -19,6 +19,10 @@ body transform (x, y, z, roll, pitch, yaw uniform in their ranges, R = Rz Ry Rx)
 ``T_delta * pose``, then the heading frame of the episode's start; kept when its z is at least
 ``min_height`` above the coarse height map at its xy (nearest grid point, 0 outside the grid),
 else the next; after ``tries`` misses the q_def EE pose in the same heading frame, counted.
+With ``replay_p`` > 0, in training only, a world first draws with that probability one of the
+replay buffer's poses (targets of earlier commands that ended far off, stored in the heading
+frame of their episode's start) and takes it if it clears the ground; no draw at all otherwise,
+so that evaluation's random streams do not depend on it.
 Quaternions are (w, x, y, z) in the arrays, Warp's (x, y, z, w) inside the kernel.
 """
 
@@ -96,6 +100,12 @@ def resample_targets(
     keypoint_dist: wp.array2d(dtype=wp.float32),
     best_dist: wp.array2d(dtype=wp.float32),
     fallbacks: wp.array(dtype=wp.int32),
+    replay_p: float,
+    training: wp.array(dtype=wp.bool),
+    replay_pos: wp.array2d(dtype=wp.float32),
+    replay_quat: wp.array2d(dtype=wp.float32),
+    replay_count: wp.array(dtype=wp.int64),
+    replayed: wp.array(dtype=wp.int32),
 ):
     i = wp.tid()
     if not mask[i]:
@@ -106,6 +116,17 @@ def resample_targets(
     pos = start + wp.quat_rotate(heading, fallback_pos)
     quat = heading * fallback_quat
     found = int(0)
+    if replay_p > 0.0 and training[0]:
+        # a hard command again: one of the replay buffer's poses (heading frame), if it clears the ground
+        stored = int(wp.min(replay_count[0], wp.int64(replay_pos.shape[0])))
+        if stored > 0 and wp.randf(state) < replay_p:
+            k = wp.randi(state, 0, stored)
+            cand_pos = start + wp.quat_rotate(heading, _vec(replay_pos, k))
+            if cand_pos[2] >= ground_height(hmap, has_map, origin, spacing, cand_pos[0], cand_pos[1]) + min_height:
+                pos = cand_pos
+                quat = wp.normalize(heading * _quat(replay_quat, k))
+                found = 1
+                wp.atomic_add(replayed, 0, 1)
     for _t in range(tries):
         if found == 0:
             ring = nonempty[wp.randi(state, 0, nonempty.shape[0])]
