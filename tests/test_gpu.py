@@ -137,3 +137,26 @@ def test_arm_starts_follow_set_training_inside_the_graph():
     env = arm_start_env("cuda", graph=True)
     check_arm_starts_follow_set_training(env)
     assert env._graph is not None
+
+
+def test_hard_command_replay_runs_inside_the_graph_and_follows_set_training():
+    from wbpose import tasks
+    from wbpose.envs import ManagerBasedRLEnv
+
+    cfg = tasks.get("pose_tracking_flat").env_cfg()
+    cfg.scene.num_envs, cfg.device, cfg.sim.graph_env_step = 64, "cuda", True
+    # a command every 10 steps, every one of them "far off"
+    cfg.commands["ee_pose"].params.update(resampling_time_s=0.2, reward_window_s=0.1, replay_probability=0.5,
+                                          replay_min_error=1e-6, replay_buffer_size=256)
+    env = ManagerBasedRLEnv(cfg)
+    cmd = env.command("ee_pose")
+    env.set_training(True)
+    for _ in range(60):
+        env.step(torch.zeros(64, 18, device="cuda"))
+    assert env._graph is not None
+    stored, replayed = int(cmd.replay_pushed), int(cmd.replayed)
+    assert stored >= 64 * 5 and replayed > 0  # 5 completions per world; about half of the later draws replayed
+    env.set_training(False)
+    for _ in range(30):
+        env.step(torch.zeros(64, 18, device="cuda"))
+    assert int(cmd.replay_pushed) == stored and int(cmd.replayed) == replayed
