@@ -165,7 +165,7 @@ class KeypointPoseCommand:
         while ``integral_gain`` is 0."""
         self.replay_probability = float(replay_probability)
         self.replay_min_error = float(replay_min_error)
-        size = int(replay_buffer_size)
+        self.replay_buffer_size = size = int(replay_buffer_size)
         # the ring buffer's poses (heading frame of their episode's start; quaternions w, x, y, z) and
         # one spare row that the worlds with nothing to store write to, so that a push needs no sync
         self._replay_pos = torch.zeros(size + 1, 3, device=dev)
@@ -244,7 +244,7 @@ class KeypointPoseCommand:
         positions come from a cumulative sum, so nothing waits on the host."""
         env = self.env
         hard = self.just_completed & (self.last["pos_window"] > self.replay_min_error) & env.training_flag
-        size = self._replay_pos.shape[0] - 1
+        size = self.replay_buffer_size
         slot = torch.where(hard, (self.replay_pushed + torch.cumsum(hard, 0) - 1) % size, size)
         heading = yaw_quat(env.reset_base_quat_w)
         self._replay_pos.index_copy_(0, slot, quat_apply_inverse(heading, self.target_pos_w - env.reset_base_pos_w))
@@ -304,7 +304,7 @@ class KeypointPoseCommand:
 
     def log(self) -> dict[str, torch.Tensor]:
         done = self.has_completed
-        return {
+        log = {
             "Metrics/position_error_window_m": masked_mean(self.last["pos_window"], done),
             "Metrics/orientation_error_window_deg": masked_mean(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/position_error_final_m": masked_mean(self.last["pos_final"], done),
@@ -314,7 +314,8 @@ class KeypointPoseCommand:
             "Metrics/position_error_window_median_m": masked_median(self.last["pos_window"], done),
             "Metrics/orientation_error_window_median_deg": masked_median(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/fallback_targets_total": self.fallbacks.float().sum(),
-            **({"Metrics/replayed_targets_total": self.replayed.float().sum(),
-                "Metrics/replay_buffer_stored": self.replay_pushed.clamp(max=self._replay_pos.shape[0] - 1).float().sum()}
-               if self.replay_probability > 0.0 else {}),
         }
+        if self.replay_probability > 0.0:
+            log["Metrics/replayed_targets_total"] = self.replayed.float().sum()
+            log["Metrics/replay_buffer_stored"] = self.replay_pushed.clamp(max=self.replay_buffer_size).float().sum()
+        return log
