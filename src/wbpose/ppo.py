@@ -24,7 +24,7 @@ group of the same Adam) while the actor's follows the KL rule; rsl_rl has one ra
 The KL rule reads the actor alone. The shipped policy's run has held the shared rate at the
 rule's 1e-5 floor since its fifth stage (a KL of 0.012-0.025 per update there, against a target
 of 0.01, at action stds of 0.02-0.1), so its critic has learned at a hundredth of the configured
-1e-3 (docs/training.md, thirty-third session). Checkpoints still hold one group (at the actor's
+1e-3 (docs/training-log.md, thirty-third session). Checkpoints still hold one group (at the actor's
 rate), so rsl_rl's PPO loads them.
 
 ``freeze_actor(n)`` makes the next ``n`` updates train the critic alone (the actor's loss

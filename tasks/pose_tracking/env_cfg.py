@@ -58,7 +58,7 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "body_offset_rpy": 0.5235987755982988,
             "min_height": 0.08,
             # the integral term on the observed targets (mdp/commands.py): off in training; the
-            # shipped controller's gain is in its policy.json (docs/training.md, thirty-seventh session)
+            # shipped controller's gain is in its policy.json (docs/training-log.md, thirty-seventh session)
             "integral_gain": 0.0,
             "integral_start_s": 1.0,
             "integral_limit": 0.05,
@@ -88,10 +88,10 @@ class PoseTrackingFlatEnvCfg(EnvCfg):
             "keypoint_tracking": RewardTermCfg(rewards.keypoint_tracking, weight=13.0, params={**c, "std": 0.05}),
             # x dt like every term (the paper's weights as the spec reads them): without dt, 80 per
             # metre closed outweighed what standing earns over gamma's ~2 s horizon, and robots
-            # lunged at the target and fell on a knee (docs/training.md, CPU runs)
+            # lunged at the target and fell on a knee (docs/training-log.md, CPU runs)
             "keypoint_progress": RewardTermCfg(rewards.keypoint_progress, weight=80.0, params=c),
             # max_force (N per foot) None: the paper's term, no cap (its single-step solver spikes:
-            # docs/training.md, seventeenth session)
+            # docs/training-log.md, seventeenth session)
             "feet_contact": RewardTermCfg(rewards.feet_contact_force, weight=0.015,
                                           params={"threshold": 1.0, "max_force": None}),
             "initial_leg_joints": RewardTermCfg(rewards.initial_leg_joints, weight=0.4, params={"std": 0.05}),

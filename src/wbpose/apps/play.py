@@ -155,7 +155,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
 
     per_terrain = grouped(terrain_records)
     # by place in the episode: the first command starts from the reset's q_def, the later ones from
-    # wherever the last target left the arm (docs/training.md, thirty-ninth session)
+    # wherever the last target left the arm (docs/training-log.md, thirty-ninth session)
     per_place = grouped(ids["place"])
     return {
         "per_terrain": per_terrain,

@@ -86,7 +86,7 @@ class SimCfg:
     unstable(). No fall the terrains allow comes near it (a 2 m drop lands at 6.3 m/s; the
     shipped policy's training-like rollouts peak at 1.5 m/s: scripts/probe_policy.py speeds), while training logged worlds whose
     EE stayed 100-450 m from its target for a whole command without passing max_speed
-    (docs/training.md, eighteenth session)."""
+    (docs/training-log.md, eighteenth session)."""
 
 
 @wp.kernel
