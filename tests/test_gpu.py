@@ -7,8 +7,9 @@ import warp as wp
 pytestmark = pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graphs need a GPU (run on the device machine)")
 
 
-def make_env(graph: bool, n: int = 64, curriculum: dict | None = None):
-    """pose_tracking_flat on the GPU without random physics; ``curriculum`` adds terms."""
+def make_env(graph: bool, n: int = 64, curriculum: dict | None = None, command: dict | None = None):
+    """pose_tracking_flat on the GPU without random physics; ``curriculum`` adds terms, ``command``
+    sets the ee_pose command's params."""
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
@@ -19,6 +20,7 @@ def make_env(graph: bool, n: int = 64, curriculum: dict | None = None):
     for name in ("ee_mass", "ee_impulse", "push_base"):  # random physics would part the two envs
         cfg.events[name] = None
     cfg.curriculum.update(curriculum or {})
+    cfg.commands["ee_pose"].params.update(command or {})
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
     return env
@@ -140,15 +142,9 @@ def test_arm_starts_follow_set_training_inside_the_graph():
 
 
 def test_hard_command_replay_runs_inside_the_graph_and_follows_set_training():
-    from wbpose import tasks
-    from wbpose.envs import ManagerBasedRLEnv
-
-    cfg = tasks.get("pose_tracking_flat").env_cfg()
-    cfg.scene.num_envs, cfg.device, cfg.sim.graph_env_step = 64, "cuda", True
     # a command every 10 steps, every one of them "far off"
-    cfg.commands["ee_pose"].params.update(resampling_time_s=0.2, reward_window_s=0.1, replay_probability=0.5,
-                                          replay_min_error=1e-6, replay_buffer_size=256)
-    env = ManagerBasedRLEnv(cfg)
+    env = make_env(True, command={"resampling_time_s": 0.2, "reward_window_s": 0.1, "replay_probability": 0.5,
+                                  "replay_min_error": 1e-6, "replay_buffer_size": 256})
     cmd = env.command("ee_pose")
     env.set_training(True)
     for _ in range(60):
