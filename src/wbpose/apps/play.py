@@ -78,8 +78,6 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     """Run until every world finished ``episodes`` episodes; gather per-command figures."""
     import torch
 
-    from wbpose.utils.math import quat_apply_inverse, quat_conj, quat_mul, yaw_quat
-
     env.set_training(False)
     cmd = env.command_manager.primary
     finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
@@ -108,9 +106,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             place = cmd.episode_commands.long() + 1
             # each target where the sampler drew it: in the heading frame of the base at its episode's
             # start (a completion resamples it and a reset moves that frame within the step)
-            heading = yaw_quat(env.reset_base_quat_w)
-            target_h = quat_apply_inverse(heading, cmd.target_pos_w - env.reset_base_pos_w)
-            target_quat_h = quat_mul(quat_conj(heading), cmd.target_quat_w)
+            target_h, target_quat_h = cmd.targets_in_start_heading()
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
             if recorder is not None and steps <= video_steps:

@@ -246,10 +246,18 @@ class KeypointPoseCommand:
         hard = self.just_completed & (self.last["pos_window"] > self.replay_min_error) & env.training_flag
         size = self.replay_buffer_size
         slot = torch.where(hard, (self.replay_pushed + torch.cumsum(hard, 0) - 1) % size, size)
-        heading = yaw_quat(env.reset_base_quat_w)
-        self._replay_pos.index_copy_(0, slot, quat_apply_inverse(heading, self.target_pos_w - env.reset_base_pos_w))
-        self._replay_quat.index_copy_(0, slot, quat_mul(quat_conj(heading), self.target_quat_w))
+        pos_h, quat_h = self.targets_in_start_heading()
+        self._replay_pos.index_copy_(0, slot, pos_h)
+        self._replay_quat.index_copy_(0, slot, quat_h)
         self.replay_pushed += hard.sum()
+
+    def targets_in_start_heading(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each world's target where the sampler drew it: in the heading frame of the base at its
+        episode's start (x forward, z up): position (m) and orientation (w, x, y, z)."""
+        env = self.env
+        heading = yaw_quat(env.reset_base_quat_w)
+        return (quat_apply_inverse(heading, self.target_pos_w - env.reset_base_pos_w),
+                quat_mul(quat_conj(heading), self.target_quat_w))
 
     def _integrate(self, dt: float) -> None:
         """The integral term: from ``integral_start_s`` into the command, each keypoint closer than
