@@ -25,6 +25,8 @@ sim:
   njmax: 160
   iterations: 10
   ls_iterations: 20
+  cone: null
+  impratio: null
   max_speed: 1000.0
   max_base_speed: 20.0
   backend: warp
@@ -195,6 +197,13 @@ commands:
       - 0.1
       body_offset_rpy: 0.5235987755982988
       min_height: 0.08
+      integral_gain: 0.0
+      integral_start_s: 1.0
+      integral_limit: 0.05
+      integral_max_error: 0.05
+      replay_probability: 0.0
+      replay_min_error: 0.05
+      replay_buffer_size: 4096
 rewards:
   keypoint_tracking:
     func: wbpose.tasks.pose_tracking.mdp.rewards:keypoint_tracking
