@@ -575,8 +575,12 @@ def test_play_numbers_each_command_by_its_place_in_the_episode_again_from_1_afte
     # each target where it was drawn, in the heading frame of its episode's start: the world offset
     # from the reset base turned by minus that base's yaw (z unchanged), and the orientation the
     # heading's inverse times the world one, (cos, 0, 0, -sin)(yaw / 2) x q
+    # (each fall's too, under per_failure: the target of the command it fell in)
     assert len(per["target_heading_m"]) == len(per["target_heading_quat"]) == report["commands"]
-    for w, c, got, got_q in zip(per["world"], per["command"], per["target_heading_m"], per["target_heading_quat"]):
+    assert len(falls["target_heading_m"]) == len(falls["target_heading_quat"]) == report["failures"]
+    for w, c, got, got_q in zip(per["world"] + falls["world"], per["command"] + falls["command"],
+                                per["target_heading_m"] + falls["target_heading_m"],
+                                per["target_heading_quat"] + falls["target_heading_quat"]):
         target, base, (qw, qx, qy, qz), (tw, tx, ty, tz) = drawn[(w, c)]
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         dx, dy, dz = (t - b for t, b in zip(target, base))

@@ -21,8 +21,9 @@ unless the command line sets ``env.commands.<name>.params.integral_*``; likewise
 options it was trained with (``contact_options``), unless the command line sets ``env.sim.cone``
 or ``env.sim.impratio``. A world that falls (a failure term, not a time-out) counts in the
 failures; the command it fell in has no errors, unless it ended in the same step. The report's
-``per_failure`` says, for each fall, the command it fell in, how long into it, and the term that
-ended the episode ("unstable": none, the simulation diverged).
+``per_failure`` says, for each fall, the command it fell in, how long into it, the term that
+ended the episode ("unstable": none, the simulation diverged), and that command's target (the
+``target_heading_*`` below).
 ``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
 first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out), and
 ``per_place`` sums the errors up by that place. ``per_command``'s ``target_heading_m`` is each
@@ -90,9 +91,10 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     targets: list[list[float]] = []
     target_quats: list[list[float]] = []
     # each fall: the world, the command it fell in (numbered as above) and its place in the episode,
-    # how long into that command, the failure term(s) that ended it, its terrain
+    # how long into that command, the failure term(s) that ended it, its terrain, and that command's
+    # target as per_command gives it
     falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [], "cause": [],
-                              "terrain": []}
+                              "terrain": [], "target_heading_m": [], "target_heading_quat": []}
     terms = env.termination_manager
     failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
     steps = 0
@@ -134,6 +136,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                 falls["cause"] += ["+".join(n for n, hit in zip(failure_terms, row) if hit) or "unstable"
                                    for row in ended_by]
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
+                falls["target_heading_m"] += target_h[fell].tolist()
+                falls["target_heading_quat"] += target_quat_h[fell].tolist()
             finished += (dones & active).long()
     deg = 180.0 / math.pi
 
