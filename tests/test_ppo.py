@@ -283,6 +283,47 @@ def test_a_critic_rate_of_its_own_refuses_what_cannot_take_it():
         cfg.to_rsl_rl()
 
 
+def test_a_std_floor_from_the_agent_config_holds_the_std_the_actor_draws_with():
+    """agent.actor.min_std=0.3 with an init_std of 0.1: the actor draws with std 0.3 from the
+    start, the export's action_std reads 0.3, and updates leave the std parameter where it was
+    (no gradient below the floor); without the floor the same updates move it."""
+    from wbpose.agents import AgentCfg
+    from wbpose.cli import CliError
+    from wbpose.rl import action_std
+
+    def actor_from(cfg):
+        model = dict(cfg.to_rsl_rl()["actor"])
+        del model["class_name"]
+        torch.manual_seed(0)
+        return MLPModel(_obs(), GROUPS, "actor", ACT, **{**model, "hidden_dims": [32, 32]})
+
+    cfg = AgentCfg()
+    cfg.actor.init_std, cfg.actor.min_std = 0.1, 0.3
+    floored = actor_from(cfg)
+    assert action_std(floored) == pytest.approx([0.3] * ACT)
+    with torch.no_grad():
+        floored.distribution.update(torch.zeros(ENVS, ACT))
+    assert torch.allclose(floored.distribution.std, torch.full((ENVS, ACT), 0.3))
+    cfg.actor.min_std = None
+    free = actor_from(cfg)
+    assert action_std(free) == pytest.approx([0.1] * ACT)
+    _, critic = _models()
+    for actor, moves in ((floored, False), (free, True)):
+        alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01)
+        before = alg.actor.distribution.std_param.detach().clone()
+        for seed in range(3):
+            _update(alg, seed)
+        assert bool((alg.actor.distribution.std_param != before).any()) == moves
+        if not moves:
+            assert action_std(alg.actor) == pytest.approx([0.3] * ACT)
+    for bad, message in ((("actor", 0.0), "agent.actor.min_std=0.0: must be > 0"),
+                         (("critic", 0.1), "agent.critic has no action std")):
+        cfg = AgentCfg()
+        setattr(getattr(cfg, bad[0]), "min_std", bad[1])
+        with pytest.raises(CliError, match=message):
+            cfg.to_rsl_rl()
+
+
 def test_cuda_graph_is_off_on_the_cpu():
     actor, critic = _models()
     alg = _algorithm(SyncFreePPO, actor, critic, desired_kl=0.01, cuda_graph=True)

@@ -47,6 +47,10 @@ class ModelCfg:
     obs_normalization: bool = True
     init_std: float | None = None
     """Initial action std (actor only; None: a deterministic critic head)."""
+    min_std: float | None = None
+    """A floor under the learned action std (actor only): the Gaussian's ``std_range`` starts
+    there, so the std the rollouts draw with and the export reports is never below it (None:
+    rsl_rl's 1e-6). Below the floor the std parameter gets no gradient."""
 
 
 @dataclasses.dataclass
@@ -84,10 +88,15 @@ class AgentCfg:
         for key in ("actor", "critic"):
             model = cfg[key]
             _check_activation(f"agent.{key}.activation", model["activation"])
-            std = model.pop("init_std")
+            std, floor = model.pop("init_std"), model.pop("min_std")
             model["hidden_dims"] = list(model["hidden_dims"])
+            if floor is not None and (std is None or not floor > 0):
+                raise CliError(f"agent.{key}.min_std={floor}: " + ("must be > 0" if std is not None else
+                               f"agent.{key} has no action std (init_std is null)"))
             if std is not None:
                 model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
+                if floor is not None:
+                    model["distribution_cfg"]["std_range"] = [float(floor), 1e6]
         return cfg
 
 

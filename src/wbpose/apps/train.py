@@ -12,6 +12,7 @@
                         at agent.algorithm.learning_rate, e.g. after a reward change)
     action_std=0.1      set the actor's exploration std (every action) after resume= or
                         init_policy= load it: fine-tuning at less noise (appended to params/action_std.yaml)
+                        (agent.actor.min_std=0.05 keeps the learned std from falling below 0.05)
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
