@@ -57,8 +57,10 @@ def load(paths: list[str]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]
             falls["target"] += fell["target_heading_m"]
         else:
             falls = None
-    as_arrays = lambda d: {k: np.array(v).reshape(-1, 3) if k == "target" else np.array(v) for k, v in d.items()}
-    return as_arrays(commands), (as_arrays(falls) if falls is not None else None)
+    for group in (commands, falls or {}):
+        for k, v in group.items():
+            group[k] = np.array(v).reshape(-1, 3) if k == "target" else np.array(v)
+    return commands, falls
 
 
 def table(title: str, key: np.ndarray, edges, pos: np.ndarray, rot: np.ndarray, far_cm: float,
@@ -71,11 +73,8 @@ def table(title: str, key: np.ndarray, edges, pos: np.ndarray, rot: np.ndarray, 
         if not m.any() and not fell:
             continue
         row = f"{f'[{lo:g}, {hi:g})':<24}{m.sum():>9}"
-        if m.any():
-            row += (f"{100 * (pos[m] > far_cm).mean():>7.1f}%{pos[m].mean():>8.2f}{rot[m].mean():>8.2f}"
-                    f"{100 * pos[m].sum() / pos.sum():>8.0f}%")
-        else:
-            row += f"{'':>33}"
+        row += (f"{100 * (pos[m] > far_cm).mean():>7.1f}%{pos[m].mean():>8.2f}{rot[m].mean():>8.2f}"
+                f"{100 * pos[m].sum() / pos.sum():>8.0f}%") if m.any() else " " * 33
         if fall_key is not None:
             row += f"{fell:>7}{100 * fell / (m.sum() + fell):>6.1f}"
         print(row)

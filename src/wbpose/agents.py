@@ -90,9 +90,10 @@ class AgentCfg:
             _check_activation(f"agent.{key}.activation", model["activation"])
             std, floor = model.pop("init_std"), model.pop("min_std")
             model["hidden_dims"] = list(model["hidden_dims"])
-            if floor is not None and (std is None or not floor > 0):
-                raise CliError(f"agent.{key}.min_std={floor}: " + ("must be > 0" if std is not None else
-                               f"agent.{key} has no action std (init_std is null)"))
+            if floor is not None and std is None:
+                raise CliError(f"agent.{key}.min_std={floor}: agent.{key} has no action std (init_std is null)")
+            if floor is not None and not floor > 0:
+                raise CliError(f"agent.{key}.min_std={floor}: must be > 0")
             if std is not None:
                 model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
                 if floor is not None:
