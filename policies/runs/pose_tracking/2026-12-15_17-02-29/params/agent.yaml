@@ -34,6 +34,7 @@ actor:
   activation: elu
   obs_normalization: true
   init_std: 0.5
+  min_std: null
 critic:
   class_name: MLPModel
   hidden_dims:
@@ -43,5 +44,6 @@ critic:
   activation: elu
   obs_normalization: true
   init_std: null
+  min_std: null
 logger: tensorboard
 check_for_nan: true
