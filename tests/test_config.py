@@ -321,3 +321,20 @@ def test_tail_shares_count_the_errors_over_each_threshold():
     assert shares == {"over_5cm": 4 / 8, "over_20cm": 2 / 8}  # a threshold itself is not over it
     assert format_tail(shares) == "over 5 cm 50.0 %, over 20 cm 25.0 %"
     assert math.isnan(tail_shares([])["over_5cm"])
+
+
+def test_the_exploration_schedule_is_a_function_of_the_iteration_alone():
+    """The pose task's schedule: nothing before 3000, then no entropy bonus and a restart to 0.15
+    at 3000, 4200, ..., 11400, the last 1200 before the run's end; off for the base agent. It is
+    the runner's, not rsl_rl's: to_rsl_rl leaves it out."""
+    from wbpose import tasks
+    from wbpose.agents import AgentCfg
+
+    agent = tasks.get("pose_tracking").agent_cfg()
+    at = agent.schedule.at
+    assert at(0) == at(2999) == (None, None)
+    restarts = [i for i in range(agent.max_iterations) if at(i)[1] is not None]
+    assert restarts == list(range(3000, 12600, 1200)) and agent.max_iterations - restarts[-1] == 1200
+    assert {at(i) for i in restarts} == {(0.0, 0.15)} and at(3001) == at(12599) == (0.0, None)
+    assert "schedule" not in agent.to_rsl_rl()
+    assert AgentCfg().schedule.at(10**6) == (None, None)

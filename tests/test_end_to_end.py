@@ -74,9 +74,9 @@ def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
 
 def test_resume_continues_the_run_at_the_next_iteration(trained):
     work, run_dir = trained
-    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
-        "resume=true", cwd=work)
-    assert (run_dir / "model_2.pt").is_file()
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=3", "device=cpu", "log_root=logs",
+        "resume=true", cwd=work)  # max_iterations is the run's total: iteration 2 alone
+    assert (run_dir / "model_2.pt").is_file() and not (run_dir / "model_3.pt").exists()
     assert torch.load(run_dir / "model_2.pt", weights_only=False)["iter"] == 2
 
 
@@ -87,11 +87,12 @@ def test_a_run_resumes_on_the_host_physics_backend(trained, tmp_path):
 
     work, run_dir = trained
     shutil.copytree(work / "logs", tmp_path / "logs")
-    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "log_root=logs", "resume=true",
-        "backend=mujoco", cwd=tmp_path)
+    last_before = max(torch.load(p, weights_only=False)["iter"] for p in run_dir.glob("model_*.pt"))
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", f"max_iterations={last_before + 2}", "log_root=logs",
+        "resume=true", "backend=mujoco", cwd=tmp_path)
     resumed = sorted((tmp_path / "logs").glob(f"*/{run_dir.name}/model_*.pt"))
     last = max(torch.load(p, weights_only=False)["iter"] for p in resumed)
-    assert last == max(torch.load(p, weights_only=False)["iter"] for p in run_dir.glob("model_*.pt")) + 1
+    assert last == last_before + 1
 
 
 def test_a_resumed_run_starts_its_worlds_at_random_episode_lengths(trained, tmp_path):
@@ -102,7 +103,7 @@ def test_a_resumed_run_starts_its_worlds_at_random_episode_lengths(trained, tmp_
 
     _, run_dir = trained
     copy = copy_first_checkpoint(run_dir, tmp_path)
-    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=3", "device=cpu", "log_root=logs",
         "resume=true", "env.episode_length_s=0.6", "env.log_interval=1", cwd=tmp_path)
     time_outs = read_scalars(copy)["Episode_Termination/time_out"]
     assert time_outs[2] > 0.5, time_outs
@@ -115,7 +116,7 @@ def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     copy = copy_first_checkpoint(run_dir, tmp_path)
     before = torch.load(copy / "model_1.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
     assert before.min() > 0.3  # still near the 0.5 it started at
-    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=3", "device=cpu", "log_root=logs",
               "resume=true", "action_std=0.1", cwd=tmp_path)
     assert "action std set to 0.1" in out.stdout
     after = torch.load(copy / "model_2.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
@@ -123,10 +124,47 @@ def test_a_resumed_run_takes_a_set_action_std_and_records_it(trained, tmp_path):
     (record,) = yaml.safe_load((copy / "params" / "action_std.yaml").read_text())
     assert record["action_std"] == 0.1 and record["from_iteration"] == 2  # the first iteration it trains
     assert record["was"] == pytest.approx(before.tolist(), rel=1e-6)
-    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=1", "device=cpu", "log_root=logs",
+    run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=4", "device=cpu", "log_root=logs",
         "resume=true", "action_std=0.2", cwd=tmp_path)  # a second chunk: its record is added, not swapped in
     first, second = yaml.safe_load((copy / "params" / "action_std.yaml").read_text())
     assert first == record and second["action_std"] == 0.2 and second["from_iteration"] == 3
+
+
+def test_the_exploration_schedule_restarts_the_std_by_iteration_and_drops_the_entropy_bonus(trained, tmp_path):
+    """agent.schedule: from iteration 2 on no entropy bonus, and the std set back to 0.1 at
+    iterations 2 and 4 (each checkpoint within an update's step of 0.1 after a restart), left
+    to the updates at 3; the run stops at max_iterations in total, and a finished run is refused."""
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
+    schedule = ["agent.schedule.start=2", "agent.schedule.every=2", "agent.schedule.action_std=0.1",
+                "agent.schedule.entropy_coef=0", "agent.save_interval=1", "agent.algorithm.learning_rate=0.02"]
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=5", "device=cpu", "log_root=logs",
+              "resume=true", *schedule, cwd=tmp_path)
+    assert "iteration 2: entropy coefficient 0 (agent.schedule)" in out.stdout, out.stdout[-2000:]
+    assert "iteration 2: action std set to 0.1" in out.stdout and "iteration 4: action std set to 0.1" in out.stdout
+    assert "iteration 3: action std" not in out.stdout
+    assert sorted(p.name for p in copy.glob("model_*.pt")) == [f"model_{i}.pt" for i in range(1, 5)]
+    std = {i: torch.load(copy / f"model_{i}.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
+           for i in range(1, 5)}
+    assert std[1].min() > 0.3
+    for i in (2, 4):  # Adam moves each std by at most about the learning rate per step, 20 steps an update
+        torch.testing.assert_close(std[i], torch.full_like(std[i], 0.1), atol=0.02 * 20, rtol=0)
+    assert not torch.allclose(std[3], std[2])  # between restarts the std is learned
+    done = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=5", "device=cpu",
+               "log_root=logs", "resume=true", *schedule, cwd=tmp_path, check=False)
+    assert done.returncode == 2 and "the run is complete" in done.stderr, done.stderr[-2000:]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["agent.schedule.start=0", "agent.schedule.every=0"], "agent.schedule.every=0: must be >= 1"),
+    (["agent.schedule.start=0", "agent.schedule.action_std=0"], "agent.schedule.action_std=0"),
+    (["agent.schedule.start=0", "agent.actor.min_std=0.2"], "below agent.actor.min_std=0.2"),
+])
+def test_a_bad_schedule_is_refused_before_training(tmp_path, args, message):
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
+              *args, cwd=tmp_path, check=False)
+    assert out.returncode == 2 and message in out.stderr, out.stderr[-2000:]
+    assert not (tmp_path / "logs").exists()
 
 
 def test_a_resumed_run_warms_its_critic_first_and_records_it(trained, tmp_path):
@@ -134,7 +172,7 @@ def test_a_resumed_run_warms_its_critic_first_and_records_it(trained, tmp_path):
     alone, at agent.algorithm.learning_rate, the next both; the warm-up written into params/."""
     _, run_dir = trained
     copy = copy_first_checkpoint(run_dir, tmp_path)
-    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=2", "device=cpu", "log_root=logs",
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=4", "device=cpu", "log_root=logs",
               "resume=true", "critic_warmup=1", "agent.save_interval=1", "agent.algorithm.learning_rate=2e-3",
               cwd=tmp_path)
     assert "the critic alone trains for the first 1 iterations, at learning rate 0.002" in out.stdout
@@ -167,7 +205,7 @@ def test_a_malformed_action_std_record_is_refused_not_replaced(trained, tmp_path
     _, run_dir = trained
     copy = copy_first_checkpoint(run_dir, tmp_path)
     (copy / "params" / "action_std.yaml").write_text(text)
-    out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=1", "device=cpu", "log_root=logs",
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=2", "max_iterations=3", "device=cpu", "log_root=logs",
               "resume=true", "action_std=0.1", cwd=tmp_path, check=False)
     assert out.returncode == 2 and "action_std.yaml" in out.stderr and "fix or move it" in out.stderr, out.stderr[-2000:]
     assert (copy / "params" / "action_std.yaml").read_text() == text
@@ -197,7 +235,7 @@ def test_a_refused_resume_leaves_the_run_as_it_was(trained):
     work, run_dir = trained
     before = {p: p.read_bytes() for p in (run_dir / "params").iterdir()}
     checkpoints = sorted(run_dir.glob("model_*.pt"))
-    out = run("train.py", "task=pose_tracking_flat", "num_envs=4", "max_iterations=1", "device=cpu", "log_root=logs",
+    out = run("train.py", "task=pose_tracking_flat", "num_envs=4", "max_iterations=100", "device=cpu", "log_root=logs",
               "resume=true", "agent.critic.hidden_dims=[64]", cwd=work, check=False)
     assert out.returncode == 2 and "cannot load checkpoint" in out.stderr, out.stderr[-2000:]
     assert "do not fit this config" in out.stderr  # says why, not only torch's shape list

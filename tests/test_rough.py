@@ -110,7 +110,7 @@ def test_pose_tracking_trains_on_the_rough_mix_and_resumes_its_curriculum(rough_
     args = ["task=pose_tracking", "num_envs=12", "device=cpu", "log_root=logs",
             *(f"env.scene.terrain.{k}={v}" for k, v in SMALL.items()), "env.events.reset_robot.params.per_cell=3"]
     # rough_env set WBPOSE_CACHE: the same grid and reset params load its settled states
-    for extra in (["max_iterations=1"], ["max_iterations=1", "resume=true"]):
+    for extra in (["max_iterations=1"], ["max_iterations=2", "resume=true"]):
         run_script("train.py", *args, *extra, cwd=tmp_path)
     run = next((tmp_path / "logs" / "pose_tracking").iterdir())
     first = torch.load(run / "model_0.pt", weights_only=False)["infos"]["env_state"]["curriculum"]

@@ -54,6 +54,40 @@ class ModelCfg:
 
 
 @dataclasses.dataclass
+class ScheduleCfg:
+    """The exploration schedule of a long run, by iteration, so that one command (resumed chunk
+    by chunk or not) trains the whole recipe: until ``start`` the actor's std is learned under
+    ``agent.algorithm.entropy_coef``; from ``start`` on the entropy bonus is ``entropy_coef`` and
+    every ``every`` iterations (at ``start``, ``start + every``, ...) each action's std is set
+    back to ``action_std``, then falls as the policy learns. A policy trained with the bonus
+    settles at a std of 0.2-0.25 with its mean tuned for that noise; without the bonus the std
+    falls to a few hundredths within about a thousand iterations and the learning rate sits on
+    the adaptive rule's floor, where further iterations stop gaining; setting it back makes the
+    policy explore again (docs/training.md, measured changes)."""
+    start: int | None = None
+    """The first iteration of the schedule (None: off, the std is learned throughout)."""
+    every: int = 1200
+    action_std: float = 0.15
+    entropy_coef: float = 0.0
+
+    def check(self) -> None:
+        if self.start is None:
+            return
+        for key, ok, rule in (("start", self.start >= 0, ">= 0"), ("every", self.every >= 1, ">= 1"),
+                              ("action_std", self.action_std > 0, "> 0"),
+                              ("entropy_coef", self.entropy_coef >= 0, ">= 0")):
+            if not ok:
+                raise ConfigError(f"agent.schedule.{key}={getattr(self, key)}: must be {rule}")
+
+    def at(self, iteration: int) -> tuple[float | None, float | None]:
+        """(entropy_coef, action_std to set) before ``iteration``'s rollout; None: unchanged."""
+        if self.start is None or iteration < self.start:
+            return None, None
+        restart = (iteration - self.start) % self.every == 0
+        return float(self.entropy_coef), (float(self.action_std) if restart else None)
+
+
+@dataclasses.dataclass
 class AgentCfg:
     experiment_name: str = "default"
     num_steps_per_env: int = 24
@@ -68,9 +102,15 @@ class AgentCfg:
     critic: ModelCfg = dataclasses.field(default_factory=ModelCfg)
     logger: str = "tensorboard"
     check_for_nan: bool = True
+    schedule: ScheduleCfg = dataclasses.field(default_factory=ScheduleCfg)
 
     def to_rsl_rl(self) -> dict:
+        self.schedule.check()
+        floor = self.actor.min_std
+        if self.schedule.start is not None and floor is not None and self.schedule.action_std < floor:
+            raise ConfigError(f"agent.schedule.action_std={self.schedule.action_std} is below agent.actor.min_std={floor}")
         cfg = to_dict(self)
+        cfg.pop("schedule")  # applied by wbpose.rl.Runner, not rsl_rl's
         algorithm = cfg["algorithm"]
         graph = algorithm.pop("cuda_graph")
         critic_lr = algorithm.pop("critic_learning_rate")

@@ -126,6 +126,11 @@ class SyncFreePPO(PPO):
         else:
             self._restart_adaptive_lr()
 
+    def set_entropy_coef(self, value: float) -> None:
+        """A new entropy bonus; a captured update holds the old one as a constant, so capture again."""
+        self.entropy_coef = float(value)
+        self._graph = None
+
     @property
     def actor_frozen(self) -> bool:
         return self._frozen_updates > 0

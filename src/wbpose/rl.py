@@ -23,7 +23,56 @@ _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
 
 class Runner(OnPolicyRunner):
-    """OnPolicyRunner whose checkpoints are atomic and carry the env's own state."""
+    """OnPolicyRunner whose checkpoints are atomic and carry the env's own state, and which
+    follows the agent's exploration schedule (``wbpose.agents.ScheduleCfg``) by iteration."""
+
+    def __init__(self, *args, schedule: Any = None, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.schedule = schedule
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        if self.schedule is None or self.schedule.start is None:
+            return super().learn(num_learning_iterations, init_at_random_ep_len)
+        # Each iteration's change applies before its first action is drawn (so the rollout, the
+        # update and the log of that iteration all see it), whatever iteration a run resumes at.
+        act, update = self.alg.act, self.alg.update
+        state = {"iteration": self.current_learning_iteration, "due": True}
+
+        def scheduled_act(obs):
+            if state["due"]:
+                self.apply_schedule(state["iteration"])
+                state["due"] = False
+            return act(obs)
+
+        def scheduled_update():
+            losses = update()
+            state["iteration"] += 1
+            state["due"] = True
+            return losses
+
+        self.alg.act, self.alg.update = scheduled_act, scheduled_update
+        try:
+            return super().learn(num_learning_iterations, init_at_random_ep_len)
+        finally:
+            del self.alg.act, self.alg.update
+
+    def apply_schedule(self, iteration: int) -> None:
+        """The schedule's entropy bonus and std restart at ``iteration`` (on every rank alike)."""
+        entropy, std = self.schedule.at(iteration)
+        lead = getattr(self, "gpu_global_rank", 0) == 0
+        if entropy is not None and entropy != self.alg.entropy_coef:
+            setter = getattr(self.alg, "set_entropy_coef", None)
+            if setter is not None:
+                setter(entropy)
+            else:
+                self.alg.entropy_coef = entropy
+            if lead:
+                print(f"iteration {iteration}: entropy coefficient {entropy:g} (agent.schedule)")
+        if std is not None:
+            old = set_action_std(self.alg.actor, std)
+            if lead:
+                print(f"iteration {iteration}: action std set to {std:g} (agent.schedule; was "
+                      f"{min(old):.3f}-{max(old):.3f})")
 
     def save(self, path: str, infos: dict | None = None) -> None:
         infos = dict(infos or {})
@@ -55,6 +104,12 @@ class Runner(OnPolicyRunner):
             env.load_state_dict(infos["env_state"])
         self.current_learning_iteration += 1
         return self.current_learning_iteration
+
+
+def checkpoint_iteration(path: Path) -> int | None:
+    """The iteration in a checkpoint's name (model_<it>.pt), None for another name."""
+    m = _MODEL_RE.search(Path(path).name)
+    return int(m.group(1)) if m else None
 
 
 def checkpoints(run: Path) -> list[Path]:

@@ -1,6 +1,8 @@
 """Training: ``python train.py task=<name> [key=value ...]``.
 
-    task=pose_tracking  num_envs=4096  max_iterations=1500  seed=42  device=cuda
+    task=pose_tracking  num_envs=4096  max_iterations=12600  seed=42  device=cuda
+                        (max_iterations: the run's total; a resumed run trains until it, so that
+                        the same command, resumed chunk after chunk, ends where one long run would)
     resume=true         continue the latest run of the task (or checkpoint=<file|run>)
     log_root=logs/rsl_rl   config=<params/env.yaml|agent.yaml|params dir>
     init_policy=<policy.pt> a new run whose actor starts from an exported TorchScript policy
@@ -147,6 +149,12 @@ def main(argv: list[str]) -> int:
         from wbpose.rl import resolve_checkpoint
 
         run_dir, resume_from = resolve_checkpoint(args["checkpoint"], log_root, task.name)
+        from wbpose.rl import checkpoint_iteration
+
+        done = checkpoint_iteration(resume_from)
+        if done is not None and done + 1 >= int(agent_cfg.max_iterations):
+            raise ConfigError(f"{resume_from} is iteration {done} of max_iterations={agent_cfg.max_iterations}: the run "
+                              f"is complete; pass a larger max_iterations to train on")
     else:
         stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
         run_dir = log_root / task.name / (stamp + (f"_{args['run_name']}" if args["run_name"] else ""))
@@ -165,7 +173,7 @@ def main(argv: list[str]) -> int:
     env = make_env(env_cfg)
     env.set_training(True)
     vec = RslRlVecEnv(env)
-    runner = Runner(vec, runner_cfg, log_dir=str(run_dir), device=str(env.device))
+    runner = Runner(vec, runner_cfg, log_dir=str(run_dir), device=str(env.device), schedule=agent_cfg.schedule)
     if resume_from is not None:
         start = runner.load_checkpoint(resume_from)
         if lead:
@@ -214,7 +222,7 @@ def main(argv: list[str]) -> int:
             atomic_write_text(run_dir / "params" / "action_std.yaml", yaml.safe_dump(std_records + [
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
                  "was": old}], sort_keys=False))
-    iterations = int(agent_cfg.max_iterations)
+    iterations = int(agent_cfg.max_iterations) - runner.current_learning_iteration  # the run's total
     with stop_on_signals(vec):
         try:
             # a resumed run too (as Isaac Lab's and legged_gym's train scripts do): its worlds all start
