@@ -150,6 +150,14 @@ def test_the_exploration_schedule_restarts_the_std_by_iteration_and_drops_the_en
     for i in (2, 4):  # Adam moves each std by at most about the learning rate per step, 20 steps an update
         torch.testing.assert_close(std[i], torch.full_like(std[i], 0.1), atol=0.02 * 20, rtol=0)
     assert not torch.allclose(std[3], std[2])  # between restarts the std is learned
+    from wbpose.rl import training_time
+
+    last = torch.load(copy / "model_4.pt", weights_only=False)
+    first, resumed = last["infos"]["train_time"]  # the first run's segment, then this one's
+    assert (first["from_iteration"], first["to_iteration"]) == (0, 1) and first["num_envs"] == 8
+    assert (resumed["from_iteration"], resumed["to_iteration"]) == (2, 4) and resumed["device"] == "cpu"
+    assert training_time(last) == {"cpu": pytest.approx(first["seconds"] + resumed["seconds"])}
+    assert resumed["seconds"] > 0
     done = run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=5", "device=cpu",
                "log_root=logs", "resume=true", *schedule, cwd=tmp_path, check=False)
     assert done.returncode == 2 and "the run is complete" in done.stderr, done.stderr[-2000:]

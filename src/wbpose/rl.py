@@ -29,6 +29,8 @@ class Runner(OnPolicyRunner):
     def __init__(self, *args, schedule: Any = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.schedule = schedule
+        self.train_time: list[dict] = []  # the loaded checkpoint's record, this process's segment appended on save
+        self._first_iteration = self.current_learning_iteration
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         if self.schedule is None or self.schedule.start is None:
@@ -79,6 +81,7 @@ class Runner(OnPolicyRunner):
         env = getattr(self.env, "env", None)
         if env is not None and hasattr(env, "state_dict"):
             infos["env_state"] = env.state_dict()
+        infos["train_time"] = self.train_time + [self._segment()]
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = infos
@@ -102,8 +105,29 @@ class Runner(OnPolicyRunner):
         env = getattr(self.env, "env", None)
         if infos and "env_state" in infos and env is not None and hasattr(env, "load_state_dict"):
             env.load_state_dict(infos["env_state"])
+        self.train_time = list((infos or {}).get("train_time", []))
         self.current_learning_iteration += 1
+        self._first_iteration = self.current_learning_iteration
         return self.current_learning_iteration
+
+    def _segment(self) -> dict:
+        """This process's share of the run: its device, its iterations and their seconds (the
+        logger's sum of rollout and update times), so that a run resumed in chunks, on whatever
+        cards, says how long it trained where (``training_time``)."""
+        device = str(self.device)
+        name = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
+        return {"device": name, "num_envs": int(self.env.num_envs), "from_iteration": self._first_iteration,
+                "to_iteration": int(self.current_learning_iteration),
+                "seconds": round(float(getattr(self.logger, "tot_time", 0.0)), 1)}
+
+
+def training_time(checkpoint: dict) -> dict[str, float]:
+    """Seconds of training behind a loaded checkpoint, per device name (its ``train_time``
+    record; empty for a checkpoint written without one)."""
+    total: dict[str, float] = {}
+    for segment in (checkpoint.get("infos") or {}).get("train_time", []):
+        total[segment["device"]] = total.get(segment["device"], 0.0) + float(segment["seconds"])
+    return total
 
 
 def checkpoint_iteration(path: Path) -> int | None:

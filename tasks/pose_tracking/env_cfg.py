@@ -172,9 +172,11 @@ def event_terms() -> dict[str, EventTermCfg]:
         # reset states settled on every terrain cell (wbpose.envs.initial_states)
         "reset_robot": EventTermCfg(mdp.ResetFromDataset, mode="reset", params={
             "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0}),
-        # off: every episode's arm starts at q_def (docs/training.md says what it is for)
+        # a quarter of the training episodes start the arm in a stored workspace configuration, the
+        # rest at q_def: from scratch, 1.26 cm lower flat mean error at 1700 iterations than with
+        # every arm at q_def (docs/training.md)
         "arm_start": EventTermCfg(mdp.RandomArmStart, mode="reset", params={
-            "probability": 0.0, "min_ee_height": 0.0}),
+            "probability": 0.25, "min_ee_height": 0.0}),
         "ee_mass": EventTermCfg(mdp.RandomizeEEMass, mode="startup", params={"mass_range": (0.0, 2.0)}),
         "ee_impulse": EventTermCfg(mdp.EEImpulse, mode="interval", interval_range_s=(3.0, 4.0),
                                    params={"force": 10.0}),
