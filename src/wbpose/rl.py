@@ -113,7 +113,8 @@ class Runner(OnPolicyRunner):
     def _segment(self) -> dict:
         """This process's share of the run: its device, its iterations and their seconds (the
         logger's sum of rollout and update times), so that a run resumed in chunks, on whatever
-        cards, says how long it trained where (``training_time``)."""
+        cards, says how long it trained where (``training_time``). A segment written elsewhere
+        may add ``concurrent_runs``: how many runs shared the card, each at that share of its rate."""
         device = str(self.device)
         name = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
         return {"device": name, "num_envs": int(self.env.num_envs), "from_iteration": self._first_iteration,

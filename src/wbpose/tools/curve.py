@@ -1,0 +1,148 @@
+"""A run's learning curve from evaluations of its checkpoints: ``python -m wbpose.tools.curve reports=<...>``.
+
+    reports=<report.json>[,...]  play.py reports of checkpoints of one run, on one protocol (e.g. the
+                                 flat one of docs/training.md); each names the checkpoint it played
+    out=<curve.png>              the plot (needs matplotlib; none without it)
+    json=<curve.json>            the table as JSON
+    gpu_minutes=<i>@<m>[,...]    minutes of training at iteration i, for checkpoints that do not
+                                 record their own training time (wbpose.rl.training_time)
+
+Prints, per checkpoint by iteration: the training minutes behind it (per device, from the
+checkpoint's own record), the mean and median window errors, and the shares of commands more
+than 5 and 20 cm off. The plot draws the position error (mean, median) and the tail shares
+against the iteration, with the minutes on a second axis where they are known.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from wbpose.cli import parse_overrides, resolve
+from wbpose.errors import ConfigError
+from wbpose.io import atomic_path, atomic_write_text, check_output_path
+
+EXTRA = {"reports": "", "out": "", "json": "", "gpu_minutes": ""}
+PROTOCOL = ("task", "num_envs", "device", "seed", "terrain", "level", "backend", "mass_range", "integrator")
+
+
+def _minutes_given(text: str) -> dict[int, float]:
+    given = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        try:
+            it, minutes = item.split("@")
+            given[int(it)] = float(minutes)
+        except ValueError:
+            raise ConfigError(f"gpu_minutes: write <iteration>@<minutes>[,...], got {item!r}") from None
+    return given
+
+
+def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = None) -> list[dict[str, Any]]:
+    """One row per report, by iteration: the checkpoint's iteration and training time, the
+    report's errors and tail shares. ConfigError for reports of different protocols or without
+    the checkpoint they played."""
+    import torch
+
+    from wbpose.rl import checkpoint_iteration, training_time
+
+    rows, protocol = [], None
+    for path in reports:
+        try:
+            report = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"cannot read report {path}: {exc}") from None
+        if not isinstance(report, dict) or "position_tail" not in report or "policy" not in report:
+            raise ConfigError(f"{path} is not a play.py report with tail shares")
+        mine = {k: report.get(k) for k in PROTOCOL}
+        if protocol is not None and mine != protocol[1]:
+            diff = [k for k in PROTOCOL if mine[k] != protocol[1][k]]
+            raise ConfigError(f"{path} and {protocol[0]} are different protocols ({', '.join(diff)})")
+        protocol = protocol or (path, mine)
+        checkpoint = Path(report["policy"])
+        iteration = checkpoint_iteration(checkpoint)
+        if iteration is None or not checkpoint.is_file():
+            raise ConfigError(f"{path}: its policy {checkpoint} is not a checkpoint file here (model_<it>.pt)")
+        seconds = training_time(torch.load(checkpoint, map_location="cpu", weights_only=False))
+        minutes = {device: s / 60 for device, s in seconds.items()}
+        if not minutes and minutes_given and iteration in minutes_given:
+            minutes = {"given": minutes_given[iteration]}
+        rows.append({"iteration": iteration, "checkpoint": str(checkpoint), "minutes": minutes,
+                     "commands": report["commands"], "failures": report["failures"],
+                     "position_cm": {k: report["position_error_window_cm"][k] for k in ("mean", "median")},
+                     "orientation_deg": {k: report["orientation_error_window_deg"][k] for k in ("mean", "median")},
+                     "over_5cm": report["position_tail"]["over_5cm"], "over_20cm": report["position_tail"]["over_20cm"]})
+    return sorted(rows, key=lambda r: r["iteration"])
+
+
+def format_rows(rows: list[dict[str, Any]]) -> str:
+    lines = [f"{'iteration':>9} {'minutes':>8} {'pos mean':>8} {'median':>7} {'rot mean':>8} {'median':>7} "
+             f"{'>5 cm':>6} {'>20 cm':>6} {'fallen':>6}"]
+    for r in rows:
+        minutes = f"{sum(r['minutes'].values()):8.1f}" if r["minutes"] else f"{'-':>8}"
+        lines.append(f"{r['iteration']:>9} {minutes} {r['position_cm']['mean']:8.2f} {r['position_cm']['median']:7.2f} "
+                     f"{r['orientation_deg']['mean']:8.2f} {r['orientation_deg']['median']:7.2f} "
+                     f"{100 * r['over_5cm']:5.1f}% {100 * r['over_20cm']:5.1f}% {r['failures']:>6}")
+    return "\n".join(lines)
+
+
+def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ConfigError("out=<png> needs matplotlib: pip install 'wbpose[plot]'") from None
+    its = [r["iteration"] for r in rows]
+    fig, (ax, tail) = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax.plot(its, [r["position_cm"]["mean"] for r in rows], "o-", label="mean")
+    ax.plot(its, [r["position_cm"]["median"] for r in rows], "s-", label="median")
+    ax.set_yscale("log")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("window position error (cm)")
+    ax.legend(fontsize=8)
+    tail.plot(its, [100 * r["over_5cm"] for r in rows], "o-", label="> 5 cm")
+    tail.plot(its, [100 * r["over_20cm"] for r in rows], "s-", label="> 20 cm")
+    tail.set_xlabel("iteration")
+    tail.set_ylabel("commands (%)")
+    tail.legend(fontsize=8)
+    timed = [(r["iteration"], sum(r["minutes"].values())) for r in rows if r["minutes"]]
+    if len(timed) >= 2:  # minutes as a second x axis, linear in the iterations between the known points
+        import numpy as np
+
+        known_it, known_min = map(np.asarray, zip(*timed))
+        top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, known_it, known_min),
+                                                   lambda m: np.interp(m, known_min, known_it)))
+        top.set_xlabel("training minutes", fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str]) -> int:
+    args = resolve(parse_overrides(argv), EXTRA)
+    reports = [Path(s) for s in str(args["reports"]).split(",") if s.strip()]
+    if not reports:
+        raise ConfigError("reports=<report.json>[,...] is required (play.py reports of one run's checkpoints)")
+    for key, suffix in (("out", ".png"), ("json", ".json")):
+        if args[key]:
+            check_output_path(Path(args[key]), key, (suffix,))
+    rows = curve_rows(reports, _minutes_given(str(args["gpu_minutes"])))
+    print(format_rows(rows))
+    if args["json"]:
+        atomic_write_text(Path(args["json"]), json.dumps(rows, indent=1))
+    if args["out"]:
+        run = Path(rows[-1]["checkpoint"]).parent.name
+        print(f"plot written to {plot_rows(rows, Path(args['out']), f'learning curve of {run}')}")
+    return 0
+
+
+if __name__ == "__main__":
+    from wbpose.cli import run
+
+    sys.exit(run(main))

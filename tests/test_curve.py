@@ -1,0 +1,52 @@
+"""wbpose.tools.curve: a run's learning curve from play.py reports of its checkpoints."""
+
+import json
+
+import pytest
+import torch
+
+from wbpose.errors import ConfigError
+from wbpose.tools import curve
+
+
+def report(tmp_path, it, mean, over5, minutes=None, terrain="flat"):
+    ck = tmp_path / "run" / f"model_{it}.pt"
+    ck.parent.mkdir(exist_ok=True)
+    segments = [] if minutes is None else [{"device": "NVIDIA H100", "num_envs": 4096, "from_iteration": 0,
+                                            "to_iteration": it, "seconds": 60.0 * minutes}]
+    torch.save({"iter": it, "infos": {"train_time": segments}}, ck)
+    path = tmp_path / f"r{it}.json"
+    path.write_text(json.dumps({
+        "task": "pose_tracking", "num_envs": 64, "device": "cpu", "seed": 42, "terrain": terrain, "level": 0,
+        "backend": "warp", "mass_range": [0, 2], "integrator": None, "policy": str(ck), "commands": 100,
+        "failures": 1, "position_error_window_cm": {"mean": mean, "median": mean / 2},
+        "orientation_error_window_deg": {"mean": 3 * mean, "median": mean},
+        "position_tail": {"over_5cm": over5, "over_20cm": over5 / 4}}))
+    return path
+
+
+def test_rows_follow_the_iterations_with_the_checkpoints_own_minutes(tmp_path):
+    paths = [report(tmp_path, 800, 9.0, 0.5, minutes=10), report(tmp_path, 250, 30.0, 0.9)]
+    rows = curve.curve_rows(paths, {250: 3.5})
+    assert [r["iteration"] for r in rows] == [250, 800]
+    assert rows[0]["minutes"] == {"given": 3.5} and rows[1]["minutes"] == {"NVIDIA H100": pytest.approx(10.0)}
+    assert rows[1]["position_cm"] == {"mean": 9.0, "median": 4.5} and rows[1]["over_20cm"] == 0.125
+    table = curve.format_rows(rows)
+    assert table.splitlines()[1].split()[:3] == ["250", "3.5", "30.00"]
+    assert curve.main([f"reports={paths[0]},{paths[1]}", f"out={tmp_path / 'c.png'}", f"json={tmp_path / 'c.json'}",
+                       "gpu_minutes=250@3.5"]) == 0
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    assert [r["iteration"] for r in json.loads((tmp_path / "c.json").read_text())] == [250, 800]
+
+
+def test_reports_of_other_protocols_or_without_a_checkpoint_are_refused(tmp_path):
+    a, b = report(tmp_path, 250, 30.0, 0.9), report(tmp_path, 800, 9.0, 0.5, terrain="stairs_up")
+    with pytest.raises(ConfigError, match="different protocols \\(terrain\\)"):
+        curve.curve_rows([a, b])
+    data = json.loads(a.read_text())
+    data["policy"] = "policies/pose_tracking_alma.pt"
+    a.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="not a checkpoint file"):
+        curve.curve_rows([a])
+    with pytest.raises(ConfigError, match="gpu_minutes: write"):
+        curve.main([f"reports={b}", "gpu_minutes=800"])
