@@ -1,6 +1,6 @@
 experiment_name: pose_tracking
 num_steps_per_env: 24
-max_iterations: 3000
+max_iterations: 12600
 save_interval: 25
 seed: 42
 init_at_random_ep_len: true
@@ -47,3 +47,8 @@ critic:
   min_std: null
 logger: tensorboard
 check_for_nan: true
+schedule:
+  start: 3000
+  every: 1200
+  action_std: 0.15
+  entropy_coef: 0.0
