@@ -29,6 +29,7 @@ def copy_first_checkpoint(run_dir: Path, tmp_path: Path) -> Path:
 
     copy = tmp_path / "logs" / "pose_tracking_flat" / run_dir.name
     shutil.copytree(run_dir / "params", copy / "params")
+    (copy / "params" / "resumes.yaml").unlink(missing_ok=True)  # resumptions of the shared run, after model_1
     shutil.copy(run_dir / "model_1.pt", copy / "model_1.pt")
     return copy
 
@@ -175,6 +176,66 @@ def test_a_bad_schedule_is_refused_before_training(tmp_path, args, message):
     assert not (tmp_path / "logs").exists()
 
 
+def test_a_resumed_run_trains_with_its_recorded_config_and_appends_each_resumption(trained, tmp_path):
+    """resume=: the run's params/ are the config (here its save_interval of 1, which the task's
+    default of 50 is not), the command line's keys go on top, the record stays byte for byte and
+    each resumption is appended to params/resumes.yaml; run_config=false takes the defaults."""
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
+    agent = yaml.safe_load((copy / "params" / "agent.yaml").read_text())
+    agent["save_interval"] = 1
+    (copy / "params" / "agent.yaml").write_text(yaml.safe_dump(agent, sort_keys=False))
+    record = {p.name: p.read_bytes() for p in (copy / "params").iterdir()}
+    run("train.py", "task=pose_tracking_flat", "max_iterations=4", "device=cpu", "log_root=logs", "resume=true",
+        "env.rewards.keypoint_tracking.weight=2", cwd=tmp_path)  # num_envs=8 from the record
+    assert sorted(p.name for p in copy.glob("model_*.pt")) == ["model_1.pt", "model_2.pt", "model_3.pt"]
+    assert torch.load(copy / "model_3.pt", weights_only=False)["infos"]["train_time"][-1]["num_envs"] == 8
+    assert {p.name: p.read_bytes() for p in (copy / "params").iterdir() if p.name in record} == record
+    run("train.py", "task=pose_tracking_flat", "num_envs=4", "max_iterations=6", "device=cpu", "log_root=logs",
+        "resume=true", "run_config=false", cwd=tmp_path)  # the default save_interval: the last iteration alone
+    assert sorted(p.name for p in copy.glob("model_*.pt"))[-2:] == ["model_3.pt", "model_5.pt"]
+    first, second = yaml.safe_load((copy / "params" / "resumes.yaml").read_text())
+    assert first == {"from_iteration": 2, "checkpoint": "model_1.pt", "run_config": True, "overrides": {
+        "task": "pose_tracking_flat", "max_iterations": 4, "device": "cpu", "env.rewards.keypoint_tracking.weight": 2}}
+    assert second["from_iteration"] == 4 and second["run_config"] is False and second["overrides"]["num_envs"] == 4
+
+
+def test_a_checkpoint_of_another_task_is_refused_unless_asked_for(trained, tmp_path):
+    _, run_dir = trained
+    out = run("train.py", "task=pose_tracking", f"checkpoint={run_dir / 'model_1.pt'}", "max_iterations=9",
+              "device=cpu", cwd=tmp_path, check=False)
+    assert out.returncode == 2 and "is a run of 'pose_tracking_flat'" in out.stderr, out.stderr[-2000:]
+    assert "other_task=true" in out.stderr and not (tmp_path / "logs").exists()
+
+
+def test_an_interrupt_before_the_first_iteration_saves_nothing(trained, tmp_path, monkeypatch):
+    """Interrupted before any update of this process (a signal at the first step), a resumed run
+    writes no checkpoint: one would carry the loaded weights under the next iteration's number."""
+    from wbpose.envs.rsl_rl import RslRlVecEnv
+
+    def interrupted(self, actions):
+        raise KeyboardInterrupt("signal 15")
+
+    monkeypatch.setattr(RslRlVecEnv, "step", interrupted)
+    monkeypatch.setenv("WBPOSE_TEST_SUBPROCESS", "")
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
+    out = run("train.py", "task=pose_tracking_flat", "max_iterations=9", "device=cpu", "log_root=logs",
+              "resume=true", cwd=tmp_path, check=False)
+    assert out.returncode == 130 and "nothing new to save" in out.stdout, out.stdout[-2000:]
+    assert sorted(p.name for p in copy.glob("model_*.pt")) == ["model_1.pt"]
+
+
+def test_a_temporary_file_of_an_interrupted_write_is_removed_at_the_next_start(trained, tmp_path):
+    _, run_dir = trained
+    copy = copy_first_checkpoint(run_dir, tmp_path)
+    (copy / ".model_2.k3j_x9a1.pt").write_bytes(b"half a checkpoint")
+    out = run("train.py", "task=pose_tracking_flat", "max_iterations=3", "device=cpu", "log_root=logs",
+              "resume=true", cwd=tmp_path)
+    assert "removed" in out.stdout and not list(copy.glob(".model_*"))
+    assert (copy / "model_2.pt").is_file()
+
+
 def test_a_resumed_run_warms_its_critic_first_and_records_it(trained, tmp_path):
     """critic_warmup= after resume= (a changed reward): the first iteration trains the critic
     alone, at agent.algorithm.learning_rate, the next both; the warm-up written into params/."""
@@ -283,6 +344,10 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("play.py", ["report=."], "is a folder"),
     ("play.py", ["plot=true", "plot_file=errors.xyz"], "must end in .png"),
     ("train.py", ["task=pose_tracking_flat", "max_iterations=0"], "max_iterations must be >= 1"),
+    ("train.py", ["task=pose_tracking_flat", "run_name=../elsewhere"], "without path separators or '..'"),
+    ("train.py", ["task=pose_tracking_flat", "seed=1", "seed=2"], "seed is given twice (seed=1 and seed=2)"),
+    ("train.py", ["task=pose_tracking_flat", "config=."], "a folder without env.yaml or agent.yaml"),
+    ("play.py", ["policy=policies/pose_tracking_alma.pt", "checkpoint=logs"], "policy= and checkpoint= both"),
     ("train.py", ["task=pose_tracking_flat", "agent.actor.activation=nope"], "Invalid activation"),
     # refused by the managers and terms while the env is built, before anything is written
     ("train.py", ["task=pose_tracking_flat", "env.curriculum.tracking_std.params.reward=nope"],

@@ -62,10 +62,14 @@ def parse_overrides(argv: Sequence[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if any(arg.startswith("--") for arg in argv):
         raise ConfigError(f"write {_flag_hints(argv)} (arguments are key=value)")
+    given: dict[str, str] = {}
     for arg in argv:
         key, sep, raw = arg.partition("=")
         if not sep or not key:
             raise ConfigError(f"expected key=value, got {arg!r}")
+        if key in given:  # which one was meant is a guess either way
+            raise ConfigError(f"{key} is given twice ({given[key]} and {arg}): pass it once")
+        given[key] = arg
         try:
             out[key] = yaml.safe_load(raw) if raw != "" else ""
         except yaml.YAMLError as exc:

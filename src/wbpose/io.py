@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -83,6 +84,21 @@ def atomic_path(path: str | Path):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Remove the temporary files that ``atomic_path`` left in ``folder`` when its process was
+    killed mid-write (``.<name>.<8 random characters><suffix>``: never a finished file, which
+    is renamed onto its own name); returns them. For a folder one process writes, such as a
+    run's, at the start of that process."""
+    folder = Path(folder)
+    stale = [p for p in folder.glob(".*") if p.is_file() and _TEMPORARY.fullmatch(p.name)] if folder.is_dir() else []
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
+_TEMPORARY = re.compile(r"\..+\.[a-z0-9_]{8}(\.[A-Za-z0-9]+)?")
 
 
 def check_output_path(path: str | Path, key: str = "", suffixes: tuple[str, ...] = ()) -> Path:

@@ -33,12 +33,14 @@ class Runner(OnPolicyRunner):
         self._first_iteration = self.current_learning_iteration
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
-        if self.schedule is None or self.schedule.start is None:
-            return super().learn(num_learning_iterations, init_at_random_ep_len)
-        # Each iteration's change applies before its first action is drawn (so the rollout, the
+        # Each iteration's schedule applies before its first action is drawn (so the rollout, the
         # update and the log of that iteration all see it), whatever iteration a run resumes at.
         act, update = self.alg.act, self.alg.update
-        state = {"iteration": self.current_learning_iteration, "due": True}
+        scheduled = self.schedule is not None and self.schedule.start is not None
+        state = {"iteration": self.current_learning_iteration, "due": scheduled}
+        self.updates_done = 0
+        count = getattr(getattr(self.env, "env", None), "unstable_count", None)
+        self._unstable_seen = 0 if count is None else int(count)
 
         def scheduled_act(obs):
             if state["due"]:
@@ -46,17 +48,35 @@ class Runner(OnPolicyRunner):
                 state["due"] = False
             return act(obs)
 
-        def scheduled_update():
+        def counted_update():
             losses = update()
+            self.updates_done += 1
             state["iteration"] += 1
-            state["due"] = True
+            state["due"] = scheduled
+            self._warn_if_unstable()
             return losses
 
-        self.alg.act, self.alg.update = scheduled_act, scheduled_update
+        self.alg.act, self.alg.update = scheduled_act, counted_update
         try:
             return super().learn(num_learning_iterations, init_at_random_ep_len)
         finally:
             del self.alg.act, self.alg.update
+
+    def _warn_if_unstable(self) -> None:
+        """A loud line when most of the last iteration's steps reset their world as unstable
+        (the physics blowing up everywhere trains nothing, silently). One read of the env's
+        device counter per iteration, after the update's own read."""
+        env = getattr(self.env, "env", None)
+        count = getattr(env, "unstable_count", None)
+        if count is None:
+            return
+        total = int(count)
+        new, self._unstable_seen = total - self._unstable_seen, total
+        steps = self.cfg["num_steps_per_env"] * self.env.num_envs
+        if new > steps / 2 and getattr(self, "gpu_global_rank", 0) == 0:
+            print(f"WARNING: {new} of the last iteration's {steps} world steps were reset as unstable (joint or "
+                  f"base speeds past env.sim.max_speed / max_base_speed): the physics is blowing up; check the "
+                  f"time step, the gains and the actions' scale", flush=True)
 
     def apply_schedule(self, iteration: int) -> None:
         """The schedule's entropy bonus and std restart at ``iteration`` (on every rank alike)."""

@@ -45,6 +45,8 @@ def config_file_overrides(path: str) -> dict[str, Any]:
     file with top-level ``env:`` and/or ``agent:`` sections."""
     p = Path(path)
     files = [p / "env.yaml", p / "agent.yaml"] if p.is_dir() else [p]
+    if p.is_dir() and not any(f.is_file() for f in files):
+        raise ConfigError(f"config={p}: a folder without env.yaml or agent.yaml (a run's params/ folder has them)")
     out: dict[str, Any] = {}
     for f in files:
         if p.is_dir() and not f.is_file():

@@ -249,6 +249,8 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
     checkpoint=, the shipped policy (evaluated on flat ground), or the latest local run."""
     policy_file = overrides.get("policy") or ""
     checkpoint = overrides.get("checkpoint") or ""
+    if policy_file and checkpoint:
+        raise ConfigError("policy= and checkpoint= both name what to play: pass one")
     task_name = overrides.get("task")
     log_root = Path(str(overrides.get("log_root") or EXTRA["log_root"]))
 

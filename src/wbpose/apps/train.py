@@ -3,7 +3,11 @@
     task=pose_tracking  num_envs=4096  max_iterations=12600  seed=42  device=cuda
                         (max_iterations: the run's total; a resumed run trains until it, so that
                         the same command, resumed chunk after chunk, ends where one long run would)
-    resume=true         continue the latest run of the task (or checkpoint=<file|run>)
+    resume=true         continue the latest run of the task (or checkpoint=<file|run>) with the
+                        config it recorded (params/env.yaml, agent.yaml) and the overrides given
+                        now, each resumption appended to params/resumes.yaml
+                        (run_config=false: the task's current defaults instead of the record;
+                        other_task=true: a checkpoint of another task, its weights under this one)
     log_root=logs/rsl_rl   config=<params/env.yaml|agent.yaml|params dir>
     init_policy=<policy.pt> a new run whose actor starts from an exported TorchScript policy
                         (e.g. policies/pose_tracking_alma.pt): weights, observation normaliser
@@ -34,10 +38,14 @@ from pathlib import Path
 
 from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
 from wbpose.cli import parse_overrides
+from wbpose.config import check_value
 from wbpose.errors import ConfigError
 
+RUN_KEYS = ("resume", "checkpoint", "log_root", "run_config", "other_task")
+"""Keys that say which run to continue and how, not how to train it: left out of its records."""
+
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
-         "init_policy": "", "critic_warmup": 50, "action_std": 0.0}
+         "init_policy": "", "critic_warmup": 50, "action_std": 0.0, "run_config": True, "other_task": False}
 
 
 def distributed_settings(distributed: bool, environ: dict, device: str, seed: int) -> dict:
@@ -100,6 +108,31 @@ def _warm_critic(runner, updates: int, class_name: str, critic_lr: float | None 
         raise ConfigError(f"critic_warmup={updates}: {exc}") from None
 
 
+def _recorded_task(params: Path) -> str | None:
+    """The experiment (task) name a run's params/agent.yaml records, None without one."""
+    from wbpose.io import load_yaml
+
+    agent = params / "agent.yaml"
+    data = load_yaml(agent) if agent.is_file() else None
+    return data.get("experiment_name") if isinstance(data, dict) else None
+
+
+def _with_run_config(overrides: dict, task, run_dir: Path, given: dict) -> dict:
+    """The overrides of a resumption: the run's recorded configs first (as ``config=``), then
+    what this command line gives. A run of another task is refused unless ``other_task=true``,
+    which, like ``run_config=false``, takes this task's current defaults instead."""
+    params = run_dir / "params"
+    theirs, ours = _recorded_task(params), task.agent_cfg().experiment_name
+    if theirs is not None and theirs != ours:
+        if not given["other_task"]:
+            raise ConfigError(f"{run_dir} is a run of {theirs!r} (its params/agent.yaml), not of {ours!r}: pass "
+                              f"task={theirs}, or other_task=true to train its weights under {ours!r}")
+        return overrides
+    if not given["run_config"] or "config" in overrides or not (params / "env.yaml").is_file():
+        return overrides
+    return {"config": str(params), **overrides}
+
+
 def _records(path: Path) -> list:
     """The earlier records of a run's params/<history>.yaml (none when it has no file yet); a
     file that is not a YAML list is refused, not replaced: it holds the run's history."""
@@ -118,8 +151,19 @@ def _records(path: Path) -> list:
 
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
+    command = dict(overrides)  # as given, for the run's records
     check_arguments(overrides, EXTRA)
     task = load_task(overrides.get("task"))
+    given = {k: check_value(k, overrides[k], EXTRA[k]) if k in overrides else v for k, v in EXTRA.items()}
+    run_name = str(given["run_name"])
+    if run_name and (Path(run_name).name != run_name or run_name in (".", "..")):
+        raise ConfigError(f"run_name={run_name!r}: a folder name, without path separators or '..'")
+    resumed = None  # (run folder, checkpoint) of a resumed run, resolved before the configs
+    if given["resume"] or given["checkpoint"]:
+        from wbpose.rl import resolve_checkpoint
+
+        resumed = resolve_checkpoint(str(given["checkpoint"]), Path(given["log_root"]), task.name)
+        overrides = _with_run_config(overrides, task, resumed[0], given)
     env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA)
     if int(agent_cfg.max_iterations) < 1:
         raise ConfigError("max_iterations must be >= 1")
@@ -145,11 +189,10 @@ def main(argv: list[str]) -> int:
     if "action_std" in overrides and "agent.actor.init_std" in overrides:
         raise ConfigError("action_std= and agent.actor.init_std= both set the std: pass one")
     resume_from = None
-    if args["resume"] or args["checkpoint"]:
-        from wbpose.rl import resolve_checkpoint
-
-        run_dir, resume_from = resolve_checkpoint(args["checkpoint"], log_root, task.name)
+    if resumed is not None:
         from wbpose.rl import checkpoint_iteration
+
+        run_dir, resume_from = resumed
 
         done = checkpoint_iteration(resume_from)
         if done is not None and done + 1 >= int(agent_cfg.max_iterations):
@@ -163,6 +206,7 @@ def main(argv: list[str]) -> int:
     own_critic_lr = agent_cfg.algorithm.critic_learning_rate  # the critic's rate throughout, warm-up too
     critic_lr = float(own_critic_lr or agent_cfg.algorithm.learning_rate)  # the warm-up's rate after a resume
     warm_records = _records(run_dir / "params" / "warmup.yaml") if warm_resumed else []
+    resume_records = _records(run_dir / "params" / "resumes.yaml") if resume_from is not None else []
 
     import torch
 
@@ -205,10 +249,19 @@ def main(argv: list[str]) -> int:
             print(f"action std set to {args['action_std']} (was {', '.join(f'{x:.3f}' for x in old)})")
     if lead:  # only rank 0 writes to the run folder; after the load, so a refused one changes nothing
         run_dir.mkdir(parents=True, exist_ok=True)
-        dump_params(run_dir, env_cfg, agent_cfg)
         import yaml
 
-        from wbpose.io import atomic_write_text
+        from wbpose.io import atomic_write_text, remove_stale_temporaries
+
+        for stale in remove_stale_temporaries(run_dir) + remove_stale_temporaries(run_dir / "params"):
+            print(f"removed {stale}, left by a write that was interrupted")
+        if resume_from is None or not (run_dir / "params" / "env.yaml").is_file():
+            dump_params(run_dir, env_cfg, agent_cfg)
+        else:  # the run's own record stays as it was written; each resumption is appended
+            atomic_write_text(run_dir / "params" / "resumes.yaml", yaml.safe_dump(resume_records + [
+                {"from_iteration": runner.current_learning_iteration, "checkpoint": resume_from.name,
+                 "overrides": {k: v for k, v in command.items() if k not in RUN_KEYS},
+                 "run_config": bool(args["run_config"]) and not args["other_task"]}], sort_keys=False))
 
         if args["init_policy"]:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
@@ -230,6 +283,10 @@ def main(argv: list[str]) -> int:
             # for the whole chunk, every batch of one phase of the 4 s command
             runner.learn(iterations, init_at_random_ep_len=agent_cfg.init_at_random_ep_len)
         except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM: keep what was learned since the last save
+            if not getattr(runner, "updates_done", 0):  # no iteration ran: a save would label old weights anew
+                if lead:
+                    print("interrupted before the first iteration ended: nothing new to save")
+                return 130
             if lead:
                 last = run_dir / f"model_{runner.current_learning_iteration}.pt"
                 runner.save(str(last))
