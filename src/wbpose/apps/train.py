@@ -158,6 +158,8 @@ def main(argv: list[str]) -> int:
     run_name = str(given["run_name"])
     if run_name and (Path(run_name).name != run_name or run_name in (".", "..")):
         raise ConfigError(f"run_name={run_name!r}: a folder name, without path separators or '..'")
+    if given["init_policy"] and (given["resume"] or given["checkpoint"]):
+        raise ConfigError("init_policy= starts a new run; it does not go with resume= or checkpoint=")
     resumed = None  # (run folder, checkpoint) of a resumed run, resolved before the configs
     if given["resume"] or given["checkpoint"]:
         from wbpose.rl import resolve_checkpoint
@@ -175,8 +177,6 @@ def main(argv: list[str]) -> int:
     lead = dist["rank"] == 0
     log_root = Path(args["log_root"])
 
-    if args["init_policy"] and (args["resume"] or args["checkpoint"]):
-        raise ConfigError("init_policy= starts a new run; it does not go with resume= or checkpoint=")
     resuming = bool(args["resume"] or args["checkpoint"])
     if "critic_warmup" in overrides and not (args["init_policy"] or resuming):
         raise ConfigError("critic_warmup= goes with init_policy= or resume= (a new run's critic learns along with its actor)")
