@@ -21,6 +21,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from wbpose.config import FINITE, at_least, bounded, positive
 from wbpose.io import atomic_path
 from wbpose.sim.model import GROUND_CONTYPE
 from wbpose.terrains.types import TERRAIN_TYPES
@@ -44,19 +45,19 @@ def _default_proportions() -> dict[str, float]:
 
 @dataclasses.dataclass
 class TerrainCfg:
-    num_rows: int = 10
+    num_rows: int = at_least(1, 10)
     """Difficulty levels (rows along x)."""
-    num_cols: int = 20
+    num_cols: int = at_least(1, 20)
     """Columns along y, given out to the terrain types by ``proportions``."""
-    cell_size: float = 8.0
+    cell_size: float = positive(8.0)
     """Side (m) of one square cell; a multiple of ``horizontal_scale``."""
-    horizontal_scale: float = 0.1
+    horizontal_scale: float = positive(0.1)
     """Metres between height samples."""
-    border: float = 5.0
+    border: float = at_least(0, 5.0)
     """Width (m) of the flat border around the grid; a multiple of ``horizontal_scale``."""
     proportions: dict[str, float] = dataclasses.field(default_factory=_default_proportions)
     """Share of the columns per terrain type (names of ``TERRAIN_TYPES``); normalised to sum 1."""
-    difficulty_range: tuple[float, float] = (0.0, 1.0)
+    difficulty_range: tuple[float, float] = bounded((0.0, 1.0), FINITE)
     """Difficulty of the first and of the last row."""
     seed: int = 0
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from wbpose.config import to_dict
+from wbpose.config import NON_NEGATIVE, at_least, bounded, check_bounds, in_range, positive, to_dict
 from wbpose.errors import ConfigError
 
 
@@ -17,22 +17,22 @@ class PPOCfg:
     class_name: str = "wbpose.ppo:SyncFreePPO"
     """rsl_rl's PPO with an update that does not wait for the GPU per mini-batch (wbpose.ppo);
     "PPO" selects rsl_rl's own class."""
-    value_loss_coef: float = 1.0
+    value_loss_coef: float = bounded(1.0, NON_NEGATIVE)
     use_clipped_value_loss: bool = True
-    clip_param: float = 0.2
-    entropy_coef: float = 0.01
-    num_learning_epochs: int = 5
-    num_mini_batches: int = 4
-    learning_rate: float = 1e-3
-    critic_learning_rate: float | None = None
+    clip_param: float = positive(0.2)
+    entropy_coef: float = bounded(0.01, NON_NEGATIVE)
+    num_learning_epochs: int = at_least(1, 5)
+    num_mini_batches: int = at_least(1, 4)
+    learning_rate: float = positive(1e-3)
+    critic_learning_rate: float | None = positive(None)
     """SyncFreePPO: the critic's own fixed learning rate (None: the actor's, as in rsl_rl, one rate
     for both). The adaptive schedule reads the actor's KL alone; where that KL stays high it holds
     a shared rate at its 1e-5 floor, and the critic with it (wbpose.ppo)."""
     schedule: str = "adaptive"
-    gamma: float = 0.99
-    lam: float = 0.95
-    desired_kl: float = 0.01
-    max_grad_norm: float = 1.0
+    gamma: float = in_range(0, 1, 0.99)
+    lam: float = in_range(0, 1, 0.95)
+    desired_kl: float = positive(0.01)
+    max_grad_norm: float = positive(1.0)
     cuda_graph: bool = True
     """SyncFreePPO: replay each mini-batch update as one CUDA graph where it can (CUDA, one
     GPU; elsewhere, and with rsl_rl's own PPO, the eager update runs). H100, 4096 envs: learning
@@ -45,9 +45,9 @@ class ModelCfg:
     hidden_dims: tuple[int, ...] = (512, 256, 128)
     activation: str = "elu"
     obs_normalization: bool = True
-    init_std: float | None = None
+    init_std: float | None = positive(None)
     """Initial action std (actor only; None: a deterministic critic head)."""
-    min_std: float | None = None
+    min_std: float | None = positive(None)
     """A floor under the learned action std (actor only): the Gaussian's ``std_range`` starts
     there, so the std the rollouts draw with and the export reports is never below it (None:
     rsl_rl's 1e-6). Below the floor the std parameter gets no gradient."""
@@ -64,20 +64,11 @@ class ScheduleCfg:
     falls to a few hundredths within about a thousand iterations and the learning rate sits on
     the adaptive rule's floor, where further iterations stop gaining; setting it back makes the
     policy explore again (docs/training.md, measured changes)."""
-    start: int | None = None
+    start: int | None = at_least(0, None)
     """The first iteration of the schedule (None: off, the std is learned throughout)."""
-    every: int = 1200
-    action_std: float = 0.15
-    entropy_coef: float = 0.0
-
-    def check(self) -> None:
-        if self.start is None:
-            return
-        for key, ok, rule in (("start", self.start >= 0, ">= 0"), ("every", self.every >= 1, ">= 1"),
-                              ("action_std", self.action_std > 0, "> 0"),
-                              ("entropy_coef", self.entropy_coef >= 0, ">= 0")):
-            if not ok:
-                raise ConfigError(f"agent.schedule.{key}={getattr(self, key)}: must be {rule}")
+    every: int = at_least(1, 1200)
+    action_std: float = positive(0.15)
+    entropy_coef: float = bounded(0.0, NON_NEGATIVE)
 
     def at(self, iteration: int) -> tuple[float | None, float | None]:
         """(entropy_coef, action_std to set) before ``iteration``'s rollout; None: unchanged."""
@@ -90,9 +81,11 @@ class ScheduleCfg:
 @dataclasses.dataclass
 class AgentCfg:
     experiment_name: str = "default"
-    num_steps_per_env: int = 24
-    max_iterations: int = 1500
-    save_interval: int = 50
+    num_steps_per_env: int = at_least(1, 24)
+    max_iterations: int = at_least(1, 1500)
+    """The run's total; a resumed run trains until it."""
+    save_interval: int = at_least(1, 50)
+    """Iterations between two checkpoints (rsl_rl saves when the iteration is a multiple of it)."""
     seed: int = 42
     init_at_random_ep_len: bool = True
     obs_groups: dict[str, list[str]] = dataclasses.field(
@@ -105,7 +98,7 @@ class AgentCfg:
     schedule: ScheduleCfg = dataclasses.field(default_factory=ScheduleCfg)
 
     def to_rsl_rl(self) -> dict:
-        self.schedule.check()
+        check_bounds(self, "agent")  # a config made in code skips the command line's check
         floor = self.actor.min_std
         if self.schedule.start is not None and floor is not None and self.schedule.action_std < floor:
             raise ConfigError(f"agent.schedule.action_std={self.schedule.action_std} is below agent.actor.min_std={floor}")
@@ -117,9 +110,6 @@ class AgentCfg:
         if _is_sync_free(algorithm["class_name"]):  # rsl_rl's own PPO takes no such arguments
             algorithm["cuda_graph"] = graph
             if critic_lr is not None:
-                if not critic_lr > 0:
-                    raise ConfigError(f"agent.algorithm.critic_learning_rate={critic_lr}: must be > 0 (or null: "
-                                      "the actor's rate)")
                 algorithm["critic_learning_rate"] = float(critic_lr)
         elif critic_lr is not None:
             raise ConfigError(f"agent.algorithm.critic_learning_rate needs agent.algorithm.class_name="
@@ -132,8 +122,6 @@ class AgentCfg:
             model["hidden_dims"] = list(model["hidden_dims"])
             if floor is not None and std is None:
                 raise ConfigError(f"agent.{key}.min_std={floor}: agent.{key} has no action std (init_std is null)")
-            if floor is not None and not floor > 0:
-                raise ConfigError(f"agent.{key}.min_std={floor}: must be > 0")
             if std is not None:
                 model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
                 if floor is not None:

@@ -5,7 +5,11 @@
   values of the wrong type (``ConfigError``, exit 2 on the command line);
 - ``to_dict`` turns a config into YAML-ready data (functions and classes as "module:name");
 - ``flatten`` turns such data back into dotted overrides, so ``config=<params/env.yaml>``
-  applies a saved file onto the task's defaults: the round trip of a run's resolved config.
+  applies a saved file onto the task's defaults: the round trip of a run's resolved config;
+- ``check_bounds(cfg, prefix)`` refuses values a field's declared ``Bound`` rules out (a count
+  of 0, a negative time step, NaN): the bounds sit next to the fields, as dataclass field
+  metadata (``positive(0.005)``, ``at_least(1, 50)``, ...) and, for a term's params, as
+  ``Annotated[float, POSITIVE]`` on the term function's keywords.
 
 Reading and writing the files themselves is ``wbpose.io``'s job.
 """
@@ -15,13 +19,192 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import math
 import types
 import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from wbpose.errors import ConfigError, closest
 
+
+@dataclasses.dataclass(frozen=True)
+class Bound:
+    """The values a number (or each number of a tuple) may take: finite (no NaN, no inf) unless
+    ``finite`` is off, within ``low``/``high`` (excluded where ``low_open``/``high_open``), the
+    elements of a tuple in non-decreasing order where ``ordered``; ``allow`` are sentinels also
+    accepted (-1: "not given"). None passes: a field that may be None means something by it."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    finite: bool = True
+    ordered: bool = False
+    allow: tuple = ()
+
+    def rule(self) -> str:
+        lo, hi = self.low, self.high
+        if lo is not None and hi is not None:
+            text = f"in {'(' if self.low_open else '['}{_num(lo)}, {_num(hi)}{')' if self.high_open else ']'}"
+        elif lo is not None:
+            text = f"{'>' if self.low_open else '>='} {_num(lo)}"
+        elif hi is not None:
+            text = f"{'<' if self.high_open else '<='} {_num(hi)}"
+        else:
+            text = "finite" if self.finite else "a number"
+        if self.ordered:
+            text = f"[lo, hi] with lo <= hi, each {text}"
+        if self.allow:
+            text += f" (or {', '.join(_num(a) for a in self.allow)})"
+        return text
+
+    def allows(self, value: Any) -> bool:
+        if value is None or value in self.allow and not isinstance(value, bool):
+            return True
+        if isinstance(value, (list, tuple)):
+            items = list(value)
+            return all(self._number_ok(v) for v in items) and \
+                not (self.ordered and any(a > b for a, b in zip(items, items[1:])))
+        return self._number_ok(value)
+
+    def _number_ok(self, x: Any) -> bool:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            return True  # a value of another kind is the type check's to refuse
+        if math.isnan(x):
+            return False
+        if self.finite and math.isinf(x):
+            return False
+        if self.low is not None and (x <= self.low if self.low_open else x < self.low):
+            return False
+        return not (self.high is not None and (x >= self.high if self.high_open else x > self.high))
+
+    def check(self, key: str, value: Any) -> None:
+        """ConfigError ``<key>=<value>: must be <rule>`` unless the value fits."""
+        if not self.allows(value):
+            raise ConfigError(f"{key}={show(value)}: must be {self.rule()}")
+
+
+def _num(x: float) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+def show(value: Any) -> str:
+    """A value as a message quotes it: as written on a command line ([3.0, 2.0], nan, 0)."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(show(v) for v in value) + "]"
+    return str(value)
+
+
+FINITE = Bound()
+POSITIVE = Bound(low=0, low_open=True)
+NON_NEGATIVE = Bound(low=0)
+COUNT = Bound(low=1)
+"""Integers >= 1: worlds, iterations, steps, substeps, sizes."""
+UNIT = Bound(low=0, high=1)
+"""Probabilities and shares."""
+ORDERED = Bound(ordered=True)
+"""A finite [lo, hi] range."""
+
+
+def bounded(default: Any, bound: Bound | Callable[[Any], Bound | None]) -> Any:
+    """A dataclass field with ``default`` and its rule in the metadata: a ``Bound``, or a function
+    of the config it belongs to returning one (or None: no rule), for a rule that depends on a
+    sibling field (an event's interval range matters in its interval mode only)."""
+    return dataclasses.field(default=default, metadata={"bounds": bound})
+
+
+def positive(default: float) -> Any:
+    return bounded(default, POSITIVE)
+
+
+def at_least(low: float, default: Any) -> Any:
+    return bounded(default, COUNT if low == 1 else Bound(low=low))
+
+
+def in_range(low: float, high: float, default: Any) -> Any:
+    return bounded(default, Bound(low=low, high=high))
+
+
+def finite(default: Any) -> Any:
+    return bounded(default, FINITE)
+
+
+def field_bound(cfg: Any, name: str) -> Bound | None:
+    """The rule of dataclass ``cfg``'s field ``name`` (an instance's, resolved against it).
+    Looked up through the classes it derives from, so that a subclass that gives the field
+    another default (``max_iterations: int = 12600``) keeps the base class's rule."""
+    cls = cfg if isinstance(cfg, type) else type(cfg)
+    for klass in cls.__mro__:
+        f = getattr(klass, "__dataclass_fields__", {}).get(name)
+        if f is not None and "bounds" in f.metadata:
+            bound = f.metadata["bounds"]
+            if isinstance(bound, Bound) or bound is None:
+                return bound
+            return bound(cfg) if not isinstance(cfg, type) else None
+    return None
+
+
+def path_bound(cls: type, dotted: str) -> Bound | None:
+    """The rule of the field at ``dotted`` (``scene.num_envs``) below dataclass class ``cls``,
+    following the fields' annotations; None where there is none."""
+    *parents, last = dotted.split(".")
+    for part in parents:
+        try:
+            hint = typing.get_type_hints(cls).get(part)
+        except (NameError, TypeError):
+            return None
+        if not (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
+            return None
+        cls = hint
+    return field_bound(cls, last)
+
+
+def param_bounds(func: Any) -> dict[str, Bound]:
+    """The rules a term function (or class) declares on its keywords:
+    ``std: Annotated[float, POSITIVE] = 0.05`` (in an ``X | None``, too)."""
+    try:
+        hints = typing.get_type_hints(func.__init__ if isinstance(func, type) else func, include_extras=True)
+    except (NameError, TypeError, AttributeError):
+        return {}
+    out = {}
+    for name, hint in hints.items():
+        options = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
+        for option in options:
+            if typing.get_origin(option) is typing.Annotated:
+                out.update({name: m for m in option.__metadata__ if isinstance(m, Bound)})
+    return out
+
+
+def check_bounds(cfg: Any, prefix: str = "") -> None:
+    """Walk a resolved config (dataclasses, dicts and lists of them, term configs) and raise
+    ConfigError for the first value its field's ``Bound`` rules out, named by its dotted key:
+    ``agent.save_interval=0: must be >= 1``. Term params are checked against the bounds their
+    function declares; None (a switched-off term) is skipped."""
+    if isinstance(cfg, dict):
+        for key, value in cfg.items():
+            check_bounds(value, f"{prefix}.{key}" if prefix else str(key))
+        return
+    if isinstance(cfg, (list, tuple)):
+        for i, value in enumerate(cfg):
+            if dataclasses.is_dataclass(value) or isinstance(value, dict):
+                check_bounds(value, f"{prefix}[{i}]")
+        return
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+        return
+    for f in dataclasses.fields(cfg):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        value = getattr(cfg, f.name)
+        bound = field_bound(cfg, f.name)
+        if bound is not None:
+            bound.check(key, value)
+        if _is_term(cfg) and f.name == "params" and callable(cfg.func):
+            for name, rule in param_bounds(cfg.func).items():
+                if name in value:
+                    rule.check(f"{key}.{name}", value[name])
+        elif isinstance(value, (dict, list, tuple)) or dataclasses.is_dataclass(value):
+            check_bounds(value, key)
 
 
 def check_value(key: str, value: Any, default: Any) -> Any:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from wbpose.config import apply_overrides, check_value, flatten
+from wbpose.config import apply_overrides, check_bounds, check_value, flatten
 from wbpose.errors import ConfigError, closest
 from wbpose.io import load_yaml
 
@@ -111,7 +111,8 @@ def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
 
 
 def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
-    """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied.
+    """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied,
+    every value within its field's bound (``wbpose.config.check_bounds``).
 
     ``extra`` are the script's own top-level keys with their defaults; anything else must
     be a shortcut or start with ``env.`` / ``agent.``.
@@ -132,8 +133,7 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
         elif _is_dotted(key):
             dotted[key] = value
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
-    if env_cfg.scene.num_envs < 1:
-        raise ConfigError("num_envs must be >= 1")
+    check_bounds({"env": env_cfg, "agent": agent_cfg})
     check_robot(env_cfg.scene.robot, "env.scene.robot")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)

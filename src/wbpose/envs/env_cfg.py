@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from wbpose.config import at_least, positive
 from wbpose.managers.terms import (
     CommandTermCfg,
     CurriculumTermCfg,
@@ -20,7 +21,7 @@ from wbpose.terrains.generator import TerrainCfg
 @dataclasses.dataclass
 class SceneCfg:
     robot: str = "alma"
-    num_envs: int = 4096
+    num_envs: int = at_least(1, 4096)
     terrain: TerrainCfg | None = None
     """A grid of terrain cells, or None for a flat plane."""
 
@@ -30,11 +31,11 @@ class EnvCfg:
     scene: SceneCfg = dataclasses.field(default_factory=SceneCfg)
     sim: SimCfg = dataclasses.field(default_factory=SimCfg)
     """The physics settings (``env.sim.<field>=``); the worlds are ``scene.num_envs``, on ``device``."""
-    episode_length_s: float = 12.0
+    episode_length_s: float = positive(12.0)
     seed: int = 42
     device: str = ""
     """cuda, cuda:<i> or cpu; empty: CUDA when available."""
-    log_interval: int = 24
+    log_interval: int = at_least(1, 24)
     """Policy steps between two log samples (episode sums, terminations, command metrics):
     one per rsl_rl iteration of 24 steps. On CUDA they are computed outside the step's graph."""
     actions: dict[str, JointPositionActionCfg] = dataclasses.field(default_factory=dict)

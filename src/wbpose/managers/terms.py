@@ -11,6 +11,8 @@ import dataclasses
 from collections.abc import Callable
 from typing import Any
 
+from wbpose.config import NON_NEGATIVE, Bound, bounded, finite
+
 
 @dataclasses.dataclass
 class TermCfg:
@@ -20,7 +22,7 @@ class TermCfg:
 
 @dataclasses.dataclass
 class RewardTermCfg(TermCfg):
-    weight: float = 1.0
+    weight: float = finite(1.0)
     """Multiplies the term, and the policy step dt multiplies both (Isaac Lab's convention)."""
     scale_by_dt: bool = True
     """False for terms that are already per step (e.g. a progress in metres closed this step)."""
@@ -28,10 +30,11 @@ class RewardTermCfg(TermCfg):
 
 @dataclasses.dataclass
 class ObservationTermCfg(TermCfg):
-    noise: float = 0.0
+    noise: float = bounded(0.0, NON_NEGATIVE)
     """Half-width of uniform noise added in training (off when the group's noise is off)."""
-    scale: float = 1.0
-    clip: tuple[float, float] | None = None
+    scale: float = finite(1.0)
+    clip: tuple[float, float] | None = bounded(None, Bound(ordered=True, finite=False))
+    """[lo, hi] (an end may be infinite); None: no clip."""
     frame: str = ""
     """Frame of the values, written into exported metadata (e.g. "base", "joint")."""
     units: str = ""
@@ -53,8 +56,12 @@ class TerminationTermCfg(TermCfg):
 class EventTermCfg(TermCfg):
     mode: str = "reset"
     """startup (once, after the scene is built), reset (worlds being reset) or interval."""
-    interval_range_s: tuple[float, float] = (0.0, 0.0)
+    interval_range_s: tuple[float, float] = bounded((0.0, 0.0), lambda cfg: _INTERVAL if cfg.mode == "interval" else None)
     """For interval events: each world draws its next firing time from this range."""
+
+
+_INTERVAL = Bound(low=0, low_open=True, ordered=True)
+"""Seconds between two firings of an interval event: a range of 0 would fire it every step."""
 
 
 @dataclasses.dataclass
@@ -71,7 +78,7 @@ class CommandTermCfg(TermCfg):
 class JointPositionActionCfg:
     joint_names: tuple[str, ...] = ()
     """Joints this term drives, in action order; empty: all actuated joints in robot order."""
-    scale: float = 0.5
+    scale: float = finite(0.5)
     use_default_offset: bool = True
     """PD target q* = scale * a + q_def (else q* = scale * a)."""
-    clip: tuple[float, float] | None = (-100.0, 100.0)
+    clip: tuple[float, float] | None = bounded((-100.0, 100.0), Bound(ordered=True, finite=False))

@@ -20,6 +20,7 @@ import mujoco_warp as mjw
 import torch
 import warp as wp
 
+from wbpose.config import NON_NEGATIVE, at_least, bounded, positive
 from wbpose.contacts import apply_contact_options
 from wbpose.robot import RobotCfg
 from wbpose.sim.model import CONTACT_GROUPS, contact_layout, home_state
@@ -62,25 +63,25 @@ class SimCfg:
     they stay out of the config's keys and of a run's ``params/env.yaml``.
     """
 
-    timestep: float = 0.005
-    decimation: int = 4
+    timestep: float = positive(0.005)
+    decimation: int = at_least(1, 4)
     """Physics substeps per policy step: the policy runs at 1 / (timestep * decimation) Hz,
     50 Hz by default."""
-    nconmax: int = 32
+    nconmax: int = at_least(1, 32)
     """Contacts per world (mujoco_warp allocates nconmax * num_worlds for all worlds)."""
-    njmax: int = 160
+    njmax: int = at_least(1, 160)
     """Constraint rows per world."""
-    iterations: int = 10
-    ls_iterations: int = 20
+    iterations: int = at_least(1, 10)
+    ls_iterations: int = at_least(1, 20)
     cone: str | None = None
     """The friction cone, "pyramidal" or "elliptic"; None: the robot MJCF's (ALMA: pyramidal)."""
-    impratio: float | None = None
+    impratio: float | None = positive(None)
     """Frictional-to-normal contact impedance ratio (> 0); None: the robot MJCF's (ALMA: 100).
     MuJoCo's XML reference advises against high values with pyramidal cones."""
-    max_speed: float = 1000.0
+    max_speed: float = positive(1000.0)
     """A world any of whose qvel entries (m/s, rad/s) exceeds this has diverged: unstable(); the
     env resets it and counts it as diverged."""
-    max_base_speed: float = 20.0
+    max_base_speed: float = positive(20.0)
     """A world whose base moves faster than this (m/s) was thrown by the contact solver:
     unstable(). No fall the terrains allow comes near it (a 2 m drop lands at 6.3 m/s; the
     shipped policy's training-like rollouts peak at 1.5 m/s), while training logged worlds whose
@@ -89,7 +90,7 @@ class SimCfg:
     """Who steps the physics: "warp" (mujoco_warp, any device) or "mujoco" (C MuJoCo on the
     host threads, device cpu only: several times faster than mujoco_warp's kernels on CPU cores;
     wbpose.sim.host). The state lives in mujoco_warp's Data either way."""
-    threads: int = 0
+    threads: int = bounded(0, NON_NEGATIVE)
     """Host threads of the mujoco backend; 0: one per CPU core this process may use."""
     cuda_graph: bool = True
     """Capture the physics step in a CUDA graph (on CUDA devices; nothing to capture on the CPU)."""

@@ -30,12 +30,13 @@ kept in checkpoints: a resumed run fills it again.
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import Annotated, ClassVar
 
 import mujoco
 import torch
 import warp as wp
 
+from wbpose.config import COUNT, FINITE, NON_NEGATIVE, ORDERED, POSITIVE, UNIT
 from wbpose.managers.base import masked_mean, masked_median
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
@@ -68,24 +69,24 @@ class KeypointPoseCommand:
     def __init__(
         self,
         env,
-        resampling_time_s: float = 4.0,
-        reward_window_s: float = 2.0,
-        cube_size: float = 0.3,
+        resampling_time_s: Annotated[float, POSITIVE] = 4.0,
+        reward_window_s: Annotated[float, POSITIVE] = 2.0,
+        cube_size: Annotated[float, POSITIVE] = 0.3,
         workspace_file: str = "workspace_alma.npz",
-        workspace_size: int = 10000,
-        num_bins: int = 5,
-        body_offset_xy: float = 0.2,
-        body_offset_z: tuple[float, float] = (-0.3, 0.1),
-        body_offset_rpy: float = math.pi / 6,
-        min_height: float = 0.08,
-        max_tries: int = 8,
-        integral_gain: float = 0.0,
-        integral_start_s: float = 1.0,
-        integral_limit: float = 0.05,
-        integral_max_error: float = 0.05,
-        replay_probability: float = 0.0,
-        replay_min_error: float = 0.05,
-        replay_buffer_size: int = 4096,
+        workspace_size: Annotated[int, COUNT] = 10000,
+        num_bins: Annotated[int, COUNT] = 5,
+        body_offset_xy: Annotated[float, NON_NEGATIVE] = 0.2,
+        body_offset_z: Annotated[tuple[float, float], ORDERED] = (-0.3, 0.1),
+        body_offset_rpy: Annotated[float, NON_NEGATIVE] = math.pi / 6,
+        min_height: Annotated[float, FINITE] = 0.08,
+        max_tries: Annotated[int, COUNT] = 8,
+        integral_gain: Annotated[float, NON_NEGATIVE] = 0.0,
+        integral_start_s: Annotated[float, NON_NEGATIVE] = 1.0,
+        integral_limit: Annotated[float, POSITIVE] = 0.05,
+        integral_max_error: Annotated[float, POSITIVE] = 0.05,
+        replay_probability: Annotated[float, UNIT] = 0.0,
+        replay_min_error: Annotated[float, POSITIVE] = 0.05,
+        replay_buffer_size: Annotated[int, COUNT] = 4096,
     ):
         from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate, resolve_path
 

@@ -5,7 +5,11 @@ from __future__ import annotations
 import math
 import warnings
 
+from typing import Annotated
+
 import torch
+
+from wbpose.config import NON_NEGATIVE, POSITIVE, UNIT
 
 
 class TerrainLevels:
@@ -13,8 +17,11 @@ class TerrainLevels:
     commands -> one level up at the reset; > 80 cm and > 120 deg -> one level down; past the
     top level -> a random level. Episodes that completed no command keep their level."""
 
-    def __init__(self, env, command: str = "ee_pose", up_position_m: float = 0.20, up_orientation_deg: float = 20.0,
-                 down_position_m: float = 0.80, down_orientation_deg: float = 120.0, max_init_level: int = 4):
+    def __init__(self, env, command: str = "ee_pose", up_position_m: Annotated[float, POSITIVE] = 0.20,
+                 up_orientation_deg: Annotated[float, POSITIVE] = 20.0,
+                 down_position_m: Annotated[float, POSITIVE] = 0.80,
+                 down_orientation_deg: Annotated[float, POSITIVE] = 120.0,
+                 max_init_level: Annotated[int, NON_NEGATIVE] = 4):
         self.command = command
         self.up = (up_position_m, math.radians(up_orientation_deg))
         self.down = (down_position_m, math.radians(down_orientation_deg))
@@ -73,7 +80,7 @@ class TrackingStd:
     """
 
     def __init__(self, env, reward: str = "keypoint_tracking", command: str = "ee_pose", start: float = 0.25,
-                 final: float = 0.05, ratio: float = 0.5, rate: float = 0.05):
+                 final: float = 0.05, ratio: Annotated[float, POSITIVE] = 0.5, rate: Annotated[float, UNIT] = 0.05):
         if not 0.0 < final <= start:
             raise ValueError(f"need 0 < final <= start, got final={final}, start={start}")
         if reward not in env.reward_manager.terms:

@@ -8,8 +8,11 @@ weight and the policy step dt.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import torch
 
+from wbpose.config import POSITIVE
 from wbpose.envs.mdp.rewards import (  # noqa: F401
     JointAccStepL2,
     action_rate_l2,
@@ -22,7 +25,7 @@ from wbpose.envs.mdp.rewards import (  # noqa: F401
 )
 
 
-def keypoint_tracking(env, command: str = "ee_pose", std: float = 0.05) -> torch.Tensor:
+def keypoint_tracking(env, command: str = "ee_pose", std: Annotated[float, POSITIVE] = 0.05) -> torch.Tensor:
     """(1/T_r) sum_k exp(-|p_k - p*_k| / std), only in the last T_r seconds of a command."""
     cmd = env.command(command)
     value = torch.exp(-cmd.keypoint_dist / std).sum(-1) / cmd.reward_window_s

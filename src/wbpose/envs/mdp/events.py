@@ -9,13 +9,19 @@ is set (the worlds whose timer fired).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import torch
 
+from wbpose.config import COUNT, NON_NEGATIVE, POSITIVE, Bound
+
 __all__ = ["EEImpulse", "RandomizeEEMass", "ResetFromDataset", "push_base", "reset_to_default"]
 
+TILT = Bound(low=0, low_open=True, high=180)
+"""Degrees of base tilt: a settled state tilted more than the limit is dropped."""
 
-def reset_to_default(env, joint_pos_noise: float = 0.0) -> None:
+
+def reset_to_default(env, joint_pos_noise: Annotated[float, NON_NEGATIVE] = 0.0) -> None:
     """Reset states: standing at q_def at the centre of the world's terrain cell, optionally
     with the joints perturbed by U[-joint_pos_noise, joint_pos_noise] rad."""
     env.reset_qpos[:, :3] += env.env_origins
@@ -30,8 +36,9 @@ class ResetFromDataset:
     ``source="settle"`` builds (and caches) it by holding q_def on every cell; ``source="file"``
     reads one written by another controller, e.g. a locomotion policy."""
 
-    def __init__(self, env, source: str = "settle", path: str = "", per_cell: int = 16, duration_s: float = 2.0,
-                 max_tilt_deg: float = 55.0, spot_range: float = 0.75, seed: int = 0):
+    def __init__(self, env, source: str = "settle", path: str = "", per_cell: Annotated[int, COUNT] = 16,
+                 duration_s: Annotated[float, POSITIVE] = 2.0, max_tilt_deg: Annotated[float, TILT] = 55.0,
+                 spot_range: Annotated[float, NON_NEGATIVE] = 0.75, seed: int = 0):
         from wbpose.contacts import contact_options
         from wbpose.envs import initial_states as ist
 
@@ -91,7 +98,7 @@ class RandomizeEEMass:
 class EEImpulse:
     """Interval: a force U[-f, f] N per axis on the end-effector for one policy step."""
 
-    def __init__(self, env, force: float = 10.0):
+    def __init__(self, env, force: Annotated[float, NON_NEGATIVE] = 10.0):
         self.force = force
         self.xfrc = env.sim.view("xfrc_applied")
         self.ee = env.sim.ee_body_id
@@ -106,7 +113,7 @@ class EEImpulse:
         self.xfrc[:, self.ee, :3] = self.xfrc[:, self.ee, :3].masked_fill(mask[:, None], 0.0)
 
 
-def push_base(env, velocity: float = 0.5) -> None:
+def push_base(env, velocity: Annotated[float, NON_NEGATIVE] = 0.5) -> None:
     """Interval: add U[-v, v] m/s to the base's x and y velocity (a push)."""
     qvel = env.sim.qvel
     push = (2.0 * torch.rand(env.num_envs, 2, device=env.device) - 1.0) * velocity

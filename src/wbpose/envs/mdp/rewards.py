@@ -7,8 +7,11 @@ weight (negative for a penalty) and the policy step dt.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import torch
 
+from wbpose.config import COUNT, FINITE, POSITIVE
 from wbpose.managers.base import masked_assign
 
 __all__ = [
@@ -17,7 +20,8 @@ __all__ = [
 ]
 
 
-def feet_contact_force(env, threshold: float = 1.0, max_force: float | None = None) -> torch.Tensor:
+def feet_contact_force(env, threshold: Annotated[float, FINITE] = 1.0,
+                       max_force: Annotated[float, POSITIVE] | None = None) -> torch.Tensor:
     """sum_i max(F_i - threshold, 0) over the feet, only while all feet touch the ground.
 
     ``max_force`` (N per foot; None: no cap) caps each foot's force first, so that a
@@ -29,7 +33,8 @@ def feet_contact_force(env, threshold: float = 1.0, max_force: float | None = No
     return (force - threshold).clamp(min=0.0).sum(-1) * all_down.float()
 
 
-def initial_leg_joints(env, std: float = 0.05, num_leg_joints: int | None = None) -> torch.Tensor:
+def initial_leg_joints(env, std: Annotated[float, POSITIVE] = 0.05,
+                       num_leg_joints: Annotated[int, COUNT] | None = None) -> torch.Tensor:
     """sum over the leg joints of exp(-|q_init - q| / std), q_init the angles at reset.
 
     The leg joints come first in a RobotCfg's joint order; ``num_leg_joints`` None: as many as
