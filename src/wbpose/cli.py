@@ -5,7 +5,11 @@ the tools (``python -m wbpose.tools.ship``, ``.logs``, ``.compare``, ``.workspac
 (``python -m wbpose.bench``) and the terrain export (``python -m wbpose.terrains export``).
 ``-h``/``--help`` prints the command's module docstring. A mistyped key is named with the
 closest valid one; a value of the wrong type names the expected type; an argument written
-``--key value`` or ``--key=value`` is answered with its ``key=value`` form.
+``--key value`` or ``--key=value`` is answered with its ``key=value`` form. A command declares
+a ``Bound`` (``wbpose.config``) beside its keys' defaults for each number some values of which
+mean nothing (``{"episodes": COUNT, "max_steps": NON_NEGATIVE}``); a given value out of it is
+refused as ``episodes must be >= 1, got 0``. Only given values are checked: a default may be a
+sentinel for "not given" (``action_std=0.0``).
 
 Library code raises ``wbpose.errors.ConfigError`` for bad input; ``run`` alone turns it into
 ``error: ...`` on stderr and exit status 2.
@@ -19,10 +23,10 @@ from typing import Any
 
 import yaml
 
-from wbpose.config import check_value
+from wbpose.config import Bound, check_value, show
 from wbpose.errors import ConfigError, closest
 
-__all__ = ["HELP_FLAGS", "parse_overrides", "resolve", "run", "usage"]
+__all__ = ["HELP_FLAGS", "check_argument", "parse_overrides", "resolve", "run", "usage"]
 
 
 def _flag_hints(argv: Sequence[str]) -> str:
@@ -73,14 +77,24 @@ def parse_overrides(argv: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def resolve(overrides: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
-    """Defaults updated by the overrides; unknown keys and mistyped values raise ConfigError."""
+def check_argument(key: str, value: Any, bound: Bound | None) -> None:
+    """ConfigError ``<key> must be <rule>, got <value>`` unless ``value`` fits ``bound``: the
+    form of the commands' own keys, which name the argument as it was typed."""
+    if bound is not None and not bound.allows(value):
+        raise ConfigError(f"{key} must be {bound.rule()}, got {show(value)}")
+
+
+def resolve(overrides: dict[str, Any], defaults: dict[str, Any],
+            bounds: dict[str, Bound] | None = None) -> dict[str, Any]:
+    """Defaults updated by the overrides; unknown keys, mistyped values and values out of their
+    key's bound (``bounds``) raise ConfigError."""
     out = dict(defaults)
     for key, value in overrides.items():
         if key not in defaults:
             raise ConfigError(f"unknown argument {key!r}{closest(key, sorted(defaults))} "
                               f"(valid: {', '.join(sorted(defaults))})")
         out[key] = check_value(key, value, defaults[key])
+        check_argument(key, out[key], (bounds or {}).get(key))
     return out
 
 

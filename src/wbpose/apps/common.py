@@ -1,11 +1,13 @@
-"""What train and play share: resolving a task's configs from the command line."""
+"""What train and play share: resolving a task's configs from the command line, and refusing
+values out of their fields' bounds before anything is built."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from wbpose.config import apply_overrides, check_bounds, check_value, flatten
+from wbpose.cli import check_argument
+from wbpose.config import Bound, apply_overrides, check_bounds, check_value, flatten, path_bound
 from wbpose.errors import ConfigError, closest
 from wbpose.io import load_yaml
 
@@ -95,29 +97,44 @@ def _check_sim(env_cfg) -> None:
         env_cfg.device = "cpu"
 
 
-def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
-    """Reject unknown top-level keys, mistyped values of the script's own keys and unknown
-    devices before anything is loaded (dotted keys are checked against the configs later)."""
+def shortcut_bound(key: str) -> Bound | None:
+    """The bound of the config field a shortcut sets (num_envs: env.scene.num_envs), so that
+    ``num_envs=0`` is named as typed."""
+    from wbpose.agents import AgentCfg
+    from wbpose.envs.env_cfg import EnvCfg
+
+    for target in SHORTCUTS[key]:
+        root, _, rest = target.partition(".")
+        bound = path_bound(EnvCfg if root == "env" else AgentCfg, rest)
+        if bound is not None:
+            return bound
+    return None
+
+
+def check_arguments(overrides: dict[str, Any], extra: dict[str, Any], bounds: dict[str, Bound] | None = None) -> None:
+    """Reject unknown top-level keys, mistyped values of the script's own keys, values out of
+    their key's bound (``bounds``, beside the script's ``extra``; a shortcut has its field's) and
+    unknown devices before anything is loaded (dotted keys are checked against the configs later)."""
     valid = sorted([*extra, *SHORTCUTS, "task", "config", "env.<...>", "agent.<...>"])
     for key, value in overrides.items():
         if key in extra:
-            check_value(key, value, extra[key])
+            check_argument(key, check_value(key, value, extra[key]), (bounds or {}).get(key))
         elif key in SHORTCUTS:
-            check_value(key, value, "" if key in STRING_SHORTCUTS else 0)
+            check_argument(key, check_value(key, value, "" if key in STRING_SHORTCUTS else 0), shortcut_bound(key))
         elif not (key in ("task", "config") or _is_dotted(key)):
             raise ConfigError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
     if overrides.get("device"):
         _check_device(str(overrides["device"]))
 
 
-def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
+def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds: dict[str, Bound] | None = None):
     """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied,
     every value within its field's bound (``wbpose.config.check_bounds``).
 
-    ``extra`` are the script's own top-level keys with their defaults; anything else must
-    be a shortcut or start with ``env.`` / ``agent.``.
+    ``extra`` are the script's own top-level keys with their defaults (``bounds``: theirs);
+    anything else must be a shortcut or start with ``env.`` / ``agent.``.
     """
-    check_arguments(overrides, extra)
+    check_arguments(overrides, extra, bounds)
     env_cfg, agent_cfg = task.env_cfg(), task.agent_cfg()
     own = dict(extra)
     dotted: dict[str, Any] = {}

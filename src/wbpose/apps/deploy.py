@@ -55,6 +55,7 @@ import mujoco
 import numpy as np
 
 from wbpose.cli import parse_overrides, resolve
+from wbpose.config import COUNT, NON_NEGATIVE, POSITIVE, Bound
 from wbpose.contacts import apply_contact_options
 from wbpose.errors import ConfigError, closest
 from wbpose.export import load_policy_metadata
@@ -69,6 +70,10 @@ FALL_TILT_DEG = 60.0
 DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
             "viewer": False, "report": "", "mjcf": "", "episode_targets": -1, "integral_gain": -1.0,
             "suite": "", "suite_moves": 12}
+# episode_targets -1: the default episodes (a file's targets: one run); integral_gain -1: policy.json's
+# gain. suite_moves is the suite's check (it goes with suite=).
+BOUNDS = {"num_targets": COUNT, "seed": NON_NEGATIVE, "hold_s": POSITIVE, "settle_s": NON_NEGATIVE,
+          "episode_targets": Bound(low=0, allow=(-1,)), "integral_gain": Bound(low=0, allow=(-1,))}
 SUITES = ("transitions",)
 
 
@@ -570,14 +575,10 @@ def _per_move(labels: list[str], pos_cm: list[float], rot_deg: list[float], reco
 
 
 def main(argv: list[str]) -> int:
-    args = resolve(parse_overrides(argv), DEFAULTS)
+    args = resolve(parse_overrides(argv), DEFAULTS, BOUNDS)
     if not args["policy"]:
         raise ConfigError("policy=<exported policy.pt> is required (play.py export=true writes one)")
     targets = load_targets(Path(args["targets"])) if args["targets"] else None
-    if args["num_targets"] < 1 or args["hold_s"] <= 0:
-        raise ConfigError("num_targets must be >= 1 and hold_s > 0")
-    if args["seed"] < 0:
-        raise ConfigError(f"seed must be >= 0, got {args['seed']}")
     if args["suite"] and (args["suite"] not in SUITES or targets is not None or args["suite_moves"] < 1):
         raise ConfigError(f"suite={args['suite']!r}: choose from {', '.join(SUITES)}, with suite_moves >= 1 and "
                           f"no targets= file" if args["suite"] in SUITES else

@@ -43,6 +43,7 @@ from typing import Any
 
 from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
 from wbpose.cli import parse_overrides
+from wbpose.config import COUNT, NON_NEGATIVE, Bound
 from wbpose.errors import ConfigError
 from wbpose.export import load_policy_metadata
 from wbpose.io import check_output_path
@@ -60,6 +61,8 @@ DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": ""}
+# max_steps 0: until every world has played its episodes; level -1: the worlds spread over all levels
+BOUNDS = {"episodes": COUNT, "max_steps": NON_NEGATIVE, "level": Bound(low=0, allow=(-1,)), "video_steps": COUNT}
 PLAY_NUM_ENVS = 16
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg")
 # playing the shipped policy with no arguments: a few hundred commands on flat ground
@@ -323,7 +326,7 @@ def main(argv: list[str]) -> int:
         from wbpose.apps.media import choose_gl_backend
 
         choose_gl_backend()  # before anything imports mujoco
-    check_arguments(overrides, EXTRA)
+    check_arguments(overrides, EXTRA, BOUNDS)
     task_name, policy_file, run_dir, ckpt, shipped = resolve_source(overrides)
     task = load_task(task_name)
     cfg_overrides = {k: v for k, v in overrides.items() if k not in ("policy", "task")}
@@ -336,9 +339,7 @@ def main(argv: list[str]) -> int:
     if policy_file:
         meta = load_policy_metadata(Path(policy_file))
         cfg_overrides.update(integrator_overrides(task, meta, cfg_overrides) | contact_overrides(meta, cfg_overrides))
-    env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA)
-    if args["episodes"] < 1:
-        raise ConfigError("episodes must be >= 1")
+    env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA, BOUNDS)
     if args["export"] and policy_file:
         raise ConfigError("export=true exports a checkpoint; policy= is already an exported policy")
     for key, suffixes in (("report", ()), ("plot_file", PLOT_SUFFIXES), ("video_file", (".gif", ".mp4"))):

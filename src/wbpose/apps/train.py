@@ -34,10 +34,12 @@ from pathlib import Path
 
 from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
 from wbpose.cli import parse_overrides
+from wbpose.config import NON_NEGATIVE, POSITIVE
 from wbpose.errors import ConfigError
 
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
          "init_policy": "", "critic_warmup": 50, "action_std": 0.0}
+BOUNDS = {"critic_warmup": NON_NEGATIVE, "action_std": POSITIVE}  # action_std's default 0.0: not given
 
 
 def distributed_settings(distributed: bool, environ: dict, device: str, seed: int) -> dict:
@@ -118,11 +120,9 @@ def _records(path: Path) -> list:
 
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
-    check_arguments(overrides, EXTRA)
+    check_arguments(overrides, EXTRA, BOUNDS)
     task = load_task(overrides.get("task"))
-    env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA)
-    if int(agent_cfg.max_iterations) < 1:
-        raise ConfigError("max_iterations must be >= 1")
+    env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA, BOUNDS)
     runner_cfg = agent_cfg.to_rsl_rl()  # checks the algorithm and the networks before the env is built
     import os
 
@@ -138,10 +138,6 @@ def main(argv: list[str]) -> int:
         raise ConfigError("critic_warmup= goes with init_policy= or resume= (a new run's critic learns along with its actor)")
     if args["init_policy"] and not Path(args["init_policy"]).is_file():
         raise ConfigError(f"init_policy not found: {args['init_policy']}")
-    if args["critic_warmup"] < 0:
-        raise ConfigError(f"critic_warmup must be >= 0, got {args['critic_warmup']}")
-    if "action_std" in overrides and not args["action_std"] > 0:
-        raise ConfigError(f"action_std must be > 0, got {args['action_std']}")
     if "action_std" in overrides and "agent.actor.init_std" in overrides:
         raise ConfigError("action_std= and agent.actor.init_std= both set the std: pass one")
     resume_from = None
