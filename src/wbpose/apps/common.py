@@ -1,5 +1,6 @@
 """What train and play share: resolving a task's configs from the command line, and refusing
-values out of their fields' bounds before anything is built."""
+what cannot run before anything is built (values out of their fields' bounds, more worlds than
+the memory holds)."""
 
 from __future__ import annotations
 
@@ -158,9 +159,64 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
     return env_cfg, agent_cfg, own
 
 
+# What a world of the pose-tracking env (ALMA, default contact and constraint sizes) takes: RSS
+# growth of a process that built pose_tracking_flat on the CPU and stepped it, 8 -> 264 -> 520
+# worlds, was 68 kB per world on 227 MB (Warp 1.20, mujoco_warp; measured once). Rounded up to
+# 150 kB, which covers training's rollout storage too (~20 kB per world at 24 steps).
+# CUDA is charged the same (not measured there: the Data arrays have the same sizes).
+WORLD_BYTES = 150_000
+BASE_BYTES = 300_000_000
+"""The fixed part: model, terrain, managers and the kernels' modules."""
+SIZED_BY = ("nconmax", "njmax")
+"""SimCfg fields mujoco_warp sizes its per-world arrays by: WORLD_BYTES scales with their ratio
+to the defaults where they are larger."""
+
+
+def memory_needed(env_cfg) -> int:
+    """A rough figure for the memory the env of ``env_cfg`` takes (bytes)."""
+    from wbpose.sim import SimCfg
+
+    scale = max([1.0] + [getattr(env_cfg.sim, k) / getattr(SimCfg, k) for k in SIZED_BY])
+    return int(BASE_BYTES + env_cfg.scene.num_envs * WORLD_BYTES * scale)
+
+
+def memory_available(device: str) -> int | None:
+    """Free memory of ``device`` (bytes): MemAvailable of /proc/meminfo for the CPU,
+    ``torch.cuda.mem_get_info`` for a GPU; None where it cannot be read."""
+    if device.startswith("cuda"):
+        import torch
+
+        try:
+            return int(torch.cuda.mem_get_info(torch.device(device))[0])
+        except (RuntimeError, AssertionError):  # no CUDA here: the device check has said so
+            return None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(env_cfg) -> None:
+    """ConfigError ``num_envs=<n> needs about X GB, Y GB available`` where the worlds would not
+    fit, before they are allocated (an allocation that large fails late, or swaps the host)."""
+    from wbpose.sim import resolve_device
+
+    device = resolve_device(env_cfg.device or None)
+    need, free = memory_needed(env_cfg), memory_available(device)
+    if free is not None and need > free:
+        raise ConfigError(f"num_envs={env_cfg.scene.num_envs} needs about {need / 1e9:.1f} GB, "
+                          f"{free / 1e9:.1f} GB available on {device}")
+
+
 def make_env(env_cfg):
-    """The environment of ``env_cfg``. A term that refuses its parameters raises
-    ``TermConfigError``, a ConfigError: on the command line, one line and exit status 2."""
+    """The environment of ``env_cfg``, after the memory check. A term that refuses its
+    parameters raises ``TermConfigError``, a ConfigError: on the command line, one line and
+    exit status 2."""
     from wbpose.envs import ManagerBasedRLEnv
 
+    check_memory(env_cfg)
     return ManagerBasedRLEnv(env_cfg)
