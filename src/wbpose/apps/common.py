@@ -1,11 +1,14 @@
-"""What train and play share: resolving a task's configs from the command line."""
+"""What train and play share: resolving a task's configs from the command line, and refusing
+what cannot run before anything is built (values out of their fields' bounds, more worlds than
+the memory holds)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from wbpose.config import apply_overrides, check_value, flatten
+from wbpose.cli import check_argument
+from wbpose.config import Bound, apply_overrides, check_bounds, check_value, flatten, path_bound
 from wbpose.errors import ConfigError, closest
 from wbpose.io import load_yaml
 
@@ -97,28 +100,44 @@ def _check_sim(env_cfg) -> None:
         env_cfg.device = "cpu"
 
 
-def check_arguments(overrides: dict[str, Any], extra: dict[str, Any]) -> None:
-    """Reject unknown top-level keys, mistyped values of the script's own keys and unknown
-    devices before anything is loaded (dotted keys are checked against the configs later)."""
+def shortcut_bound(key: str) -> Bound | None:
+    """The bound of the config field a shortcut sets (num_envs: env.scene.num_envs), so that
+    ``num_envs=0`` is named as typed."""
+    from wbpose.agents import AgentCfg
+    from wbpose.envs.env_cfg import EnvCfg
+
+    for target in SHORTCUTS[key]:
+        root, _, rest = target.partition(".")
+        bound = path_bound(EnvCfg if root == "env" else AgentCfg, rest)
+        if bound is not None:
+            return bound
+    return None
+
+
+def check_arguments(overrides: dict[str, Any], extra: dict[str, Any], bounds: dict[str, Bound] | None = None) -> None:
+    """Reject unknown top-level keys, mistyped values of the script's own keys, values out of
+    their key's bound (``bounds``, beside the script's ``extra``; a shortcut has its field's) and
+    unknown devices before anything is loaded (dotted keys are checked against the configs later)."""
     valid = sorted([*extra, *SHORTCUTS, "task", "config", "env.<...>", "agent.<...>"])
     for key, value in overrides.items():
         if key in extra:
-            check_value(key, value, extra[key])
+            check_argument(key, check_value(key, value, extra[key]), (bounds or {}).get(key))
         elif key in SHORTCUTS:
-            check_value(key, value, "" if key in STRING_SHORTCUTS else 0)
+            check_argument(key, check_value(key, value, "" if key in STRING_SHORTCUTS else 0), shortcut_bound(key))
         elif not (key in ("task", "config") or _is_dotted(key)):
             raise ConfigError(f"unknown argument {key!r}{closest(key, valid)} (valid: {', '.join(valid)})")
     if overrides.get("device"):
         _check_device(str(overrides["device"]))
 
 
-def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
-    """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied.
+def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds: dict[str, Bound] | None = None):
+    """The task's env and agent configs with ``config=``, shortcuts and dotted keys applied,
+    every value within its field's bound (``wbpose.config.check_bounds``).
 
-    ``extra`` are the script's own top-level keys with their defaults; anything else must
-    be a shortcut or start with ``env.`` / ``agent.``.
+    ``extra`` are the script's own top-level keys with their defaults (``bounds``: theirs);
+    anything else must be a shortcut or start with ``env.`` / ``agent.``.
     """
-    check_arguments(overrides, extra)
+    check_arguments(overrides, extra, bounds)
     env_cfg, agent_cfg = task.env_cfg(), task.agent_cfg()
     own = dict(extra)
     dotted: dict[str, Any] = {}
@@ -134,8 +153,7 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
         elif _is_dotted(key):
             dotted[key] = value
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
-    if env_cfg.scene.num_envs < 1:
-        raise ConfigError("num_envs must be >= 1")
+    check_bounds({"env": env_cfg, "agent": agent_cfg})
     check_robot(env_cfg.scene.robot, "env.scene.robot")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
@@ -143,9 +161,64 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any]):
     return env_cfg, agent_cfg, own
 
 
+# What a world of the pose-tracking env (ALMA, default contact and constraint sizes) takes: RSS
+# growth of a process that built pose_tracking_flat on the CPU and stepped it, 8 -> 264 -> 520
+# worlds, was 68 kB per world on 227 MB (Warp 1.20, mujoco_warp; measured once). Rounded up to
+# 150 kB, which covers training's rollout storage too (~20 kB per world at 24 steps).
+# CUDA is charged the same (not measured there: the Data arrays have the same sizes).
+WORLD_BYTES = 150_000
+BASE_BYTES = 300_000_000
+"""The fixed part: model, terrain, managers and the kernels' modules."""
+SIZED_BY = ("nconmax", "njmax")
+"""SimCfg fields mujoco_warp sizes its per-world arrays by: WORLD_BYTES scales with their ratio
+to the defaults where they are larger."""
+
+
+def memory_needed(env_cfg) -> int:
+    """A rough figure for the memory the env of ``env_cfg`` takes (bytes)."""
+    from wbpose.sim import SimCfg
+
+    scale = max([1.0] + [getattr(env_cfg.sim, k) / getattr(SimCfg, k) for k in SIZED_BY])
+    return int(BASE_BYTES + env_cfg.scene.num_envs * WORLD_BYTES * scale)
+
+
+def memory_available(device: str) -> int | None:
+    """Free memory of ``device`` (bytes): MemAvailable of /proc/meminfo for the CPU,
+    ``torch.cuda.mem_get_info`` for a GPU; None where it cannot be read."""
+    if device.startswith("cuda"):
+        import torch
+
+        try:
+            return int(torch.cuda.mem_get_info(torch.device(device))[0])
+        except (RuntimeError, AssertionError):  # no CUDA here: the device check has said so
+            return None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(env_cfg) -> None:
+    """ConfigError ``num_envs=<n> needs about X GB, Y GB available`` where the worlds would not
+    fit, before they are allocated (an allocation that large fails late, or swaps the host)."""
+    from wbpose.sim import resolve_device
+
+    device = resolve_device(env_cfg.device or None)
+    need, free = memory_needed(env_cfg), memory_available(device)
+    if free is not None and need > free:
+        raise ConfigError(f"num_envs={env_cfg.scene.num_envs} needs about {need / 1e9:.1f} GB, "
+                          f"{free / 1e9:.1f} GB available on {device}")
+
+
 def make_env(env_cfg):
-    """The environment of ``env_cfg``. A term that refuses its parameters raises
-    ``TermConfigError``, a ConfigError: on the command line, one line and exit status 2."""
+    """The environment of ``env_cfg``, after the memory check. A term that refuses its
+    parameters raises ``TermConfigError``, a ConfigError: on the command line, one line and
+    exit status 2."""
     from wbpose.envs import ManagerBasedRLEnv
 
+    check_memory(env_cfg)
     return ManagerBasedRLEnv(env_cfg)
