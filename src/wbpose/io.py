@@ -2,9 +2,9 @@
 
 Every file wbpose writes (checkpoints, params/, reports, exports, meshes) goes through
 ``atomic_path``: written beside its target and renamed onto it, so an interrupted run never
-leaves half a file where a whole one was. Output paths are checked up front
-(``check_output_path``) so that a long rollout does not end on an unwritable report.
-Unusable paths and malformed files raise ``ConfigError``.
+leaves half a file where a whole one was. Output paths are checked up front (``check_output_path``,
+``check_output_dir`` for folders), writability included, so that a long rollout does not end on
+an unwritable report. Unusable paths and malformed files raise ``ConfigError``.
 """
 
 from __future__ import annotations
@@ -87,17 +87,50 @@ def atomic_path(path: str | Path):
 
 def check_output_path(path: str | Path, key: str = "", suffixes: tuple[str, ...] = ()) -> Path:
     """``path`` as a file to be written, checked before any work is done: not a folder, no
-    file where a parent folder must be, and (when given) one of ``suffixes``; else ConfigError.
-    ``key`` names the argument in the message (``report=<path>: ...``)."""
+    file where a parent folder must be, (when given) one of ``suffixes``, and a nearest existing
+    folder that this process can write in (``check_writable``); else ConfigError. ``key`` names
+    the argument in the message (``report=<path>: ...``)."""
     path = Path(path)
     name = f"{key}={path}" if key else str(path)
     if suffixes and path.suffix.lower() not in suffixes:
         raise ConfigError(f"{name}: the file must end in {' or '.join(suffixes)}")
     if path.is_dir():
         raise ConfigError(f"{name} is a folder; name a file to write")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ConfigError(f"{name}: {parent} is a file, not a folder")
-            break
+    check_writable(_nearest_existing(path.parent, name), name)
     return path
+
+
+def check_output_dir(path: str | Path, key: str = "") -> Path:
+    """``path`` as a folder that files will be written under (created if missing), checked like
+    ``check_output_path``: not a file, no file where a parent folder must be, and writable where
+    it exists or where it would be created."""
+    path = Path(path)
+    name = f"{key}={path}" if key else str(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{name} is a file; name a folder")
+    check_writable(_nearest_existing(path, name), name)
+    return path
+
+
+def _nearest_existing(path: Path, name: str) -> Path:
+    """``path`` or its nearest ancestor that exists, which must be a folder."""
+    for folder in (path, *path.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise ConfigError(f"{name}: {folder} is a file, not a folder")
+            return folder
+    return Path(".")
+
+
+def check_writable(folder: Path, name: str) -> None:
+    """ConfigError naming ``name`` unless a file can be created in ``folder``. Permission bits
+    alone do not tell (root writes through a read-only mode; /proc grants write access but
+    takes no new files), so a probe file is created and removed as well."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"{name}: cannot write in {folder} (permission denied)")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".wbpose-probe.")
+    except OSError as exc:
+        raise ConfigError(f"{name}: cannot create a file in {folder} ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)

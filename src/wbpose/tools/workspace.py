@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from wbpose.cli import parse_overrides, resolve, run
+from wbpose.io import check_output_path
 
 
 def main(argv: list[str]) -> int:
@@ -36,8 +37,10 @@ def main(argv: list[str]) -> int:
 
         raise ConfigError(f"num must be >= 1, got {args['num']}")
     robot = get(args["robot"])
-    mjm = build_model(robot)
     out = Path(args["out"]) if args["out"] else default_path(robot.name)
+    # before the model is compiled and the poses drawn; .npz, which np.savez would otherwise append
+    check_output_path(out, "out", (".npz",))
+    mjm = build_model(robot)
     t0 = time.perf_counter()
     data, drawn = _sample(mjm, robot, args["num"], args["seed"])
     elapsed = time.perf_counter() - t0
