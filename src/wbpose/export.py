@@ -51,6 +51,35 @@ def load_policy_metadata(policy: str | Path, required: bool = False) -> dict:
     return meta
 
 
+def check_policy_path(policy: str | Path, key: str = "policy") -> Path:
+    """``policy`` as an exported TorchScript file to read: a file, and not its policy.json (the
+    metadata, which is read from beside the .pt); else ConfigError naming ``key``."""
+    policy = Path(policy)
+    if policy.suffix.lower() == ".json":
+        beside = policy.with_suffix(".pt")
+        raise ConfigError(f"{key}={policy} is a policy's metadata, not the policy: pass the TorchScript file beside "
+                          f"it ({beside}{'' if beside.is_file() else ', not found here'})")
+    if not policy.is_file():
+        raise ConfigError(f"{key} file not found: {policy}")
+    return policy
+
+
+def load_torchscript(policy: str | Path, key: str = "policy", map_location: str = "cpu"):
+    """The TorchScript module of an exported policy, in eval mode; a file that is not one (a
+    text file, a training checkpoint, a truncated copy) is a ConfigError naming ``key``."""
+    import torch
+
+    policy = check_policy_path(policy, key)
+    try:
+        module = torch.jit.load(str(policy), map_location=map_location)
+    except Exception as exc:
+        # torch's first sentence says what is wrong; the rest is advice about corrupted checkpoints
+        reason = str(exc).strip().split(". ")[0].splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{key}={policy}: not a TorchScript policy ({reason})") from None
+    module.eval()
+    return module
+
+
 def export_policy(runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[str, Path]:
     """policy.pt (TorchScript, normalizer inside), policy.onnx and policy.json, atomically.
 

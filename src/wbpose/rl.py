@@ -16,7 +16,7 @@ from rsl_rl.runners import OnPolicyRunner
 
 from wbpose.config import to_dict
 from wbpose.errors import ConfigError
-from wbpose.export import load_policy_metadata
+from wbpose.export import load_policy_metadata, load_torchscript
 from wbpose.io import atomic_path, dump_yaml
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
@@ -131,6 +131,36 @@ def training_time(checkpoint: dict) -> dict[str, float]:
     return total
 
 
+CHECKPOINT_KEYS = ("actor_state_dict", "iter", "infos")
+"""What every checkpoint a Runner wrote holds; resuming also needs the critic and the optimiser."""
+RESUME_KEYS = ("critic_state_dict", "optimizer_state_dict")
+
+
+def read_checkpoint(path: Path, resume: bool = False) -> dict:
+    """A checkpoint's contents, loaded on the CPU, so that a file the runner could not load (a
+    truncated copy, an exported policy, another program's file) is refused before an env is
+    built for it; ``resume``: with what training goes on from, not the actor alone."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():  # torch.load of a TorchScript file warns and loads it; refused below
+            warnings.simplefilter("ignore", UserWarning)
+            data = torch.load(path, map_location="cpu", weights_only=False)  # as rsl_rl's runner loads it
+    except Exception as exc:
+        reason = str(exc).strip().split(". ")[0].splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"cannot load checkpoint {path}: not a file torch.save wrote ({reason})") from None
+    if not isinstance(data, dict):
+        hint = (": an exported TorchScript policy (play.py and deploy.py take it as policy=, train.py as init_policy=)"
+                if isinstance(data, torch.jit.ScriptModule) else "")
+        raise ConfigError(f"cannot load checkpoint {path}: not a training checkpoint"
+                          f"{hint or f' (a {type(data).__name__})'}")
+    missing = [k for k in CHECKPOINT_KEYS + (RESUME_KEYS if resume else ()) if k not in data]
+    if missing:
+        raise ConfigError(f"cannot load checkpoint {path}: not a training checkpoint of this runner "
+                          f"(no {', '.join(missing)})")
+    return data
+
+
 def checkpoint_iteration(path: Path) -> int | None:
     """The iteration in a checkpoint's name (model_<it>.pt), None for another name."""
     m = _MODEL_RE.search(Path(path).name)
@@ -220,18 +250,33 @@ def set_action_std(actor, std: float) -> list[float]:
     return old
 
 
-def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True) -> str:
+def read_init_policy(path: Path, take_std: bool = True) -> tuple[Any, dict]:
+    """(TorchScript module, policy.json metadata) of ``init_policy=``, both read and checked as
+    files, so that a run refuses a bad one before its env is built. With ``take_std``, the
+    metadata's action_std, where it has one, must be one positive number per joint it names."""
+    jit = load_torchscript(path, "init_policy")
+    meta = load_policy_metadata(path)
+    std, joints = meta.get("action_std"), meta.get("joint_names")
+    if take_std and std is not None:
+        count = len(joints) if isinstance(joints, list) else None
+        if (not isinstance(std, list) or count is not None and len(std) != count
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in std)):
+            raise ConfigError(f"{path.with_suffix('.json')}: action_std must be "
+                              f"{'' if count is None else f'{count} '}positive numbers, got {std}")
+    return jit, meta
+
+
+def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True,
+                           loaded: tuple[Any, dict] | None = None) -> str:
     """Start the actor (weights and observation normaliser) from an exported TorchScript policy
     (``wbpose.export.export_policy``'s policy.pt, or a shipped one in policies/); the critic and
     the optimiser start fresh. The policy's metadata, where a policy.json lies beside it, must name the env's
     joints in its order; its ``action_std`` (the training's exploration noise, which exports
     record; older ones lack it) becomes the actor's std when ``take_std``, else the std is
-    ``agent.actor.init_std``'s. Returns where the std came from."""
-    try:
-        jit = torch.jit.load(str(path), map_location="cpu")
-    except Exception as exc:  # not TorchScript, or truncated
-        raise ConfigError(f"init_policy={path}: not a TorchScript policy ({exc})") from None
-    meta, meta_file = load_policy_metadata(path), path.with_suffix(".json")
+    ``agent.actor.init_std``'s. ``loaded``: what ``read_init_policy`` gave for ``path``, read
+    before the env was built. Returns where the std came from."""
+    jit, meta = read_init_policy(path, take_std) if loaded is None else loaded
+    meta_file = path.with_suffix(".json")
     joints, ours = meta.get("joint_names"), list(env.action_manager.joint_names)
     if joints is not None and list(joints) != ours:
         raise ConfigError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this task's {ours}")

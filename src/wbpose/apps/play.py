@@ -44,8 +44,8 @@ from typing import Any
 from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
 from wbpose.cli import parse_overrides
 from wbpose.errors import ConfigError
-from wbpose.export import load_policy_metadata
-from wbpose.io import check_output_path
+from wbpose.export import check_policy_path, load_policy_metadata, load_torchscript
+from wbpose.io import check_output_dir, check_output_path
 from wbpose.utils.stats import format_tail, percentiles, tail_shares, write_report
 
 def _shipped_dir() -> Path | None:
@@ -246,7 +246,8 @@ def task_of_run(checkpoint: Path) -> str | None:
 
 def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None, bool]:
     """(task, policy file, run folder, checkpoint, shipped) of what to play: policy=,
-    checkpoint=, the shipped policy (evaluated on flat ground), or the latest local run."""
+    checkpoint=, the shipped policy (evaluated on flat ground), or the latest local run; the
+    file is read and checked (a ConfigError for one that cannot be played)."""
     policy_file = overrides.get("policy") or ""
     checkpoint = overrides.get("checkpoint") or ""
     task_name = overrides.get("task")
@@ -261,26 +262,30 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
         policy_file = str(shipped_policy())
         task_name = SHIPPED_EVAL["task"]
     if policy_file:
-        path = Path(str(policy_file))
-        if not path.is_file():
-            raise ConfigError(f"policy file not found: {path}")
+        path = check_policy_path(str(policy_file), "policy")
         policy_meta = load_policy_metadata(path)
+        # read now, before the task's modules (warp) are imported and its env is built (minutes on
+        # a cold cache of reset states): a file that cannot be played is refused in seconds
+        load_torchscript(path, "policy")
         task_name = task_name or policy_meta.get("task", DEFAULT_TASK)
     else:
-        from wbpose.rl import latest_run, latest_run_any, resolve_checkpoint
+        from wbpose.rl import latest_run, latest_run_any, read_checkpoint, resolve_checkpoint
 
-        if task_name is None and not checkpoint:
-            newest = latest_run_any(log_root)  # no arguments: the latest local run of any task
-            task_name = newest[0] if newest else DEFAULT_TASK
-        if task_name is None and checkpoint:
-            task_name = task_of_run(Path(str(checkpoint)))
-        task_name = task_name or DEFAULT_TASK
-        if not checkpoint and latest_run(log_root, str(task_name)) is None:
-            raise ConfigError(f"no trained policy: policies/ is empty and there is no run of {task_name!r} under "
-                              f"{log_root}. Train one first, e.g.\n  python train.py task={task_name}\n"
-                              f"(a quick CPU check: python train.py task=pose_tracking_flat device=cpu num_envs=16 "
-                              f"max_iterations=2)")
-        run_dir, ckpt = resolve_checkpoint(str(checkpoint), log_root, str(task_name))
+        if checkpoint:  # the file first, read as the policy above; then the task of its run
+            run_dir, ckpt = resolve_checkpoint(str(checkpoint), log_root, str(task_name or DEFAULT_TASK))
+            read_checkpoint(ckpt)
+            task_name = task_name or task_of_run(Path(str(checkpoint))) or DEFAULT_TASK
+        else:
+            if task_name is None:
+                newest = latest_run_any(log_root)  # no arguments: the latest local run of any task
+                task_name = newest[0] if newest else DEFAULT_TASK
+            if latest_run(log_root, str(task_name)) is None:
+                raise ConfigError(f"no trained policy: policies/ is empty and there is no run of {task_name!r} under "
+                                  f"{log_root}. Train one first, e.g.\n  python train.py task={task_name}\n"
+                                  f"(a quick CPU check: python train.py task=pose_tracking_flat device=cpu "
+                                  f"num_envs=16 max_iterations=2)")
+            run_dir, ckpt = resolve_checkpoint("", log_root, str(task_name))
+            read_checkpoint(ckpt)
     return str(task_name), str(policy_file), run_dir, ckpt, shipped
 
 
@@ -341,24 +346,32 @@ def main(argv: list[str]) -> int:
         raise ConfigError("episodes must be >= 1")
     if args["export"] and policy_file:
         raise ConfigError("export=true exports a checkpoint; policy= is already an exported policy")
-    for key, suffixes in (("report", ()), ("plot_file", PLOT_SUFFIXES), ("video_file", (".gif", ".mp4"))):
-        if args[key]:  # checked before the rollout, not after it
-            check_output_path(args[key], key, suffixes)
-
-    import torch
+    source = str(policy_file or ckpt)
+    # every place written to, checked now too, the defaults as well as what the command line named
+    out_dir = run_dir if run_dir is not None else Path("logs/play")
+    if args["report"]:
+        report = Path(args["report"])
+    elif run_dir is not None:
+        report = run_dir / "play_report.json"
+    else:
+        report = Path("logs/play") / (Path(source).stem + "_report.json")
+    video_file = Path(args["video_file"] or out_dir / "play.gif")
+    plot_file = Path(args["plot_file"] or out_dir / "play_errors.png")
+    check_output_path(report, "report")
+    if args["video"] or args["video_file"]:
+        check_output_path(video_file, "video_file", (".gif", ".mp4"))
+    if args["plot"] or args["plot_file"]:
+        check_output_path(plot_file, "plot_file", PLOT_SUFFIXES)
+    if args["export"]:
+        check_output_dir(run_dir / "exported")
 
     env_cfg.curriculum = {}  # evaluation does not move robots between levels
     env = make_env(env_cfg)
     place_for_evaluation(env, args["terrain"], args["level"])
     env.set_training(False)
     if policy_file:
-        try:
-            jit = torch.jit.load(str(policy_file), map_location=str(env.device))
-        except Exception as exc:
-            raise ConfigError(f"cannot load TorchScript policy {policy_file}: {exc}") from None
-        jit.eval()
+        jit = load_torchscript(policy_file, "policy", map_location=str(env.device))
         act = lambda obs: jit(obs["policy"])  # noqa: E731
-        source = str(policy_file)
     else:
         from tensordict import TensorDict
 
@@ -370,7 +383,6 @@ def main(argv: list[str]) -> int:
         runner.load_checkpoint(ckpt, actor_only=True)  # the critic may have other inputs by now
         policy = runner.get_inference_policy(str(env.device))
         act = lambda obs: policy(TensorDict(dict(obs), batch_size=[env.num_envs]))  # noqa: E731
-        source = str(ckpt)
         if args["export"]:
             from wbpose.export import export_policy, policy_metadata
 
@@ -378,11 +390,10 @@ def main(argv: list[str]) -> int:
             print("exported: " + ", ".join(str(p) for p in written.values()))
 
     recorder = None
-    out_dir = run_dir if run_dir is not None else Path("logs/play")
     if args["video"]:
         from wbpose.apps.media import VideoRecorder
 
-        recorder = VideoRecorder(env, Path(args["video_file"] or out_dir / "play.gif"))
+        recorder = VideoRecorder(env, video_file)
     result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"])
     result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device),
               "seed": env_cfg.seed, "terrain": args["terrain"] or "all", "level": args["level"],
@@ -394,12 +405,6 @@ def main(argv: list[str]) -> int:
               f"within {100 * i['max_error_m']:g} cm, offsets up to {100 * i['limit_m']:g} cm "
               f"(env.commands.<name>.params.integral_gain=0: the policy alone)")
     print(format_report(result))
-    if args["report"]:
-        report = Path(args["report"])
-    elif run_dir is not None:
-        report = run_dir / "play_report.json"
-    else:
-        report = Path("logs/play") / (Path(source).stem + "_report.json")
     write_report(report, result)
     print(f"report written to {report}")
     if recorder is not None:
@@ -407,6 +412,6 @@ def main(argv: list[str]) -> int:
     if args["plot"]:
         from wbpose.apps.media import save_histograms
 
-        png = save_histograms(result, result["per_command"], Path(args["plot_file"] or out_dir / "play_errors.png"))
+        png = save_histograms(result, result["per_command"], plot_file)
         print(f"histograms written to {png}")
     return 0

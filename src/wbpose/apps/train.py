@@ -163,6 +163,22 @@ def main(argv: list[str]) -> int:
     own_critic_lr = agent_cfg.algorithm.critic_learning_rate  # the critic's rate throughout, warm-up too
     critic_lr = float(own_critic_lr or agent_cfg.algorithm.learning_rate)  # the warm-up's rate after a resume
     warm_records = _records(run_dir / "params" / "warmup.yaml") if warm_resumed else []
+    # what the run reads and where it writes, checked before the env is built (minutes on a cold
+    # cache): a garbage file or an unwritable folder is refused now, not after the build
+    from wbpose.io import check_output_dir
+
+    if not resuming:
+        check_output_dir(log_root, "log_root")
+    check_output_dir(run_dir)
+    init_loaded = None
+    if resume_from is not None:
+        from wbpose.rl import read_checkpoint
+
+        read_checkpoint(resume_from, resume=True)
+    if args["init_policy"]:
+        from wbpose.rl import read_init_policy
+
+        init_loaded = read_init_policy(Path(args["init_policy"]), take_std="agent.actor.init_std" not in overrides)
 
     import torch
 
@@ -188,7 +204,7 @@ def main(argv: list[str]) -> int:
         from wbpose.rl import init_actor_from_policy
 
         std_from = init_actor_from_policy(runner, env, Path(args["init_policy"]),
-                                          take_std="agent.actor.init_std" not in overrides)
+                                          take_std="agent.actor.init_std" not in overrides, loaded=init_loaded)
         warmup = args["critic_warmup"]
         _warm_critic(runner, warmup, agent_cfg.algorithm.class_name)
         if lead:
