@@ -6,7 +6,11 @@
 
 Reads only policy.pt (TorchScript) and policy.json beside it; imports neither the environment
 nor the managers (a test checks), so it is the reference for integrating the policy on
-hardware. Per control step (``control_dt`` from policy.json, 50 Hz) it builds the 54-value
+hardware. Before the first step, policy.json is held against the robot file (its joints, each
+driven by the actuator of its name) and against the policy (one number per joint in every
+per-joint list, an observation layout of known terms at their widths filling ``observation.dim``,
+which the TorchScript must take, giving one action per joint); a mismatch names the field.
+Per control step (``control_dt`` from policy.json, 50 Hz) it builds the 54-value
 observation from what the robot has:
 - projected gravity from the IMU orientation (sensor ``imu_quat``),
 - base linear velocity in the base frame, as a state estimator gives it (``imu_linvel``),
@@ -25,7 +29,8 @@ the MJCF's, or the cone and impratio of policy.json's ``contact_options`` where 
 trained with its own.
 
 Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
-the base at the start (yaw only, base position), as in training; or sampled from the task's
+the base at the start (yaw only, base position), as in training (each quat a unit quaternion, to
+within 1e-3 of norm 1: a zero, non-finite or longer one is refused, not normalised); or sampled from the task's
 arm workspace with the training body transform. ``episode_targets=k`` splits the sequence into
 episodes of k targets, as in training and play.py: before each the robot is put back standing
 (``home`` keyframe, ``settle_s``) and the frame is taken anew. The default: episodes of
@@ -57,7 +62,7 @@ import numpy as np
 from wbpose.cli import parse_overrides, resolve
 from wbpose.contacts import apply_contact_options
 from wbpose.errors import ConfigError, closest
-from wbpose.export import load_policy_metadata
+from wbpose.export import check_policy_path, load_policy_metadata, load_torchscript
 from wbpose.io import check_output_path
 from wbpose.robot import dc_motor_limits
 from wbpose.utils.rings import NUM_BINS, cylinder_bins
@@ -122,14 +127,18 @@ class Robot:
             raise ConfigError(f"policy.json's contact_options: {exc}") from None
         self.data = mujoco.MjData(self.model)
         m = self.model
+        field = "joint_names"
         try:  # the policy's joints, drives, EE site and IMU sensors, by name
             self.joint_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in meta["joint_names"]])
+            field = "joint_names (the actuators of those names)"
             self.actuators = np.array([m.actuator(j).id for j in meta["joint_names"]])
+            field = "ee_site"
             self.ee_site = m.site(meta.get("ee_site", "ee")).id
+            field = "the IMU sensors"
             self.sensor = {name: (int(m.sensor_adr[m.sensor(name).id]), int(m.sensor_dim[m.sensor(name).id]))
                            for name in ("imu_quat", "imu_gyro", "imu_linvel")}
         except KeyError as exc:
-            raise ConfigError(f"robot file {mjcf} does not fit the policy: {exc.args[0]}") from None
+            raise ConfigError(f"robot file {mjcf} does not fit the policy: {field}: {exc.args[0]}") from None
         sat = np.asarray(meta.get("motor_model", {}).get("saturation_effort") or [0.0], dtype=float)
         self.motors = np.nonzero(sat > 0)[0]  # joints (policy order) under the torque-speed line
         if len(self.motors):  # policy.json then also holds the joints' effort and velocity limits
@@ -288,6 +297,10 @@ class CommandIntegrator:
 
 
 # ----------------------------------------------------------------------------- targets
+QUAT_NORM_TOL = 1e-3
+"""How far from 1 a target quaternion's norm may be (rounding in a written file); farther is refused."""
+
+
 def load_targets(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     import yaml
 
@@ -301,9 +314,18 @@ def load_targets(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     except Exception as exc:
         raise ConfigError(f"malformed targets file {path}: expected a list of {{pos: [x, y, z], quat: [w, x, y, z]}} "
                           f"({exc})") from None
-    for pos, quat in out:
-        if pos.shape != (3,) or quat.shape != (4,) or not np.isfinite(np.r_[pos, quat]).all():
-            raise ConfigError(f"malformed targets file {path}: every pos needs 3 numbers and every quat 4")
+    for i, (pos, quat) in enumerate(out):
+        if pos.shape != (3,) or quat.shape != (4,):
+            raise ConfigError(f"malformed targets file {path}: every pos needs 3 numbers and every quat 4 "
+                              f"(target {i}: pos {pos.tolist()}, quat {quat.tolist()})")
+        for field, value in (("pos", pos), ("quat", quat)):
+            if not np.isfinite(value).all():
+                raise ConfigError(f"malformed targets file {path}: target {i}: {field} {value.tolist()} is not finite")
+        norm = float(np.linalg.norm(quat))
+        # a quaternion far from unit length is a wrong pose (or the order x, y, z, w), not one to normalise
+        if abs(norm - 1.0) > QUAT_NORM_TOL:
+            raise ConfigError(f"malformed targets file {path}: target {i}: quat {quat.tolist()} has norm {norm:.6g}; "
+                              f"write a unit quaternion (w, x, y, z)")
     return [(p, q / np.linalg.norm(q)) for p, q in out]
 
 
@@ -421,20 +443,146 @@ def _check_metadata(meta: dict, policy_path: Path) -> None:
                           f"(re-export it: python play.py checkpoint=<model_N.pt> export=true)")
 
 
+OBSERVATION_WIDTHS = {"projected_gravity": lambda n, k: 3, "base_lin_vel": lambda n, k: 3,
+                      "base_ang_vel": lambda n, k: 3, "joint_pos": lambda n, k: n, "last_action": lambda n, k: n,
+                      "keypoint_error": lambda n, k: 3 * k}
+"""The width of each observation term ObservationBuilder knows, for n joints and k keypoints."""
+PER_JOINT = ("default_joint_pos", "action_scale", "effort_limit", "velocity_limit", "pd_gains.stiffness",
+             "pd_gains.damping", "motor_model.saturation_effort")
+"""policy.json's lists with one number per joint (in joint_names' order), where present."""
+
+
+def _field(meta: dict, dotted: str) -> Any:
+    value = meta
+    for part in dotted.split("."):
+        if not isinstance(value, dict) or part not in value:
+            return None
+        value = value[part]
+    return value
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def check_contract(meta: dict, policy_path: Path) -> None:
+    """policy.json's sizes and observation layout, each against the others: one number per joint
+    in every per-joint list, rates a control step can be stepped at, and a layout whose terms
+    this deployment builds, at their widths, filling [0, observation.dim) once. A ConfigError
+    names the file and the field."""
+    where = policy_path.with_suffix(".json")
+    names = meta["joint_names"]
+    if not isinstance(names, list) or not names or not all(isinstance(j, str) for j in names):
+        raise ConfigError(f"{where}: joint_names must be a non-empty list of joint names, got {names!r}")
+    if len(set(names)) != len(names):
+        twice = sorted({j for j in names if names.count(j) > 1})
+        raise ConfigError(f"{where}: joint_names names a joint twice: {twice}")
+    n = len(names)
+    for key in PER_JOINT:
+        value = _field(meta, key)
+        if key in ("default_joint_pos", "action_scale") or value is not None:
+            if not isinstance(value, list) or len(value) != n or not all(_is_number(x) for x in value):
+                got = f"{len(value)} values" if isinstance(value, list) and len(value) != n else repr(value)
+                raise ConfigError(f"{where}: {key} must be {n} finite numbers, one per joint of joint_names; "
+                                  f"got {got}")
+    if "num_actions" in meta and meta["num_actions"] != n:
+        raise ConfigError(f"{where}: num_actions is {meta['num_actions']!r} but joint_names has {n} joints")
+    sim_dt, control_dt = meta["sim_dt"], meta["control_dt"]
+    if not (_is_number(sim_dt) and _is_number(control_dt) and 0 < sim_dt <= control_dt):
+        raise ConfigError(f"{where}: sim_dt and control_dt must be numbers with 0 < sim_dt <= control_dt, "
+                          f"got {sim_dt!r} and {control_dt!r}")
+    decimation = round(control_dt / sim_dt)
+    if abs(decimation * sim_dt - control_dt) > 1e-6 * control_dt:
+        raise ConfigError(f"{where}: control_dt={control_dt} is not a whole number of sim_dt={sim_dt} steps")
+    if meta.get("decimation", decimation) != decimation:
+        raise ConfigError(f"{where}: decimation={meta['decimation']!r} but control_dt / sim_dt = {decimation}")
+    offsets = np.asarray(meta["keypoints"]["offsets_ee"], dtype=object)
+    if offsets.ndim != 2 or offsets.shape[1] != 3 or not all(_is_number(x) for x in offsets.flat):
+        raise ConfigError(f"{where}: keypoints.offsets_ee must be a list of [x, y, z] offsets, got "
+                          f"{meta['keypoints']['offsets_ee']!r}")
+    dim, layout = meta["observation"]["dim"], meta["observation"]["layout"]
+    if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
+        raise ConfigError(f"{where}: observation.dim must be a positive integer, got {dim!r}")
+    if not isinstance(layout, list) or not all(isinstance(row, dict) and "name" in row for row in layout):
+        raise ConfigError(f"{where}: observation.layout must be a list of terms, each with a name and a slice")
+    filled = np.zeros(dim, dtype=int)
+    for row in layout:
+        name, span = row["name"], row.get("slice")
+        if name not in OBSERVATION_WIDTHS:
+            raise ConfigError(f"policy.json names observation terms this deployment does not know: {[name]}")
+        if not (isinstance(span, list) and len(span) == 2 and all(isinstance(x, int) for x in span)
+                and 0 <= span[0] < span[1] <= dim):
+            raise ConfigError(f"{where}: observation.layout {name}: slice {span!r} is not [start, end) within "
+                              f"observation.dim={dim}")
+        width = OBSERVATION_WIDTHS[name](n, len(offsets))
+        if span[1] - span[0] != width:
+            raise ConfigError(f"{where}: observation.layout {name}: slice {span} holds {span[1] - span[0]} values; "
+                              f"the term has {width} ({n} joints, {len(offsets)} keypoints)")
+        if not _is_number(row.get("scale", 1.0)):
+            raise ConfigError(f"{where}: observation.layout {name}: scale must be a finite number, "
+                              f"got {row['scale']!r}")
+        filled[span[0]:span[1]] += 1
+    if (filled != 1).any():
+        bad = np.flatnonzero(filled != 1)
+        raise ConfigError(f"{where}: observation.layout does not fill observation.dim={dim} exactly once "
+                          f"(entries {bad[0]}..{bad[-1]} are {'overlapped' if filled.max() > 1 else 'missing'})")
+
+
+def check_policy_io(policy, meta: dict, policy_path: Path) -> None:
+    """The TorchScript run once on a zero observation of policy.json's size: it must take it and
+    give one action per joint."""
+    import torch
+
+    where = policy_path.with_suffix(".json")
+    dim, n = int(meta["observation"]["dim"]), len(meta["joint_names"])
+    try:
+        with torch.no_grad():
+            out = policy(torch.zeros(1, dim))
+    except Exception as exc:
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{where}: observation.dim={dim} does not fit {policy_path}'s input ({reason})") from None
+    shape = tuple(getattr(out, "shape", ()))
+    if shape != (1, n):
+        raise ConfigError(f"{where}: {policy_path} gives actions of shape {shape} for one observation; joint_names "
+                          f"has {n} joints")
+
+
+def check_robot_fits(robot: "Robot", meta: dict, mjcf: Path) -> None:
+    """Every joint of the policy a one-angle joint of the robot file, driven by the actuator of
+    its name."""
+    m = robot.model
+    for name, act in zip(meta["joint_names"], robot.actuators):
+        joint = m.joint(name)
+        if int(joint.type[0]) not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+            raise ConfigError(f"robot file {mjcf} does not fit the policy: joint_names' {name!r} is not a hinge "
+                              f"or slide joint there")
+        if m.actuator_trntype[act] != mujoco.mjtTrn.mjTRN_JOINT or m.actuator_trnid[act, 0] != joint.id:
+            raise ConfigError(f"robot file {mjcf} does not fit the policy: its actuator {name!r} does not drive "
+                              f"the joint {name!r}")
+
+
+def load_policy(policy_path: Path) -> tuple[Any, dict]:
+    """(TorchScript module, policy.json) of ``policy=``, each checked and then against the
+    other, before the robot is built."""
+    check_policy_path(policy_path, "policy")
+    # the pair first (a policy.json of another policy.pt names that), then the TorchScript, then
+    # the metadata's presence: a text file named .pt is not a TorchScript, whether or not a json is there
+    meta = load_policy_metadata(policy_path)
+    policy = load_torchscript(policy_path, "policy")
+    if not meta:
+        load_policy_metadata(policy_path, required=True)  # says where it was looked for
+    _check_metadata(meta, policy_path)
+    check_contract(meta, policy_path)
+    check_policy_io(policy, meta, policy_path)
+    return policy, meta
+
+
 def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
         viewer: bool, mjcf: str, episode_targets: int = -1, integral_gain: float | None = None,
         suite: str = "", suite_moves: int = 12) -> dict[str, Any]:
     import torch
 
-    if not policy_path.is_file():
-        raise ConfigError(f"policy file not found: {policy_path}")
-    meta = load_policy_metadata(policy_path, required=True)
-    _check_metadata(meta, policy_path)
-    try:
-        policy = torch.jit.load(str(policy_path), map_location="cpu")
-    except Exception as exc:
-        raise ConfigError(f"cannot load TorchScript policy {policy_path}: {exc}") from None
-    policy.eval()
+    policy, meta = load_policy(policy_path)
     torch.set_num_threads(1)
 
     if not mjcf:
@@ -445,6 +593,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         except KeyError as exc:
             raise ConfigError(f"{policy_path.with_suffix('.json')}: {exc.args[0]} (or pass mjcf=<robot.xml>)") from None
     robot = Robot(Path(mjcf), meta)
+    check_robot_fits(robot, meta, Path(mjcf))
     build = ObservationBuilder(meta)
     decimation = int(round(float(meta["control_dt"]) / float(meta["sim_dt"])))
     control_dt = float(meta["control_dt"])
@@ -583,8 +732,9 @@ def main(argv: list[str]) -> int:
                           f"no targets= file" if args["suite"] in SUITES else
                           f"unknown suite {args['suite']!r}{closest(args['suite'], SUITES)}; choose from "
                           f"{', '.join(SUITES)}")
-    if args["report"]:
-        check_output_path(args["report"], "report")
+    report = (Path(args["report"]) if args["report"]
+              else Path("logs/deploy") / (Path(args["policy"]).stem + "_report.json"))
+    check_output_path(report, "report")  # the default place too: checked before the run, not after it
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
                  args["viewer"], args["mjcf"], args["episode_targets"],
                  None if args["integral_gain"] == -1.0 else args["integral_gain"], args["suite"], args["suite_moves"])
@@ -611,7 +761,6 @@ def main(argv: list[str]) -> int:
                   f"{100 * r['arm_body_contact_share']:>7.1f}%")
     lat = result["inference_latency_ms"]
     print(f"inference latency (CPU, batch 1, 1 thread): mean {lat['mean']:.3f} ms, p99 {lat['p99']:.3f} ms")
-    report = Path(args["report"]) if args["report"] else Path("logs/deploy") / (Path(args["policy"]).stem + "_report.json")
     # what drew the targets, so that wbpose.tools.compare pairs only runs of the same ones (the seed
     # says which, when drawn)
     result["targets_from"] = args["targets"] or (f"suite {args['suite']}, {args['suite_moves']} per move"
