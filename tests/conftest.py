@@ -55,6 +55,8 @@ ROOT = Path(__file__).resolve().parents[1]
 MAINS = {"train.py": "wbpose.apps.train", "play.py": "wbpose.apps.play", "deploy.py": "wbpose.apps.deploy",
          "wbpose.tools.ship": "wbpose.tools.ship", "wbpose.tools.logs": "wbpose.tools.logs",
          "wbpose.tools.compare": "wbpose.tools.compare",
+         "wbpose.tools.curve": "wbpose.tools.curve", "wbpose.tools.workspace": "wbpose.tools.workspace",
+         "wbpose.terrains": "wbpose.terrains.__main__",
          "wbpose.bench": "wbpose.bench.__main__"}
 
 
