@@ -90,6 +90,7 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
 def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
     try:
         import matplotlib
+        import matplotlib.ticker
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -116,6 +117,7 @@ def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
         top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, known_it, known_min),
                                                    lambda m: np.interp(m, known_min, known_it)))
         top.set_xlabel("training minutes", fontsize=8)
+        top.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     with atomic_path(path) as tmp:
