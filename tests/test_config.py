@@ -338,3 +338,21 @@ def test_the_exploration_schedule_is_a_function_of_the_iteration_alone():
     assert {at(i) for i in restarts} == {(0.0, 0.15)} and at(3001) == at(12599) == (0.0, None)
     assert "schedule" not in agent.to_rsl_rl()
     assert AgentCfg().schedule.at(10**6) == (None, None)
+
+
+def test_the_runner_warns_when_most_world_steps_of_an_iteration_were_unstable(capsys):
+    """One line per iteration in which more than half the world steps reset as unstable; none
+    for a few, none for the steps counted before (the count is the env's running total)."""
+    import types
+
+    import torch
+
+    from wbpose.rl import Runner
+
+    env = types.SimpleNamespace(unstable_count=torch.tensor(7))
+    runner = types.SimpleNamespace(env=types.SimpleNamespace(env=env, num_envs=10), cfg={"num_steps_per_env": 4},
+                                   _unstable_seen=7)
+    for added, loud in ((3, False), (25, True), (20, False)):
+        env.unstable_count += added
+        Runner._warn_if_unstable(runner)
+        assert ("WARNING: 25 of the last iteration's 40 world steps" in capsys.readouterr().out) == loud
