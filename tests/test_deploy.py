@@ -116,8 +116,9 @@ def test_bad_deploy_input_is_named_before_the_run(exported, tmp_path):
                           ([f"mjcf={tmp_path / 'bare.xml'}"], "does not fit the policy"),
                           ([f"policy={stripped}"], "lacks robot, sim_dt"),
                           ([f"policy={other}"], "unknown robot 'nope'")):
+        own = [] if any(a.startswith("policy=") for a in args) else [f"policy={policy}"]  # each key once
         with pytest.raises(ConfigError, match=message):
-            main([f"policy={policy}", "num_targets=1", *args])
+            main([*own, "num_targets=1", *args])
 
 
 def test_the_deploy_robot_applies_the_leg_motor_model_of_policy_json(exported, alma):
