@@ -356,3 +356,17 @@ def test_the_runner_warns_when_most_world_steps_of_an_iteration_were_unstable(ca
         env.unstable_count += added
         Runner._warn_if_unstable(runner)
         assert ("WARNING: 25 of the last iteration's 40 world steps" in capsys.readouterr().out) == loud
+
+
+def test_evaluations_leave_out_the_training_only_events_and_the_curricula():
+    """play.py's env: no arm_start (a training-only term: left in, its draws would shift every
+    evaluation command with the training's probability), the other events as they were."""
+    from wbpose import tasks
+    from wbpose.apps.common import for_evaluation
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    events = dict(cfg.events)
+    assert events["arm_start"].params["probability"] > 0 and cfg.curriculum
+    assert for_evaluation(cfg) is cfg and cfg.curriculum == {}
+    assert set(cfg.events) == set(events) - {"arm_start"}
+    assert all(cfg.events[k] is events[k] for k in cfg.events)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from wbpose.apps import play
-from wbpose.apps.common import build_configs, load_task, make_env
+from wbpose.apps.common import build_configs, for_evaluation, load_task, make_env
 from wbpose.export import load_policy_metadata
 from wbpose.utils.math import quat_apply, quat_mul, yaw_quat
 
@@ -102,8 +102,7 @@ def main(argv: list[str]) -> int:
                  "episodes": 1}
     overrides.update(play.integrator_overrides(task, load_policy_metadata(Path(policy)), overrides))
     env_cfg, _, _ = build_configs(task, overrides, play.EXTRA)
-    env_cfg.curriculum = {}
-    env = make_env(env_cfg)
+    env = make_env(for_evaluation(env_cfg))
     play.place_for_evaluation(env, "" if report["terrain"] == "all" else report["terrain"], report["level"])
     env.set_training(False)
     jit = torch.jit.load(policy, map_location="cpu")

@@ -214,6 +214,17 @@ def check_memory(env_cfg) -> None:
                           f"{free / 1e9:.1f} GB available on {device}")
 
 
+def for_evaluation(env_cfg):
+    """``env_cfg`` as evaluations run it (in place): no curriculum (no robot moves between
+    levels), and no event term whose function is marked ``TRAINING_ONLY`` (it acts on no
+    evaluation episode; dropped, it draws no random numbers either, so that an evaluation's
+    commands do not depend on what the training distribution holds). Returns it."""
+    env_cfg.curriculum = {}
+    env_cfg.events = {name: term for name, term in env_cfg.events.items()
+                      if not getattr(getattr(term, "func", None), "TRAINING_ONLY", False)}
+    return env_cfg
+
+
 def make_env(env_cfg):
     """The environment of ``env_cfg``, after the memory check. A term that refuses its
     parameters raises ``TermConfigError``, a ConfigError: on the command line, one line and

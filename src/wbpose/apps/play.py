@@ -41,7 +41,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
+from wbpose.apps.common import build_configs, check_arguments, for_evaluation, load_task, make_env
 from wbpose.cli import parse_overrides
 from wbpose.config import COUNT, NON_NEGATIVE, Bound
 from wbpose.errors import ConfigError
@@ -368,8 +368,7 @@ def main(argv: list[str]) -> int:
     if args["export"]:
         check_output_dir(run_dir / "exported")
 
-    env_cfg.curriculum = {}  # evaluation does not move robots between levels
-    env = make_env(env_cfg)
+    env = make_env(for_evaluation(env_cfg))
     place_for_evaluation(env, args["terrain"], args["level"])
     env.set_training(False)
     if policy_file:

@@ -26,6 +26,8 @@ class RandomArmStart:
     columns); 0 leaves every reset as it was. Training only: until ``env.set_training(True)``
     (play, the probes) every arm starts where the reset term put it."""
 
+    TRAINING_ONLY = True  # evaluations leave the term out (wbpose.apps.common.for_evaluation)
+
     def __init__(self, env, probability: float = 0.0, min_ee_height: float = 0.0,
                  workspace_file: str = "workspace_alma.npz", workspace_size: int = 10000):
         from wbpose.tasks.pose_tracking.workspace import arm_qpos_columns, load_or_generate, resolve_path
