@@ -144,6 +144,15 @@ def resolve_device(device: str | None) -> str:
     return name
 
 
+def apply_sim_options(mjm: mujoco.MjModel, cfg: SimCfg) -> None:
+    """Set the solver and contact options of ``cfg`` on a compiled model (in place): what
+    ``Simulation`` steps with, and what robots/<name>/scene.xml is checked against."""
+    mjm.opt.timestep = cfg.timestep
+    mjm.opt.iterations = cfg.iterations
+    mjm.opt.ls_iterations = cfg.ls_iterations
+    apply_contact_options(mjm, cfg.cone, cfg.impratio)
+
+
 class Simulation:
     """``num_worlds`` worlds of ``mjm`` on ``device`` (None: CUDA when available, the CPU for the
     mujoco backend), stepped by ``cfg``'s settings; ``per_world_fields`` are model fields given
@@ -167,10 +176,7 @@ class Simulation:
             raise ValueError(f"unknown physics backend {cfg.backend!r}; choose from {', '.join(BACKENDS)}")
         self.robot = robot
         self.mjm = mjm
-        mjm.opt.timestep = cfg.timestep
-        mjm.opt.iterations = cfg.iterations
-        mjm.opt.ls_iterations = cfg.ls_iterations
-        apply_contact_options(mjm, cfg.cone, cfg.impratio)
+        apply_sim_options(mjm, cfg)
         self.device = resolve_device(device or ("cpu" if cfg.backend == "mujoco" else None))
         self.torch_device = torch.device(self.device)
         self.num_worlds = n
