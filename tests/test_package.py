@@ -119,6 +119,42 @@ def test_help_prints_each_commands_usage_and_exits_0_without_running_it(capsys, 
     assert run(lambda argv: None, ["num_envs=3"]) == 0  # no flag: main runs
 
 
+def test_help_of_train_and_play_ends_with_the_registered_tasks(tmp_path):
+    from wbpose import tasks
+
+    for script in ("train.py", "play.py"):
+        out = run_script(script, "--help", cwd=tmp_path).stdout
+        docs, listing = out.split("\nTasks (task=):\n", 1)
+        assert docs.strip()  # the module docstring comes first
+        lines = listing.strip().splitlines()
+        assert [line.split()[0] for line in lines] == tasks.names()
+        for line, name in zip(lines, tasks.names()):
+            assert line.split(None, 1)[1] == tasks.get(name).description
+
+
+def test_print_config_prints_the_resolved_configs_as_yaml_and_builds_and_writes_nothing(tmp_path):
+    import yaml
+
+    out = run_script("train.py", "task=pose_tracking_flat", "num_envs=7", "agent.algorithm.learning_rate=3e-4",
+                     "print_config=true", cwd=tmp_path)
+    cfg = yaml.safe_load(out.stdout)
+    assert set(cfg) == {"env", "agent"}
+    assert cfg["env"]["scene"]["num_envs"] == 7
+    assert cfg["agent"]["algorithm"]["learning_rate"] == 3e-4
+    assert cfg["agent"]["experiment_name"] == "pose_tracking_flat"
+    # the form config= reads back: the same configs again
+    (tmp_path / "printed.yaml").write_text(out.stdout)
+    again = run_script("train.py", "task=pose_tracking_flat", f"config={tmp_path / 'printed.yaml'}",
+                       "print_config=true", cwd=tmp_path)
+    assert yaml.safe_load(again.stdout) == cfg
+    (tmp_path / "printed.yaml").unlink()
+    # play: the shipped policy's evaluation, with no curriculum
+    played = yaml.safe_load(run_script("play.py", "num_envs=5", "print_config=true", cwd=tmp_path).stdout)
+    assert played["env"]["scene"]["num_envs"] == 5 and played["env"]["curriculum"] == {}
+    assert "agent" in played
+    assert list(tmp_path.iterdir()) == []
+
+
 _ORDINALS = ("first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth|eleventh|twelfth|thirteenth|"
              "fourteenth|fifteenth|sixteenth|seventeenth|eighteenth|nineteenth|twentieth|thirtieth|fortieth|"
              "fiftieth|sixtieth|seventieth|eightieth|ninetieth|hundredth")

@@ -3,12 +3,12 @@
 Every command of the package takes its arguments in this one form: train.py, play.py, deploy.py,
 the tools (``python -m wbpose.tools.ship``, ``.logs``, ``.compare``, ``.workspace``), the benchmarks
 (``python -m wbpose.bench``) and the terrain export (``python -m wbpose.terrains export``).
-``-h``/``--help`` prints the command's module docstring. A mistyped key is named with the
-closest valid one; a value of the wrong type names the expected type; an argument written
-``--key value`` or ``--key=value`` is answered with its ``key=value`` form. A command declares
-a ``Bound`` (``wbpose.config``) beside its keys' defaults for each number some values of which
-mean nothing (``{"episodes": COUNT, "max_steps": NON_NEGATIVE}``); a given value out of it is
-refused as ``episodes must be >= 1, got 0``. Only given values are checked: a default may be a
+``-h``/``--help`` prints the command's module docstring, and its ``help_appendix()`` where it has
+one. A mistyped key is named with the closest valid one; a value of the wrong type names the
+expected type; an argument written ``--key value`` or ``--key=value`` is answered with its
+``key=value`` form. A command declares a ``Bound`` (``wbpose.config``) beside its keys' defaults
+for each number some values of which mean nothing (``{"episodes": COUNT, "max_steps":
+NON_NEGATIVE}``); a given value out of it is refused as ``episodes must be >= 1, got 0``. Only given values are checked: a default may be a
 sentinel for "not given" (``action_std=0.0``).
 
 Library code raises ``wbpose.errors.ConfigError`` for bad input; ``run`` alone turns it into
@@ -106,9 +106,13 @@ HELP_FLAGS = ("-h", "--help", "help")
 
 
 def usage(main: Callable[..., Any]) -> str:
-    """The help text of a command: the docstring of the module that defines its ``main``."""
-    doc = getattr(sys.modules.get(main.__module__), "__doc__", None) or main.__doc__ or ""
-    return doc.strip() or f"{main.__module__}: key=value arguments"
+    """The help text of a command: the docstring of the module that defines its ``main``, then
+    what that module's ``help_appendix()`` returns where it has one (text known only at run
+    time, such as the registered tasks)."""
+    module = sys.modules.get(main.__module__)
+    doc = (getattr(module, "__doc__", None) or main.__doc__ or "").strip() or f"{main.__module__}: key=value arguments"
+    appendix = getattr(module, "help_appendix", None)
+    return f"{doc}\n\n{appendix().strip()}" if callable(appendix) else doc
 
 
 def run(main: Callable[[list[str]], int | None], argv: Sequence[str] | None = None) -> int:

@@ -161,6 +161,39 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
     return env_cfg, agent_cfg, own
 
 
+
+def config_yaml(env_cfg, agent_cfg) -> str:
+    """The resolved configs as one YAML document with top-level ``env:`` and ``agent:`` sections:
+    each as a run's params/env.yaml and agent.yaml hold it, and a file ``config=`` reads back."""
+    import yaml
+
+    from wbpose.config import to_dict
+
+    return yaml.safe_dump({"env": to_dict(env_cfg), "agent": to_dict(agent_cfg)}, sort_keys=False)
+
+
+def _task_line(spec) -> str:
+    """A task's description, else the first line of its env config's own docstring (a dataclass
+    without one gets its signature as __doc__, which says nothing)."""
+    if spec.description:
+        return spec.description
+    doc = getattr(spec.env_cfg, "__doc__", None) or ""
+    if doc.startswith(f"{getattr(spec.env_cfg, '__name__', '')}("):
+        return ""
+    return doc.strip().splitlines()[0] if doc.strip() else ""
+
+
+def tasks_help() -> str:
+    """The registered tasks, one line each: what ``--help`` of train.py and play.py ends with."""
+    from wbpose import tasks
+
+    names = tasks.names()
+    if not names:
+        return "Tasks (task=): none registered"
+    width = max(len(n) for n in names)
+    lines = [f"    {name:<{width}}  {_task_line(tasks.get(name))}".rstrip() for name in names]
+    return "Tasks (task=):\n" + "\n".join(lines)
+
 # What a world of the pose-tracking env (ALMA, default contact and constraint sizes) takes: RSS
 # growth of a process that built pose_tracking_flat on the CPU and stepped it, 8 -> 264 -> 520
 # worlds, was 68 kB per world on 227 MB (Warp 1.20, mujoco_warp; measured once). Rounded up to

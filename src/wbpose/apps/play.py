@@ -11,6 +11,9 @@
                           MuJoCo's offscreen renderer (EGL or OSMesa)
     plot=true             histograms of both errors to <run>/play_errors.png (needs matplotlib)
     env.<path>=value      overrides of the run's env config
+    print_config=true     print the env config as played (no curriculum, no training-only events)
+                          and the agent config, as one YAML document with env: and agent:
+                          sections, and exit, building and writing nothing
 
 Every completed command contributes its position error |dp| and orientation error (angle of
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
@@ -41,7 +44,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from wbpose.apps.common import build_configs, check_arguments, for_evaluation, load_task, make_env
+from wbpose.apps.common import build_configs, check_arguments, config_yaml, for_evaluation, load_task, make_env
+from wbpose.apps.common import tasks_help as help_appendix  # noqa: F401  (--help lists the tasks)
 from wbpose.cli import parse_overrides
 from wbpose.config import COUNT, NON_NEGATIVE, Bound
 from wbpose.errors import ConfigError
@@ -60,7 +64,8 @@ SHIPPED = _shipped_dir()
 DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
-         "video_steps": 300, "plot": False, "plot_file": ""}
+         "video_steps": 300, "plot": False, "plot_file": "",
+         "print_config": False}
 # max_steps 0: until every world has played its episodes; level -1: the worlds spread over all levels
 BOUNDS = {"episodes": COUNT, "max_steps": NON_NEGATIVE, "level": Bound(low=0, allow=(-1,)), "video_steps": COUNT}
 PLAY_NUM_ENVS = 16
@@ -347,6 +352,9 @@ def main(argv: list[str]) -> int:
         meta = load_policy_metadata(Path(policy_file))
         cfg_overrides.update(integrator_overrides(task, meta, cfg_overrides) | contact_overrides(meta, cfg_overrides))
     env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA, BOUNDS)
+    if args["print_config"]:
+        print(config_yaml(for_evaluation(env_cfg), agent_cfg), end="")
+        return 0
     if args["export"] and policy_file:
         raise ConfigError("export=true exports a checkpoint; policy= is already an exported policy")
     source = str(policy_file or ckpt)

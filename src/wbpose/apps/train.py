@@ -20,6 +20,9 @@
                         init_policy= load it: fine-tuning at less noise (appended to params/action_std.yaml)
                         (agent.actor.min_std=0.05 keeps the learned std from falling below 0.05)
     env.<path>=value    agent.<path>=value   (e.g. agent.algorithm.learning_rate=3e-4)
+    print_config=true   print the resolved configs (one YAML document, env: and agent: sections,
+                        as params/env.yaml and agent.yaml record them; config= reads it back)
+                        and exit, building and writing nothing
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
 iteration after its last checkpoint, with the curriculum state it had.
@@ -36,7 +39,8 @@ import contextlib
 import datetime
 from pathlib import Path
 
-from wbpose.apps.common import build_configs, check_arguments, load_task, make_env
+from wbpose.apps.common import build_configs, check_arguments, config_yaml, load_task, make_env
+from wbpose.apps.common import tasks_help as help_appendix  # noqa: F401  (--help lists the tasks)
 from wbpose.cli import parse_overrides
 from wbpose.config import NON_NEGATIVE, POSITIVE, check_value
 from wbpose.errors import ConfigError
@@ -45,7 +49,8 @@ RUN_KEYS = ("resume", "checkpoint", "log_root", "run_config", "other_task")
 """Keys that say which run to continue and how, not how to train it: left out of its records."""
 
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
-         "init_policy": "", "critic_warmup": 50, "action_std": 0.0, "run_config": True, "other_task": False}
+         "init_policy": "", "critic_warmup": 50, "action_std": 0.0, "run_config": True, "other_task": False,
+         "print_config": False}
 BOUNDS = {"critic_warmup": NON_NEGATIVE, "action_std": POSITIVE}  # action_std's default 0.0: not given
 
 
@@ -169,6 +174,9 @@ def main(argv: list[str]) -> int:
         overrides = _with_run_config(overrides, task, resumed[0], given)
     env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA, BOUNDS)
     runner_cfg = agent_cfg.to_rsl_rl()  # checks the algorithm and the networks before the env is built
+    if args["print_config"]:  # before the distributed settings, which only a launched process has
+        print(config_yaml(env_cfg, agent_cfg), end="")
+        return 0
     import os
 
     dist = distributed_settings(args["distributed"], dict(os.environ), env_cfg.device, agent_cfg.seed)
