@@ -224,7 +224,10 @@ def test_deploy_refuses_a_policy_json_that_does_not_fit_the_robot_or_the_policy(
 
 
 def test_deploy_refuses_a_policy_whose_actions_are_not_one_per_joint(work):
-    net = torch.jit.script(torch.nn.Linear(54, 12))
+    from wbpose.export import quiet_torchscript_deprecation
+
+    with quiet_torchscript_deprecation():
+        net = torch.jit.script(torch.nn.Linear(54, 12))
     net.save(str(work / "small.pt"))
     policy = bad_contract(work, lambda m: m.pop("policy_sha256"), pt=work / "small.pt")
     (work / "small.pt").unlink()

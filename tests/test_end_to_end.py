@@ -68,7 +68,10 @@ def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
                      distribution_cfg={"class_name": "GaussianDistribution", "init_std": 1.0})
     actor.load_state_dict(ckpt["actor_state_dict"])
     actor.eval()
-    jit = torch.jit.load(str(exported / "policy.pt"))
+    from wbpose.export import quiet_torchscript_deprecation
+
+    with quiet_torchscript_deprecation():
+        jit = torch.jit.load(str(exported / "policy.pt"))
     with torch.no_grad():
         torch.testing.assert_close(jit(obs["policy"]), actor(obs), atol=1e-5, rtol=1e-5)
 
@@ -549,7 +552,10 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     run("train.py", "task=pose_tracking_flat", "num_envs=8", "max_iterations=3", "device=cpu", "log_root=logs",
         f"init_policy={shipped}", "critic_warmup=2", "agent.save_interval=1", "agent.actor.init_std=0.2", cwd=tmp_path)
     (run_dir,) = (tmp_path / "logs" / "pose_tracking_flat").iterdir()
-    jit = torch.jit.load(str(shipped)).state_dict()
+    from wbpose.export import quiet_torchscript_deprecation
+
+    with quiet_torchscript_deprecation():
+        jit = torch.jit.load(str(shipped)).state_dict()
     mlp = [k for k in jit if k.startswith("mlp.")]
     ckpts = [torch.load(run_dir / f"model_{i}.pt", weights_only=False) for i in range(3)]
     for ck in ckpts[:2]:  # frozen: the shipped weights exactly, the std as configured

@@ -12,15 +12,29 @@ evaluation added.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
 from wbpose.errors import ConfigError
 from wbpose.io import file_sha256
+
+
+@contextlib.contextmanager
+def quiet_torchscript_deprecation():
+    """Silence torch's DeprecationWarning for ``torch.jit.*`` inside the block, and only it.
+
+    policy.pt is TorchScript by design (libtorch and deploy.py load it without Python model
+    code); the warning asks for a migration we are not making, so on every export, play and
+    ship it would only be noise. Anything else torch warns about still shows."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`torch\.jit\.\w+` is deprecated", category=DeprecationWarning)
+        yield
 
 
 def load_policy_metadata(policy: str | Path, required: bool = False) -> dict:
@@ -71,7 +85,8 @@ def load_torchscript(policy: str | Path, key: str = "policy", map_location: str 
 
     policy = check_policy_path(policy, key)
     try:
-        module = torch.jit.load(str(policy), map_location=map_location)
+        with quiet_torchscript_deprecation():
+            module = torch.jit.load(str(policy), map_location=map_location)
     except Exception as exc:
         # torch's first sentence says what is wrong; the rest is advice about corrupted checkpoints
         reason = str(exc).strip().split(". ")[0].splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -91,7 +106,8 @@ def export_policy(runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=".export."))
     try:
-        runner.export_policy_to_jit(str(tmp), "policy.pt")
+        with quiet_torchscript_deprecation():  # rsl_rl calls torch.jit.script
+            runner.export_policy_to_jit(str(tmp), "policy.pt")
         runner.export_policy_to_onnx(str(tmp), "policy.onnx")
         std = action_std(runner.alg.actor)
         if std is not None:  # the policy runs deterministic; this is for fine-tuning from it

@@ -26,7 +26,7 @@ from typing import Any
 
 from wbpose.cli import parse_overrides, resolve
 from wbpose.errors import ConfigError
-from wbpose.export import load_policy_metadata
+from wbpose.export import load_policy_metadata, quiet_torchscript_deprecation
 from wbpose.io import atomic_write_bytes, atomic_write_text, check_output_path, file_sha256
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
@@ -197,7 +197,8 @@ def _check_torchscript(policy: Path) -> None:
     import torch
 
     try:
-        torch.jit.load(str(policy), map_location="cpu")
+        with quiet_torchscript_deprecation():
+            torch.jit.load(str(policy), map_location="cpu")
     except Exception as exc:
         raise ConfigError(f"{policy} is not a TorchScript policy: {exc}") from None
 
