@@ -55,7 +55,12 @@ def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):
     assert meta["observation"]["dim"] == 54 and meta["num_actions"] == 18
     assert meta["joint_names"][0] == "LF_HAA" and meta["joint_names"][-1] == "WRIST_2"
     assert meta["observation"]["layout"][-1] == {**meta["observation"]["layout"][-1], "slice": [45, 54]}
-    assert (exported / "policy.onnx").stat().st_size > 0
+    import onnx  # one file with its weights and policy.json's fields (tests/test_export.py checks the rest)
+
+    onnx.checker.check_model(str(exported / "policy.onnx"), full_check=True)
+    assert not list(exported.glob("*.data"))
+    props = {p.key: p.value for p in onnx.load(str(exported / "policy.onnx")).metadata_props}
+    assert json.loads(props["joint_names"]) == meta["joint_names"] and props["task"] == "pose_tracking_flat"
 
     # the checkpoint's actor, rebuilt with rsl_rl alone, against torch.jit.load alone
     from rsl_rl.models import MLPModel

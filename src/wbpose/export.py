@@ -8,6 +8,9 @@ simulation rates, the observation layout, the command's settings and keypoints, 
 options where the training had its own, the training's action std, and the SHA-256 of the
 policy.pt it describes. ``python -m wbpose.tools.ship`` copies both files into policies/ with the
 evaluation added.
+
+``policy.onnx`` is one self-contained file (the weights inside, whatever exporter torch used) and
+carries the contract too, in its ``metadata_props``: see ``onnx_metadata_props``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from wbpose.errors import ConfigError
-from wbpose.io import file_sha256
+from wbpose.io import atomic_path, file_sha256
+
+# Fields of policy.json that policy.onnx does not carry: the checkpoint is a path on the
+# training machine, meaningless to whoever holds only the .onnx.
+ONNX_METADATA_OMITTED = ("checkpoint",)
 
 
 @contextlib.contextmanager
@@ -95,11 +102,44 @@ def load_torchscript(policy: str | Path, key: str = "policy", map_location: str 
     return module
 
 
+def onnx_metadata_props(metadata: dict[str, Any]) -> dict[str, str]:
+    """The ``metadata_props`` policy.onnx carries: every field of policy.json (``metadata``, as
+    written) but those in ``ONNX_METADATA_OMITTED``, under the same names, so that whoever has
+    only the .onnx reads the same contract: task, robot, mjcf, ee_site, imu_site, joint_names,
+    default_joint_pos, action_scale, action_offset, action_to_target, pd_gains, effort_limit,
+    velocity_limit, motor_model, control_dt, sim_dt, decimation, observation (dim, layout,
+    quaternion_convention), num_actions, and where the export has them contact_options,
+    command, keypoints, action_std and policy_sha256 (of the policy.pt exported with it).
+
+    ONNX metadata values are strings: a string field is stored as it is, every other value
+    (numbers, lists, objects, null) JSON-encoded."""
+    return {key: value if isinstance(value, str) else json.dumps(value)
+            for key, value in metadata.items() if key not in ONNX_METADATA_OMITTED}
+
+
+def write_onnx(exported: Path, dest: Path, metadata: dict[str, Any]) -> None:
+    """``dest``: the ONNX model torch exported to ``exported`` as one file, its weights inside
+    and ``onnx_metadata_props(metadata)`` added, written atomically.
+
+    torch's dynamo exporter (its default in recent releases) writes most weights to ``<name>.data``
+    beside the model; a file moved away from it no longer loads. The actor is about a
+    megabyte, far below protobuf's 2 GB limit, so the weights always fit inside."""
+    import onnx
+
+    model = onnx.load(str(exported), load_external_data=True)  # reads <name>.data beside it, if any
+    props = {p.key: p.value for p in model.metadata_props}
+    onnx.helper.set_model_props(model, {**props, **onnx_metadata_props(metadata)})
+    onnx.checker.check_model(model)
+    with atomic_path(dest) as tmp:
+        onnx.save_model(model, str(tmp), save_as_external_data=False)
+
+
 def export_policy(runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[str, Path]:
     """policy.pt (TorchScript, normalizer inside), policy.onnx and policy.json, atomically.
 
     Files are written into a temporary folder beside ``out_dir`` and moved in one by one, so
-    an interrupted export leaves the previous files whole.
+    an interrupted export leaves the previous files whole. policy.onnx holds its weights and
+    policy.json's fields (``onnx_metadata_props``); policy.json stays the full contract.
     """
     from wbpose.rl import action_std  # torch and rsl_rl: not for load_policy_metadata's readers
 
@@ -108,11 +148,15 @@ def export_policy(runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[
     try:
         with quiet_torchscript_deprecation():  # rsl_rl calls torch.jit.script
             runner.export_policy_to_jit(str(tmp), "policy.pt")
-        runner.export_policy_to_onnx(str(tmp), "policy.onnx")
         std = action_std(runner.alg.actor)
         if std is not None:  # the policy runs deterministic; this is for fine-tuning from it
             metadata = {**metadata, "action_std": std}
         metadata = {**metadata, "policy_sha256": file_sha256(tmp / "policy.pt")}
+        # torch's own folder, so that its external-data file cannot be taken for ours; torch's
+        # legacy ONNX exporter traces with torch.jit
+        with quiet_torchscript_deprecation():
+            runner.export_policy_to_onnx(str(tmp / "torch_onnx"), "policy.onnx")
+        write_onnx(tmp / "torch_onnx" / "policy.onnx", tmp / "policy.onnx", metadata)
         (tmp / "policy.json").write_text(json.dumps(metadata, indent=2) + "\n")
         written = {}
         for name in ("policy.pt", "policy.onnx", "policy.json"):
