@@ -16,7 +16,7 @@ from rsl_rl.runners import OnPolicyRunner
 
 from wbpose.config import to_dict
 from wbpose.errors import ConfigError
-from wbpose.export import load_policy_metadata, load_torchscript
+from wbpose.export import load_policy_metadata, load_torchscript, quiet_torchscript_deprecation
 from wbpose.io import atomic_path, dump_yaml
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
@@ -163,7 +163,9 @@ def read_checkpoint(path: Path, resume: bool = False) -> dict:
     import warnings
 
     try:
-        with warnings.catch_warnings():  # torch.load of a TorchScript file warns and loads it; refused below
+        # torch.load of a TorchScript file warns and loads it with torch.jit.load (which warns of
+        # its deprecation); it is refused below
+        with warnings.catch_warnings(), quiet_torchscript_deprecation():
             warnings.simplefilter("ignore", UserWarning)
             data = torch.load(path, map_location="cpu", weights_only=False)  # as rsl_rl's runner loads it
     except Exception as exc:
