@@ -370,3 +370,30 @@ def test_evaluations_leave_out_the_training_only_events_and_the_curricula():
     assert for_evaluation(cfg) is cfg and cfg.curriculum == {}
     assert set(cfg.events) == set(events) - {"arm_start"}
     assert all(cfg.events[k] is events[k] for k in cfg.events)
+
+
+def test_warp_is_quiet_unless_asked_to_be_verbose():
+    """Warp's banner and per-module load lines are off once wbpose.sim is imported (hundreds of
+    lines a run); verbose=true / WBPOSE_VERBOSE=1 bring them back."""
+    import os
+    import subprocess
+    import sys
+
+    import warp as wp
+
+    from wbpose.sim import warp_logging
+
+    code = "import wbpose.sim, warp; print(warp.config.quiet, warp.config.log_level > warp.LOG_INFO)"
+    env = {k: v for k, v in os.environ.items() if k != "WBPOSE_VERBOSE"}
+    quiet = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    loud = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**env, "WBPOSE_VERBOSE": "1"}, check=True)
+    assert quiet.stdout.split() == ["True", "True"] and loud.stdout.split() == ["False", "False"]
+    was = (wp.config.quiet, wp.config.log_level)
+    try:
+        warp_logging(True)
+        assert not wp.config.quiet and wp.config.log_level == wp.LOG_INFO
+        warp_logging(False)
+        assert wp.config.quiet and wp.config.log_level > wp.LOG_INFO
+    finally:
+        wp.config.quiet, wp.config.log_level = was

@@ -14,6 +14,7 @@
     print_config=true     print the env config as played (no curriculum, no training-only events)
                           and the agent config, as one YAML document with env: and agent:
                           sections, and exit, building and writing nothing
+    verbose=true          Warp's banner and kernel-module loads too (off by default)
 
 Every completed command contributes its position error |dp| and orientation error (angle of
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
@@ -65,7 +66,7 @@ DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": "",
-         "print_config": False}
+         "print_config": False, "verbose": False}
 # max_steps 0: until every world has played its episodes; level -1: the worlds spread over all levels
 BOUNDS = {"episodes": COUNT, "max_steps": NON_NEGATIVE, "level": Bound(low=0, allow=(-1,)), "video_steps": COUNT}
 PLAY_NUM_ENVS = 16
@@ -352,6 +353,10 @@ def main(argv: list[str]) -> int:
         meta = load_policy_metadata(Path(policy_file))
         cfg_overrides.update(integrator_overrides(task, meta, cfg_overrides) | contact_overrides(meta, cfg_overrides))
     env_cfg, agent_cfg, args = build_configs(task, cfg_overrides, EXTRA, BOUNDS)
+    if args["verbose"]:  # Warp's module loads and banner, which wbpose.sim turns off
+        from wbpose.sim import warp_logging
+
+        warp_logging(True)
     if args["print_config"]:
         print(config_yaml(for_evaluation(env_cfg), agent_cfg), end="")
         return 0

@@ -23,6 +23,7 @@
     print_config=true   print the resolved configs (one YAML document, env: and agent: sections,
                         as params/env.yaml and agent.yaml record them; config= reads it back)
                         and exit, building and writing nothing
+    verbose=true        Warp's banner and kernel-module loads too (off by default)
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
 iteration after its last checkpoint, with the curriculum state it had.
@@ -50,7 +51,7 @@ RUN_KEYS = ("resume", "checkpoint", "log_root", "run_config", "other_task")
 
 EXTRA = {"resume": False, "checkpoint": "", "log_root": "logs/rsl_rl", "run_name": "", "distributed": False,
          "init_policy": "", "critic_warmup": 50, "action_std": 0.0, "run_config": True, "other_task": False,
-         "print_config": False}
+         "print_config": False, "verbose": False}
 BOUNDS = {"critic_warmup": NON_NEGATIVE, "action_std": POSITIVE}  # action_std's default 0.0: not given
 
 
@@ -173,6 +174,10 @@ def main(argv: list[str]) -> int:
         resumed = resolve_checkpoint(str(given["checkpoint"]), Path(given["log_root"]), task.name)
         overrides = _with_run_config(overrides, task, resumed[0], given)
     env_cfg, agent_cfg, args = build_configs(task, overrides, EXTRA, BOUNDS)
+    if args["verbose"]:  # Warp's module loads and banner, which wbpose.sim turns off
+        from wbpose.sim import warp_logging
+
+        warp_logging(True)
     runner_cfg = agent_cfg.to_rsl_rl()  # checks the algorithm and the networks before the env is built
     if args["print_config"]:  # before the distributed settings, which only a launched process has
         print(config_yaml(env_cfg, agent_cfg), end="")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 from collections.abc import Iterable
 
 import mujoco
@@ -24,6 +25,17 @@ from wbpose.config import NON_NEGATIVE, at_least, bounded, positive
 from wbpose.contacts import apply_contact_options
 from wbpose.robot import RobotCfg
 from wbpose.sim.model import CONTACT_GROUPS, contact_layout, home_state
+
+
+def warp_logging(verbose: bool) -> None:
+    """Warp's banner and its line per kernel module loaded (a few hundred a run): off unless
+    ``verbose`` (the commands' ``verbose=true``, or WBPOSE_VERBOSE=1 in the environment); its
+    warnings and errors stay."""
+    wp.config.quiet = not verbose
+    wp.config.log_level = wp.LOG_INFO if verbose else getattr(wp, "LOG_WARNING", wp.LOG_INFO)
+
+
+warp_logging(bool(os.environ.get("WBPOSE_VERBOSE")))
 
 # Overflow bits that mean the world's physics is no longer trustworthy. Solver iteration limits
 # (ITERATIONS, LS_ITERATIONS) only say the solver stopped early: not a failure.
