@@ -36,23 +36,21 @@ class Runner(OnPolicyRunner):
         # Each iteration's schedule applies before its first action is drawn (so the rollout, the
         # update and the log of that iteration all see it), whatever iteration a run resumes at.
         act, update = self.alg.act, self.alg.update
-        scheduled = self.schedule is not None and self.schedule.start is not None
-        state = {"iteration": self.current_learning_iteration, "due": scheduled}
-        self.updates_done = 0
+        start, self.updates_done = self.current_learning_iteration, 0
+        due = {"schedule": self.schedule is not None and self.schedule.start is not None}
         count = getattr(getattr(self.env, "env", None), "unstable_count", None)
         self._unstable_seen = 0 if count is None else int(count)
 
         def scheduled_act(obs):
-            if state["due"]:
-                self.apply_schedule(state["iteration"])
-                state["due"] = False
+            if due["schedule"]:
+                self.apply_schedule(start + self.updates_done)
+                due["schedule"] = False
             return act(obs)
 
         def counted_update():
             losses = update()
             self.updates_done += 1
-            state["iteration"] += 1
-            state["due"] = scheduled
+            due["schedule"] = self.schedule is not None and self.schedule.start is not None
             self._warn_if_unstable()
             return losses
 
