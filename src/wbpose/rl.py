@@ -37,7 +37,8 @@ class Runner(OnPolicyRunner):
         # update and the log of that iteration all see it), whatever iteration a run resumes at.
         act, update = self.alg.act, self.alg.update
         start, self.updates_done = self.current_learning_iteration, 0
-        due = {"schedule": self.schedule is not None and self.schedule.start is not None}
+        scheduled = self.schedule is not None and self.schedule.start is not None
+        due = {"schedule": scheduled}
         count = getattr(getattr(self.env, "env", None), "unstable_count", None)
         self._unstable_seen = 0 if count is None else int(count)
 
@@ -50,7 +51,7 @@ class Runner(OnPolicyRunner):
         def counted_update():
             losses = update()
             self.updates_done += 1
-            due["schedule"] = self.schedule is not None and self.schedule.start is not None
+            due["schedule"] = scheduled
             self._warn_if_unstable()
             return losses
 

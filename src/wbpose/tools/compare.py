@@ -69,6 +69,13 @@ def read_commands(path: str, key: str) -> tuple[dict[str, Any], dict[tuple[int, 
     return report, commands
 
 
+def protocol_differences(ra: dict[str, Any], rb: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """{key: (a's, b's)} of the protocol two reports differ in (none: their errors compare)."""
+    differs = {k: (ra.get(k), rb.get(k)) for k in PROTOCOL if ra.get(k) != rb.get(k)}
+    differs.update({k: (ra[k], rb[k]) for k in CONDITIONS if k in ra and k in rb and ra[k] != rb[k]})
+    return differs
+
+
 def paired_figures(a: list[float], b: list[float]) -> dict[str, float]:
     diff = [y - x for x, y in zip(a, b, strict=True)]
     n = len(diff)
@@ -97,8 +104,7 @@ def compare(ra: dict, ca: dict, rb: dict, cb: dict) -> dict[str, Any]:
     kinds = [r.get("evaluation", "play") for r in (ra, rb)]  # play.py's reports carry no "evaluation"
     if kinds[0] != kinds[1]:
         raise ConfigError(f"a is a {kinds[0]}.py report and b a {kinds[1]}.py one: their commands do not pair")
-    differs = {k: (ra.get(k), rb.get(k)) for k in PROTOCOL if ra.get(k) != rb.get(k)}
-    differs.update({k: (ra[k], rb[k]) for k in CONDITIONS if k in ra and k in rb and ra[k] != rb[k]})
+    differs = protocol_differences(ra, rb)
     if differs:
         raise ConfigError("the reports are of different protocols: " +
                           ", ".join(f"{k} {x!r} against {y!r}" for k, (x, y) in differs.items()))

@@ -25,7 +25,6 @@ from wbpose.errors import ConfigError
 from wbpose.io import atomic_path, atomic_write_text, check_output_path
 
 EXTRA = {"reports": "", "out": "", "json": "", "gpu_minutes": ""}
-PROTOCOL = ("task", "num_envs", "device", "seed", "terrain", "level", "backend", "mass_range", "integrator")
 
 
 def _minutes_given(text: str) -> dict[int, float]:
@@ -46,8 +45,9 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
     import torch
 
     from wbpose.rl import checkpoint_iteration, training_time
+    from wbpose.tools.compare import protocol_differences
 
-    rows, protocol = [], None
+    rows, first = [], None
     for path in reports:
         try:
             report = json.loads(path.read_text())
@@ -55,11 +55,12 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
             raise ConfigError(f"cannot read report {path}: {exc}") from None
         if not isinstance(report, dict) or "position_tail" not in report or "policy" not in report:
             raise ConfigError(f"{path} is not a play.py report with tail shares")
-        mine = {k: report.get(k) for k in PROTOCOL}
-        if protocol is not None and mine != protocol[1]:
-            diff = [k for k in PROTOCOL if mine[k] != protocol[1][k]]
-            raise ConfigError(f"{path} and {protocol[0]} are different protocols ({', '.join(diff)})")
-        protocol = protocol or (path, mine)
+        if first is not None:  # a curve's points differ in the checkpoint alone, the integrator included
+            diff = list(protocol_differences(first[1], report))
+            diff += ["integrator"] if first[1].get("integrator") != report.get("integrator") else []
+            if diff:
+                raise ConfigError(f"{path} and {first[0]} are different protocols ({', '.join(diff)})")
+        first = first or (path, report)
         checkpoint = Path(report["policy"])
         iteration = checkpoint_iteration(checkpoint)
         if iteration is None or not checkpoint.is_file():
