@@ -170,6 +170,27 @@ def test_cuda_graph_update_matches_eager(desired_kl, critic_lr):
     torch.testing.assert_close(_params(graph), _params(eager), atol=1e-5, rtol=1e-4)
 
 
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a GPU")
+def test_a_new_entropy_bonus_reaches_the_captured_update():
+    """The captured update holds the entropy coefficient as a constant: after set_entropy_coef
+    it captures again and gives the eager update's parameters at the new coefficient."""
+    actor, critic = _models()
+    eager = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=1.0)
+    graph = _algorithm(SyncFreePPO, actor, critic, "cuda", desired_kl=1.0, cuda_graph=True)
+    for it in range(3):
+        _update(eager, it)
+        _update(graph, it)
+    assert graph._graph is not None
+    for alg in (eager, graph):
+        alg.set_entropy_coef(0.5)  # large enough that a stale coefficient shows in the parameters
+    assert graph._graph is None
+    for it in range(3, 6):
+        _update(eager, it)
+        _update(graph, it)
+    assert graph._graph is not None
+    torch.testing.assert_close(_params(graph), _params(eager), atol=1e-5, rtol=1e-4)
+
+
 GRAPH = pytest.param("cuda", True, marks=pytest.mark.skipif(not torch.cuda.is_available(),
                                                            reason="CUDA graphs need a GPU"))
 
