@@ -265,7 +265,7 @@ def test_play_runs_an_exported_policy_with_the_integrator_of_its_policy_json(exp
 
 
 def test_sampled_targets_are_drawn_per_ring_and_above_the_ground_as_in_training():
-    from wbpose.apps.deploy import draw_targets
+    from wbpose.targets import draw_targets
     from wbpose.utils.rings import NUM_BINS
 
     meta = json.loads((ROOT / "policies" / "pose_tracking_alma.json").read_text())
@@ -291,7 +291,8 @@ def test_sampled_targets_are_drawn_per_ring_and_above_the_ground_as_in_training(
 
 
 def test_the_transition_suite_moves_between_its_regions_and_reports_each_move(exported, tmp_path):
-    from wbpose.apps.deploy import TRANSITION_REGIONS, TRANSITIONS, main
+    from wbpose.apps.deploy import main
+    from wbpose.targets import TRANSITION_REGIONS, TRANSITIONS
     from wbpose.errors import ConfigError
 
     work, policy = exported
@@ -309,7 +310,7 @@ def test_the_transition_suite_moves_between_its_regions_and_reports_each_move(ex
     assert 0.0 <= data["arm_body_contact"]["mean_share"] <= 1.0
     assert len(per["arm_body_contact_share"]) == data["targets"]
     # the targets themselves: each episode's first in its move's start region, its second in the end one
-    from wbpose.apps.deploy import transition_targets
+    from wbpose.targets import transition_targets
 
     meta = json.loads(policy.with_suffix(".json").read_text())
     targets, labels = transition_targets(meta, 2, seed=0, base_height=0.6)

@@ -65,18 +65,8 @@ import mujoco
 import numpy as np
 
 from wbpose.export import load_policy_metadata
-from wbpose.apps.deploy import (
-    FALL_TILT_DEG,
-    ObservationBuilder,
-    Robot,
-    angle_between,
-    heading,
-    quat_mul,
-    rotate,
-    rotate_inverse,
-    draw_targets,
-    workspace_file,
-)
+from wbpose.apps.deploy import FALL_TILT_DEG, ObservationBuilder, Robot
+from wbpose.targets import angle_between, draw_targets, heading, quat_mul, rotate, rotate_inverse, workspace_file
 
 REPO = Path(__file__).resolve().parents[2]
 POLICY = REPO / "policies" / "pose_tracking_alma.pt"
@@ -268,7 +258,7 @@ class Harness:
 
 # ----------------------------------------------------------------------------- targets (deploy's sampler, with provenance)
 def sample_with_provenance(meta: dict, n: int, seed: int, base_height: float | None = None) -> list[dict]:
-    """deploy's targets (wbpose.apps.deploy.draw_targets) with the workspace pose's arm angles."""
+    """deploy's targets (wbpose.targets.draw_targets) with the workspace pose's arm angles."""
     with np.load(workspace_file(meta["robot"])) as f:
         pos_b, quat_b, joints = f["pos"].astype(float), f["quat"].astype(float), f["joint_pos"].astype(float)
     out = []

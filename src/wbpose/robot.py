@@ -94,3 +94,20 @@ class RobotCfg:
     @property
     def default_pose(self) -> dict[str, float]:
         return dict(zip(self.joint_names, self.default_joint_pos))
+
+
+def arm_and_body_geoms(mjm: mujoco.MjModel, ee_site: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two (ngeom,) masks: the arm's geoms (the subtree of the base's child that carries the
+    end-effector site) and the rest of the robot's (trunk and legs; the world's geoms, the ground
+    among them, are neither). An arm geom touching a body geom or another arm geom is the jam
+    the evaluations report."""
+    import numpy as np
+
+    arm_root = int(mjm.site_bodyid[ee_site])
+    while mjm.body_parentid[mjm.body_parentid[arm_root]] != 0:
+        arm_root = int(mjm.body_parentid[arm_root])
+    in_arm = np.zeros(mjm.nbody, dtype=bool)
+    for b in range(mjm.nbody):  # MuJoCo numbers a body after its parent
+        in_arm[b] = b == arm_root or (b > 0 and in_arm[mjm.body_parentid[b]])
+    arm = in_arm[mjm.geom_bodyid]
+    return arm, (mjm.geom_bodyid > 0) & ~arm

@@ -65,8 +65,9 @@ from wbpose.contacts import apply_contact_options
 from wbpose.errors import ConfigError, closest
 from wbpose.export import check_policy_path, load_policy_metadata, load_torchscript
 from wbpose.io import check_output_path
-from wbpose.robot import dc_motor_limits
-from wbpose.utils.rings import NUM_BINS, cylinder_bins
+from wbpose.robot import arm_and_body_geoms, dc_motor_limits
+from wbpose.targets import (SAMPLER, SUITES, angle_between, format_per_move, heading, per_move, quat_mul, rotate,
+                            rotate_inverse, sample_targets, transition_targets)
 from wbpose.utils.stats import format_tail, percentiles, tail_shares, write_report
 
 FALL_TILT_DEG = 60.0
@@ -79,36 +80,6 @@ DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s":
 # gain. suite_moves is the suite's check (it goes with suite=).
 BOUNDS = {"num_targets": COUNT, "seed": NON_NEGATIVE, "hold_s": POSITIVE, "settle_s": NON_NEGATIVE,
           "episode_targets": Bound(low=0, allow=(-1,)), "integral_gain": Bound(low=0, allow=(-1,))}
-SUITES = ("transitions",)
-
-
-# ----------------------------------------------------------------------------- small math (numpy)
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.empty(4)
-    mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
-    return out
-
-
-def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    out = np.empty(3)
-    mujoco.mju_rotVecQuat(out, np.asarray(v, float), np.asarray(q, float))
-    return out
-
-
-def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    qc = np.array([q[0], -q[1], -q[2], -q[3]], dtype=float)
-    return rotate(qc, v)
-
-
-def heading(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-
-
-def angle_between(q_meas: np.ndarray, q_cmd: np.ndarray) -> float:
-    dq = quat_mul(q_meas, np.array([q_cmd[0], -q_cmd[1], -q_cmd[2], -q_cmd[3]]))
-    return 2.0 * math.atan2(float(np.linalg.norm(dq[1:])), abs(float(dq[0])))
 
 
 # ----------------------------------------------------------------------------- the robot side
@@ -150,17 +121,7 @@ class Robot:
             self._motor = tuple(np.asarray(x, dtype=float)[self.motors]
                                 for x in (sat, meta["effort_limit"], meta["velocity_limit"]))
         self._motor_dofs = np.array([m.jnt_dofadr[m.joint(meta["joint_names"][i]).id] for i in self.motors], int)
-        # the arm: the subtree of the base's child that carries the end-effector; the body: every
-        # other geom of the robot (the ground and the world's geoms are neither)
-        arm_root = int(m.site_bodyid[self.ee_site])
-        while m.body_parentid[m.body_parentid[arm_root]] != 0:
-            arm_root = int(m.body_parentid[arm_root])
-        in_arm = np.zeros(m.nbody, dtype=bool)
-        for b in range(m.nbody):  # MuJoCo numbers a body after its parent
-            in_arm[b] = b == arm_root or (b > 0 and in_arm[m.body_parentid[b]])
-        geom_body = m.geom_bodyid
-        self._arm_geom = in_arm[geom_body]
-        self._body_geom = (geom_body > 0) & ~self._arm_geom
+        self._arm_geom, self._body_geom = arm_and_body_geoms(m, self.ee_site)
         self.reset()
 
     def reset(self) -> None:
@@ -332,102 +293,6 @@ def load_targets(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
             raise ConfigError(f"malformed targets file {path}: target {i}: quat {quat.tolist()} has norm {norm:.6g}; "
                               f"write a unit quaternion (w, x, y, z)")
     return [(p, q / np.linalg.norm(q)) for p, q in out]
-
-
-def workspace_file(robot_name: str) -> Path:
-    import importlib.util
-
-    spec = importlib.util.find_spec("wbpose.tasks.pose_tracking")  # locates, does not import the task
-    return Path(list(spec.submodule_search_locations)[0]) / f"workspace_{robot_name}.npz"
-
-
-SAMPLER = "sampled: a ring, then a pose in it, above the ground"
-"""The report's ``targets_from`` for drawn targets."""
-def draw_targets(meta: dict, n: int, seed: int, base_height: float | None = None,
-                 max_tries: int = 100) -> list[dict[str, Any]]:
-    """Targets drawn as training draws them, in the start heading frame: a ring of the arm
-    workspace uniformly, a pose of that ring uniformly, moved by a random body transform.
-
-    With ``base_height`` (the standing base's height above the flat ground, m), a target lower
-    than policy.json's ``command.min_height`` above the ground is drawn again, as training's
-    terrain check does; without it, no target is refused. Each target is a dict: ``pos`` and
-    ``quat`` (w, x, y, z) in the heading frame, and where they came from: ``workspace_index``,
-    ``ring``, ``body_offset`` (m) and ``body_rpy`` (rad, XYZ)."""
-    path = workspace_file(meta["robot"])
-    try:
-        with np.load(path) as f:
-            pos_b, quat_b = f["pos"].astype(float), f["quat"].astype(float)
-    except Exception as exc:
-        raise ConfigError(f"cannot read the arm workspace {path}: {exc}") from None
-    c = meta.get("command", {})
-    num_bins = int(c.get("num_bins", NUM_BINS))
-    ring, _ = cylinder_bins(pos_b, num_bins)
-    members = [m for m in (np.flatnonzero(ring == i) for i in range(num_bins)) if len(m)]
-    rng = np.random.default_rng(seed)
-    xy, (z0, z1), a = c.get("body_offset_xy", 0.2), c.get("body_offset_z", (-0.3, 0.1)), c.get("body_offset_rpy",
-                                                                                               math.pi / 6)
-    lowest = -math.inf if base_height is None else float(c.get("min_height", 0.0)) - base_height
-    out = []
-    for _ in range(n):
-        for _ in range(max_tries):
-            ring_members = members[rng.integers(len(members))]
-            i = int(ring_members[rng.integers(len(ring_members))])
-            offset = np.array([rng.uniform(-xy, xy), rng.uniform(-xy, xy), rng.uniform(z0, z1)])
-            rpy = rng.uniform(-a, a, 3)
-            q_delta = np.empty(4)
-            mujoco.mju_euler2Quat(q_delta, rpy, "XYZ")
-            pos = offset + rotate(q_delta, pos_b[i])
-            if pos[2] >= lowest:
-                break
-        else:
-            raise ConfigError(f"no target above the ground in {max_tries} draws (base height {base_height} m)")
-        out.append({"pos": pos, "quat": quat_mul(q_delta, quat_b[i]), "workspace_index": i, "ring": int(ring[i]),
-                    "body_offset": offset, "body_rpy": rpy})
-    return out
-
-
-TRANSITION_REGIONS = {
-    "front_low": lambda p: p[0] > 0.5 and p[2] < -0.25, "rear_high": lambda p: p[0] < 0.0 and p[2] > 0.5,
-    "left_high": lambda p: p[1] > 0.4 and p[2] > 0.3, "right_low": lambda p: p[1] < -0.4 and p[2] < -0.15,
-    "high": lambda p: p[2] > 0.8, "ground": lambda p: p[2] < -0.4,
-    "left_front": lambda p: p[1] > 0.3 and p[0] > 0.4, "right_rear": lambda p: p[1] < -0.3 and p[0] < 0.0,
-}
-"""Regions of the start heading frame (x forward, y left, z up from the base, m) that the
-transition suite moves between."""
-TRANSITIONS = (("front_low", "rear_high"), ("rear_high", "front_low"), ("left_high", "right_low"),
-               ("right_low", "left_high"), ("high", "ground"), ("ground", "high"),
-               ("left_front", "right_rear"), ("right_rear", "left_front"))
-"""The suite's moves: distant targets, low front to high rear, across the body, left to right,
-high to ground level, and back."""
-
-
-def transition_targets(meta: dict, per_move: int, seed: int, base_height: float,
-                       candidates: int = 20000) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[str]]:
-    """The transition suite: for each move of TRANSITIONS, ``per_move`` episodes of two targets,
-    the first in the move's start region and the second in its end region, both drawn from
-    training's target distribution (draw_targets, above the ground) with a fixed seed. Returns
-    the targets in order and each one's label (``start`` for the first of an episode, the move
-    ``a->b`` for the second, whose figures the suite reports)."""
-    pool = draw_targets(meta, candidates, seed, base_height)
-    rng = np.random.default_rng(seed + 1)
-    members = {name: [t for t in pool if inside(t["pos"])] for name, inside in TRANSITION_REGIONS.items()}
-    short = [name for name, m in members.items() if len(m) < per_move]
-    if short:
-        raise ConfigError(f"the transition suite finds fewer than {per_move} targets in {', '.join(short)}; "
-                          f"lower suite_moves")
-    targets, labels = [], []
-    for a, b in TRANSITIONS:
-        for i, j in zip(rng.choice(len(members[a]), per_move, replace=False),
-                        rng.choice(len(members[b]), per_move, replace=False)):
-            for t, label in ((members[a][i], "start"), (members[b][j], f"{a}->{b}")):
-                targets.append((t["pos"], t["quat"]))
-                labels.append(label)
-    return targets, labels
-
-
-def sample_targets(meta: dict, n: int, seed: int, base_height: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """draw_targets' (position, quaternion) pairs."""
-    return [(t["pos"], t["quat"]) for t in draw_targets(meta, n, seed, base_height)]
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -691,7 +556,8 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         # the share of control steps in which an arm link touches the trunk, a leg or the arm
         "arm_body_contact": {"mean_share": float(np.mean(contact)),
                              "targets_touching": int(sum(c > 0 for c in contact))},
-        **({"suite": suite, "per_move": _per_move(labels, pos_cm, rot_deg, records)} if labels else {}),
+        **({"suite": suite, "per_move": per_move(labels, pos_cm, rot_deg, [r[4] for r in records], contact)}
+           if labels else {}),
         "inference_latency_ms": {"mean": float(lat.mean()), "p99": float(np.percentile(lat, 99)),
                                  "calls": int(lat.size), "batch": 1, "threads": 1},
         # each target's errors, as play.py's per_command: one robot (world 0), the target's index as
@@ -708,19 +574,6 @@ def _open_viewer(robot: Robot):
     import mujoco.viewer
 
     return mujoco.viewer.launch_passive(robot.model, robot.data)
-
-
-def _per_move(labels: list[str], pos_cm: list[float], rot_deg: list[float], records: list) -> dict[str, Any]:
-    """The suite's figures per move (its second targets) and over all moves (``all``)."""
-    moves = {}
-    for name in [*dict.fromkeys(lb for lb in labels if lb != "start"), "all"]:
-        sel = [i for i, lb in enumerate(labels) if lb != "start" and (name == "all" or lb == name)]
-        moves[name] = {"targets": len(sel), "fallen": int(sum(records[i][4] for i in sel)),
-                       "position_error_window_cm": percentiles([pos_cm[i] for i in sel]),
-                       "orientation_error_window_deg": percentiles([rot_deg[i] for i in sel]),
-                       "position_tail": tail_shares([pos_cm[i] for i in sel]),
-                       "arm_body_contact_share": float(np.mean([records[i][5] for i in sel]))}
-    return moves
 
 
 def main(argv: list[str]) -> int:
@@ -752,14 +605,7 @@ def main(argv: list[str]) -> int:
           f"body in {result['arm_body_contact']['targets_touching']} targets, "
           f"{100 * result['arm_body_contact']['mean_share']:.1f} % of the steps")
     if "per_move" in result:
-        print(f"{'transition (its second target)':<30}{'targets':>8}{'fallen':>7}{'pos mean':>9}{'median':>8}"
-              f"{'>5 cm':>7}{'>20 cm':>7}{'rot mean':>9}{'contact':>8}")
-        for name, r in result["per_move"].items():
-            t = r["position_tail"]
-            print(f"{name:<30}{r['targets']:>8}{r['fallen']:>7}{r['position_error_window_cm']['mean']:>9.2f}"
-                  f"{r['position_error_window_cm']['median']:>8.2f}{100 * t['over_5cm']:>6.1f}%"
-                  f"{100 * t['over_20cm']:>6.1f}%{r['orientation_error_window_deg']['mean']:>9.2f}"
-                  f"{100 * r['arm_body_contact_share']:>7.1f}%")
+        print(format_per_move(result["per_move"]))
     lat = result["inference_latency_ms"]
     print(f"inference latency (CPU, batch 1, 1 thread): mean {lat['mean']:.3f} ms, p99 {lat['p99']:.3f} ms")
     # what drew the targets, so that wbpose.tools.compare pairs only runs of the same ones (the seed
