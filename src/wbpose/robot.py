@@ -10,6 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # numpy and mujoco load where they are used: RobotCfg alone imports neither
+    import mujoco
+    import numpy as np
 
 
 def dc_motor_limits(joint_vel, saturation, effort, velocity_limit):
