@@ -302,3 +302,20 @@ def test_cuda_graph_step_matches_plain_calls(alma):
     torch.testing.assert_close(graphed.qpos, plain.qpos, atol=1e-5, rtol=0)
     graphed.reset(worlds_with([1, 5], 8, graphed.torch_device))
     assert torch.allclose(graphed.qpos[1], torch.as_tensor(graphed.home_qpos, dtype=torch.float32, device="cuda"))
+
+
+@pytest.mark.parametrize("backend", ["warp", "mujoco"])
+def test_the_arm_on_the_body_is_seen_per_world(make_sim, alma_model, backend):
+    """World 1 has its forearm folded into the trunk (shoulder flexed, elbow folded), worlds 0 and
+    2 stand at home: only world 1 reports arm-body contact, on both backends."""
+    sim = make_sim(3, backend=backend)
+    sim.arm_body_contact()  # the mujoco backend records from the next step on
+    qpos = sim.home_qpos_t.expand(3, -1).clone()
+    for joint, value in (("SH_FLE", 1.6), ("EL_FLE", 3.0)):
+        qpos[1, int(alma_model.jnt_qposadr[alma_model.joint(joint).id])] = value
+    sim.reset(torch.ones(3, dtype=torch.bool), qpos=qpos, ctrl=qpos[:, sim.joint_qpos_slice()])
+    sim.step()
+    assert sim.arm_body_contact().tolist() == [False, True, False]
+    sim.reset(torch.ones(3, dtype=torch.bool))
+    sim.step()
+    assert not sim.arm_body_contact().any()

@@ -71,7 +71,16 @@ class HostStepper:
             # clamped to [-effort, 0] and [0, effort]: Simulation's _dc_motor_forcerange kernel
             self._dc = (slice(int(act[0]), int(act[0]) + len(act)), dof, np.stack([-vel, vel]), sat / vel,
                         (np.stack([-eff, zero]), np.stack([zero, eff])))
+        self._pairs = None
+        self.watched = np.zeros(n, dtype=bool)
+        """Per world: whether a watched geom pair was among the last substep's contacts."""
         self.refresh_model_fields()
+
+    def watch_pairs(self, pairs: np.ndarray) -> None:
+        """Record after every step, per world, whether any contact is between geoms i, j with
+        ``pairs[i, j]`` ((ngeom, ngeom) bool) in ``watched``. Off until asked: the check is a
+        Python call per world and step, training does not need it."""
+        self._pairs = np.asarray(pairs, dtype=bool)
 
     def _host(self, name: str) -> np.ndarray:
         """A (num_worlds, size) float numpy view of a Data field (aliases the Warp memory)."""
@@ -133,6 +142,9 @@ class HostStepper:
                 self._overflow[w] |= self.failure_bit
             for dst, src in saves:
                 copyto(dst[w], src)
+            if self._pairs is not None:
+                ncon = d.ncon
+                self.watched[w] = ncon > 0 and bool(self._pairs[d.contact.geom1[:ncon], d.contact.geom2[:ncon]].any())
 
 
 __all__ = ["STATE_IN", "STATE_OUT", "HostStepper", "default_threads"]

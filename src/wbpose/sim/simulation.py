@@ -418,6 +418,33 @@ class Simulation:
         """(num_worlds,) bool: worlds whose qpos, qvel or qacc hold NaN or inf."""
         return ~(self._finite_pos_acc() & torch.isfinite(self.qvel).all(1))
 
+    def arm_body_contact(self) -> torch.Tensor:
+        """(num_worlds,) bool: whether an arm geom touches the trunk, a leg or another arm link
+        among the contacts of the last substep (``wbpose.robot.arm_and_body_geoms``; the ground
+        is neither). For evaluations: on mujoco_warp it reads the contact arrays with no host
+        sync; the mujoco backend records it per world only once asked, so its first call
+        returns no contact."""
+        if not hasattr(self, "_arm_body_pairs"):
+            from wbpose.robot import arm_and_body_geoms
+
+            arm, body = arm_and_body_geoms(self.mjm, self.ee_site_id)
+            pairs = (arm[:, None] & (body | arm)[None, :]) | (body[:, None] & arm[None, :])
+            self._arm_body_pairs = torch.as_tensor(pairs, device=self.torch_device)
+            self._arm_body_out = torch.zeros(self.num_worlds, dtype=torch.bool, device=self.torch_device)
+            if self._host is not None:
+                self._host.watch_pairs(pairs)
+        if self._host is not None:
+            self._arm_body_out.copy_(torch.from_numpy(self._host.watched))
+            return self._arm_body_out
+        c = self.data.contact
+        geom = wp.to_torch(c.geom).long()  # -1 for a flex: no geom of the robot
+        world = wp.to_torch(c.worldid).long().clamp(0, self.num_worlds - 1)
+        listed = torch.arange(geom.shape[0], device=geom.device) < wp.to_torch(self.data.nacon).long()
+        hit = listed & (geom >= 0).all(1) & self._arm_body_pairs[geom[:, 0].clamp(min=0), geom[:, 1].clamp(min=0)]
+        touching = torch.zeros(self.num_worlds, dtype=torch.uint8, device=geom.device)
+        touching.scatter_reduce_(0, world, hit.to(torch.uint8), reduce="amax")
+        return torch.ne(touching, 0, out=self._arm_body_out)
+
     def overflowed(self) -> torch.Tensor:
         """(num_worlds,) bool: worlds whose last step ran out of contact or constraint capacity."""
         return (self._overflow & _FAILURE_OVERFLOW) != 0

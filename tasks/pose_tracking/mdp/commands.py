@@ -40,6 +40,7 @@ from wbpose.config import COUNT, FINITE, NON_NEGATIVE, ORDERED, POSITIVE, UNIT
 from wbpose.managers.base import masked_mean, masked_median
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
+    quat_apply,
     quat_apply_inverse,
     quat_conj,
     quat_mul,
@@ -176,6 +177,7 @@ class KeypointPoseCommand:
         """How many far-off commands have gone into the buffer (the newest ``replay_buffer_size`` stay)."""
         self.replayed = torch.zeros(1, dtype=torch.int32, device=dev)
         """Resamples that took a target from the buffer."""
+        self._sequence: tuple[torch.Tensor, torch.Tensor] | None = None
         self.update_keypoints()
 
     def integrator(self) -> dict[str, float]:
@@ -206,6 +208,42 @@ class KeypointPoseCommand:
         self.target_quat_w.copy_(quat_w)
         self.target_keypoints_w.copy_(transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee))
         self.update_keypoints()
+
+    def set_target_sequence(self, pos_h: torch.Tensor | None, quat_h: torch.Tensor | None = None) -> None:
+        """Fixed targets in place of drawn ones (an evaluation suite's): ``pos_h`` (num_worlds, K, 3)
+        and ``quat_h`` (num_worlds, K, 4; w, x, y, z), in the heading frame of each world's episode
+        start, as ``targets_in_start_heading`` gives them. The k-th command of an episode (k from 0
+        at each reset) takes its world's k-th target, the K-th and later ones its last. Takes effect
+        at the next resample; ``None``: drawn targets again. Set it before the env's step is
+        captured (a CUDA graph keeps whether a sequence is on)."""
+        if pos_h is None:
+            self._sequence = None
+            return
+        n = self.env.num_envs
+        pos_h = torch.as_tensor(pos_h, dtype=torch.float32, device=self.target_pos_w.device)
+        quat_h = torch.as_tensor(quat_h, dtype=torch.float32, device=self.target_pos_w.device)
+        if pos_h.ndim != 3 or pos_h.shape[0] != n or pos_h.shape[2] != 3 or quat_h.shape != (*pos_h.shape[:2], 4) \
+                or pos_h.shape[1] < 1:
+            raise ValueError(f"a target sequence is ({n}, K, 3) positions and ({n}, K, 4) quaternions, K >= 1; got "
+                             f"{tuple(pos_h.shape)} and {tuple(quat_h.shape)}")
+        self._sequence = (pos_h.contiguous(), torch.nn.functional.normalize(quat_h, dim=-1).contiguous())
+
+    def _take_sequence(self, mask: torch.Tensor) -> None:
+        """The worlds in ``mask`` take their sequence's next target (drawn ones are overwritten):
+        pose, keypoints and the distances the progress reward starts from."""
+        env, (pos_h, quat_h) = self.env, self._sequence
+        k = self.episode_commands.long().clamp(max=pos_h.shape[1] - 1)
+        rows = torch.arange(env.num_envs, device=k.device)
+        heading = yaw_quat(env.reset_base_quat_w)
+        pos_w = env.reset_base_pos_w + quat_apply(heading, pos_h[rows, k])
+        quat_w = quat_mul(heading, quat_h[rows, k])
+        self.target_pos_w.copy_(torch.where(mask[:, None], pos_w, self.target_pos_w))
+        self.target_quat_w.copy_(torch.where(mask[:, None], quat_w, self.target_quat_w))
+        keypoints = transform_points(self.target_pos_w, self.target_quat_w, self.keypoints_ee)
+        self.target_keypoints_w.copy_(torch.where(mask[:, None, None], keypoints, self.target_keypoints_w))
+        dist = torch.linalg.vector_norm(self.target_keypoints_w - self.keypoints_w, dim=-1)
+        self.keypoint_dist.copy_(torch.where(mask[:, None], dist, self.keypoint_dist))
+        self.best_dist.copy_(torch.where(mask[:, None], dist, self.best_dist))
 
     def update_keypoints(self) -> None:
         """Keypoints and distances from the current state and targets (the step's kernels keep
@@ -293,6 +331,8 @@ class KeypointPoseCommand:
             self.replay_probability, wp.from_torch(env.training_flag.view(1), dtype=wp.bool),
             f(self._replay_pos[:-1]), f(self._replay_quat[:-1]), f(self.replay_pushed, wp.int64),
             f(self.replayed, wp.int32)])
+        if self._sequence is not None:
+            self._take_sequence(mask)
         self.command_index.add_(mask.long())
         self.progress.masked_fill_(mask, 0.0)
         self.time_in_command.masked_fill_(mask, 0.0)
