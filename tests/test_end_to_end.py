@@ -364,6 +364,10 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("play.py", ["env.events.ee_mass.params.mass_range=[3,2]"], "mass_range must be [lo, hi] kg with lo <= hi"),
     ("train.py", ["task=pose_tracking_flat", "backend=jax"], "env.sim.backend: unknown physics backend 'jax'"),
     ("play.py", ["env.sim.cone=cubic"], "env.sim: unknown friction cone 'cubic'; choose from pyramidal, elliptic"),
+    ("play.py", ["suite=transition"], "unknown suite 'transition'; did you mean 'transitions'?"),
+    ("play.py", ["suite=transitions", "num_envs=4"], "sets the worlds itself (suite_moves=<episodes per move>); drop "
+                                                     "num_envs"),
+    ("play.py", ["suite_moves=3"], "suite_moves= goes with suite=transitions"),
 ])
 def test_bad_play_and_train_input_is_refused_before_any_work(tmp_path, script, args, message):
     out = run(script, "device=cpu", "log_root=logs", *args, cwd=tmp_path, check=False)
@@ -621,3 +625,29 @@ def test_an_export_carries_its_action_std_and_a_run_from_it_takes_it(exported_ru
     (new_run,) = (tmp_path / "logs" / "pose_tracking_flat").iterdir()
     started = torch.load(new_run / "model_0.pt", weights_only=False)["actor_state_dict"]["distribution.std_param"]
     torch.testing.assert_close(started, std)  # frozen through its one iteration: the file's std exactly
+
+
+def test_the_transition_suite_plays_each_move_from_a_standing_reset(trained, tmp_path):
+    """suite=transitions: one world per episode of two fixed targets, the first in its move's
+    start region and the second in its end region; per_move reports each move's second targets."""
+    from wbpose.targets import TRANSITION_REGIONS, TRANSITIONS
+
+    work, run_dir = trained
+    report = tmp_path / "suite.json"
+    out = run("play.py", f"checkpoint={run_dir / 'model_1.pt'}", "device=cpu", "suite=transitions", "suite_moves=1",
+              "env.commands.ee_pose.params.resampling_time_s=1.0", "env.commands.ee_pose.params.reward_window_s=0.5",
+              f"report={report}", cwd=work)
+    data = json.loads(report.read_text())
+    assert data["num_envs"] == len(TRANSITIONS) and data["targets_from"] == "suite transitions, 1 per move"
+    per, fell = data["per_command"], data["per_failure"]
+    for world, place, label, target in zip(per["world"], per["place"], per["label"], per["target_heading_m"]):
+        start, end = TRANSITIONS[world]
+        assert place in (1, 2)  # a world stops after its second command
+        assert label == ("start" if place == 1 else f"{start}->{end}")
+        assert TRANSITION_REGIONS[start if place == 1 else end](target)
+    assert 0.0 <= min(per["arm_body_contact_share"]) <= max(per["arm_body_contact_share"]) <= 1.0
+    moves = data["per_move"]
+    assert list(moves)[-1] == "all" and set(moves) - {"all"} <= {f"{a}->{b}" for a, b in TRANSITIONS}
+    # every world played its second command, unless it fell in its first
+    assert moves["all"]["targets"] + sum(p == 1 for p in fell["place"]) == len(TRANSITIONS)
+    assert "transition (its second target)" in out.stdout

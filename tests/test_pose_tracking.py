@@ -605,3 +605,40 @@ def test_play_names_a_world_reset_for_diverging_unstable(pose_env):
     report = rollout(pose_env, lambda obs: torch.zeros(4, 18), episodes=1, max_steps=1)
     assert report["failures"] == 1 and report["per_failure"]["world"] == [0]
     assert report["per_failure"]["cause"] == ["unstable"]
+
+
+def test_a_target_sequence_replaces_the_drawn_targets_command_by_command(pose_env):
+    """Each episode's k-th command takes its world's k-th target (the last from then on), in the
+    start heading frame, with keypoints and distances to match; None draws targets again."""
+    cmd = pose_env.command("ee_pose")
+    gen = torch.Generator().manual_seed(5)
+    pos_h = torch.rand(4, 2, 3, generator=gen) - 0.5
+    quat_h = torch.nn.functional.normalize(torch.rand(4, 2, 4, generator=gen) - 0.5, dim=-1)
+    for bad in (pos_h[:3], pos_h[:, :, :2]):
+        with pytest.raises(ValueError, match="a target sequence is"):
+            cmd.set_target_sequence(bad, quat_h)
+    cmd.set_target_sequence(pos_h, quat_h)
+    try:
+        restart(pose_env)  # a reset: the episode's first command
+        got_pos, got_quat = cmd.targets_in_start_heading()
+        torch.testing.assert_close(got_pos, pos_h[:, 0], atol=1e-5, rtol=0)
+        torch.testing.assert_close(got_quat, quat_h[:, 0], atol=1e-5, rtol=0)
+        from wbpose.utils.math import transform_points
+
+        torch.testing.assert_close(cmd.target_keypoints_w,
+                                   transform_points(cmd.target_pos_w, cmd.target_quat_w, cmd.keypoints_ee))
+        torch.testing.assert_close(cmd.best_dist, (cmd.target_keypoints_w - cmd.keypoints_w).norm(dim=-1))
+        for completed in (1.0, 3.0):  # the second command, then past the sequence's end
+            cmd.episode_commands.fill_(completed)
+            cmd.resample(ALL)
+            torch.testing.assert_close(cmd.targets_in_start_heading()[0], pos_h[:, 1], atol=1e-5, rtol=0)
+        mask = torch.tensor([True, False, False, False])
+        cmd.episode_commands.fill_(0.0)
+        cmd.resample(mask)  # only world 0 moves back to its first target
+        got_pos = cmd.targets_in_start_heading()[0]
+        torch.testing.assert_close(got_pos[0], pos_h[0, 0], atol=1e-5, rtol=0)
+        torch.testing.assert_close(got_pos[1:], pos_h[1:, 1], atol=1e-5, rtol=0)
+    finally:
+        cmd.set_target_sequence(None)
+    restart(pose_env)
+    assert (cmd.targets_in_start_heading()[0] - pos_h[:, 0]).norm(dim=-1).min() > 1e-3  # drawn again

@@ -10,6 +10,7 @@
     video=true            render world 0 to <run>/play.gif (video_file=<.gif|.mp4>, video_steps=300), through
                           MuJoCo's offscreen renderer (EGL or OSMesa)
     plot=true             histograms of both errors to <run>/play_errors.png (needs matplotlib)
+    suite=transitions     the transition benchmark (suite_moves=12 episodes per move), below
     env.<path>=value      overrides of the run's env config
     print_config=true     print the env config as played (no curriculum, no training-only events)
                           and the agent config, as one YAML document with env: and agent:
@@ -28,6 +29,19 @@ failures; the command it fell in has no errors, unless it ended in the same step
 ``per_failure`` says, for each fall, the command it fell in, how long into it, the term that
 ended the episode ("unstable": none, the simulation diverged), and that command's target (the
 ``target_heading_*`` below).
+Each command also records the share of its control steps in which an arm link touched the trunk,
+a leg or another arm link (``arm_body_contact_share``; the report's ``arm_body_contact`` sums it up).
+
+``suite=transitions`` is the transition benchmark: the arm jams on the body when it moves between
+distant targets, and random targets rarely ask for that. One world per episode of two fixed
+targets, from a standing reset: the first in a move's start region, the second in its end region
+(low front to high rear, across the body, left to right, high to ground level and back:
+``wbpose.targets.TRANSITIONS``), ``suite_moves`` episodes per move, drawn as training draws them
+with a fixed seed. Flat ground (``terrain=flat level=0`` where the task's terrain has it), one
+episode per world. ``per_move`` gives each move's second targets: errors, share over 5 and 20 cm,
+falls, the share over 20 cm or fallen, and arm-body contact; ``all`` over every move.
+deploy.py runs the same suite on C MuJoCo.
+
 ``per_command`` and ``per_failure`` give each command's ``place`` in its episode too (1 for the
 first, which starts from the reset's pose; numbered again from 1 after a fall or a time-out), and
 ``per_place`` sums the errors up by that place. ``per_command``'s ``target_heading_m`` is each
@@ -49,7 +63,7 @@ from wbpose.apps.common import build_configs, check_arguments, config_yaml, for_
 from wbpose.apps.common import tasks_help as help_appendix  # noqa: F401  (--help lists the tasks)
 from wbpose.cli import parse_overrides
 from wbpose.config import COUNT, NON_NEGATIVE, Bound
-from wbpose.errors import ConfigError
+from wbpose.errors import ConfigError, closest
 from wbpose.export import check_policy_path, load_policy_metadata, load_torchscript
 from wbpose.io import check_output_dir, check_output_path
 from wbpose.utils.stats import format_tail, percentiles, tail_shares, write_report
@@ -66,9 +80,12 @@ DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": "",
-         "print_config": False, "verbose": False}
+         "print_config": False, "verbose": False, "suite": "", "suite_moves": 12}
 # max_steps 0: until every world has played its episodes; level -1: the worlds spread over all levels
-BOUNDS = {"episodes": COUNT, "max_steps": NON_NEGATIVE, "level": Bound(low=0, allow=(-1,)), "video_steps": COUNT}
+BOUNDS = {"episodes": COUNT, "max_steps": NON_NEGATIVE, "level": Bound(low=0, allow=(-1,)), "video_steps": COUNT,
+          "suite_moves": COUNT}
+SUITE_SEED = 0
+"""The transition suite's draw: deploy.py's default seed, so that both run targets of one draw."""
 PLAY_NUM_ENVS = 16
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg")
 # playing the shipped policy with no arguments: a few hundred commands on flat ground
@@ -86,8 +103,10 @@ def shipped_policy() -> Path | None:
 
 
 
-def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0) -> dict[str, Any]:
-    """Run until every world finished ``episodes`` episodes; gather per-command figures."""
+def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0,
+            max_commands: int = 0) -> dict[str, Any]:
+    """Run until every world finished ``episodes`` episodes (with ``max_commands``: or completed
+    that many commands of its episode); gather per-command figures."""
     import torch
 
     env.set_training(False)
@@ -108,6 +127,12 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                               "terrain": [], "target_heading_m": [], "target_heading_quat": []}
     terms = env.termination_manager
     failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
+    # control steps of each world's current command, and those of them with an arm link on the body
+    command_steps = torch.zeros(env.num_envs, device=env.device)
+    touching_steps = torch.zeros(env.num_envs, device=env.device)
+    contact: list[float] = []
+    env.sim.arm_body_contact()  # the mujoco backend records it from the next step on
+    falls["arm_body_contact_share"] = []
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
@@ -126,6 +151,10 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                 recorder.capture()
             active = finished < episodes
             done_cmd = cmd.just_completed & active
+            command_steps += 1.0
+            touching_steps += env.sim.arm_body_contact()
+            touching_share = touching_steps / command_steps
+            contact += touching_share[done_cmd].tolist()
             for key in records:
                 records[key] += cmd.last[key][done_cmd].tolist()
             worlds = done_cmd.nonzero().flatten()
@@ -149,6 +178,12 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
                 falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
                 falls["target_heading_m"] += target_h[fell].tolist()
                 falls["target_heading_quat"] += target_quat_h[fell].tolist()
+                falls["arm_body_contact_share"] += touching_share[fell].tolist()
+            new_command = cmd.just_completed | dones
+            command_steps.masked_fill_(new_command, 0.0)
+            touching_steps.masked_fill_(new_command, 0.0)
+            if max_commands:  # the world has played what it was to play
+                finished += (done_cmd & (place >= max_commands)).long()
             finished += (dones & active).long()
     deg = 180.0 / math.pi
 
@@ -180,9 +215,13 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
         "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
         "orientation_error_final_deg": percentiles([deg * x for x in records["rot_final"]]),
         "position_tail": tail_shares(pos_window_cm),
+        # the share of control steps in which an arm link touches the trunk, a leg or the arm
+        "arm_body_contact": {"mean_share": float(sum(contact) / len(contact)) if contact else math.nan,
+                             "commands_touching": int(sum(c > 0.0 for c in contact))},
         "paper_flat_mean": PAPER_FLAT_MEAN,
         "per_command": {"pos_window_cm": pos_window_cm,
                         "rot_window_deg": [deg * x for x in records["rot_window"]],
+                        "arm_body_contact_share": contact,
                         "terrain": terrain_records, **ids, "target_heading_m": targets,
                         "target_heading_quat": target_quats},
         "per_failure": falls,
@@ -201,6 +240,10 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(f"{key:<30}{s['mean']:>9.2f}{s['median']:>9.2f}{s['p90']:>9.2f}{ref:>12}")
     if "position_tail" in result:
         lines.append(f"window position error {format_tail(result['position_tail'])} of the commands")
+    if "arm_body_contact" in result:
+        c = result["arm_body_contact"]
+        lines.append(f"an arm link on the body in {c['commands_touching']} commands, {100 * c['mean_share']:.1f} % "
+                     f"of their steps")
     groups = [("per terrain (window means)", "", result.get("per_terrain", {})),
               ("per place in episode", "command ", result.get("per_place", {}))]
     for title, label, table in groups:
@@ -333,6 +376,69 @@ def integrator_in_use(env) -> dict | None:
     return cmd.integrator() if getattr(cmd, "integral_gain", 0.0) else None
 
 
+def check_suite(overrides: dict) -> int:
+    """The worlds a ``suite=`` runs (0: no suite), its arguments checked before anything loads."""
+    from wbpose.targets import SUITES, TRANSITIONS
+
+    suite = overrides.get("suite") or ""
+    if not suite:
+        if "suite_moves" in overrides:
+            raise ConfigError("suite_moves= goes with suite=transitions")
+        return 0
+    if suite not in SUITES:
+        raise ConfigError(f"unknown suite {suite!r}{closest(str(suite), SUITES) or '; choose from ' + ', '.join(SUITES)}")
+    given = [key for key in ("num_envs", "episodes", "max_steps") if key in overrides]
+    if given:
+        raise ConfigError(f"suite={suite} plays one episode per world and sets the worlds itself "
+                          f"(suite_moves=<episodes per move>); drop {', '.join(given)}")
+    return len(TRANSITIONS) * int(overrides.get("suite_moves", EXTRA["suite_moves"]))
+
+
+def suite_ground(env, terrain: str, level: int) -> tuple[str, int]:
+    """The suite's targets are drawn above flat ground: the terrain's flat type at level 0 unless
+    the command line names a terrain."""
+    if terrain or env.terrain is None or "flat" not in env.terrain_col_types:
+        return terrain, level
+    return "flat", 0 if level < 0 else level
+
+
+def set_suite_targets(env, task_name: str, per_move: int) -> list[str]:
+    """The transition suite's targets as each world's sequence (world w: the w-th episode of
+    ``wbpose.targets.transition_targets``); returns each world's move."""
+    import numpy as np
+    import torch
+
+    from wbpose.export import policy_metadata
+    from wbpose.targets import transition_targets
+
+    cmd = env.command_manager.primary
+    if not hasattr(cmd, "set_target_sequence"):
+        raise ConfigError(f"task {task_name!r}: its command takes no fixed targets, so it runs no suite")
+    # targets lower than the command's min_height above the ground are drawn again, as in training
+    base_height = float((env.reset_base_pos_w[:, 2] - env.env_origins[:, 2]).mean())
+    targets, labels = transition_targets(policy_metadata(env, task_name, None), per_move, SUITE_SEED, base_height)
+    pos = torch.tensor(np.array([t[0] for t in targets]), dtype=torch.float32).view(env.num_envs, 2, 3)
+    quat = torch.tensor(np.array([t[1] for t in targets]), dtype=torch.float32).view(env.num_envs, 2, 4)
+    cmd.set_target_sequence(pos.to(env.device), quat.to(env.device))
+    return labels[1::2]
+
+
+def suite_figures(result: dict, moves: list[str]) -> dict:
+    """per_move (``wbpose.targets.per_move``) of a suite's rollout, its commands labelled by move:
+    completed commands with their errors, fallen ones without."""
+    from wbpose.targets import START, per_move
+
+    done, fell = result["per_command"], result["per_failure"]
+    label = lambda worlds, places: [START if p == 1 else moves[w] for w, p in zip(worlds, places)]  # noqa: E731
+    done["label"] = label(done["world"], done["place"])
+    fell["label"] = label(fell["world"], fell["place"])
+    nan = [math.nan] * len(fell["world"])
+    return {"suite": "transitions", "per_move": per_move(
+        done["label"] + fell["label"], done["pos_window_cm"] + nan, done["rot_window_deg"] + nan,
+        [False] * len(done["world"]) + [True] * len(fell["world"]),
+        done["arm_body_contact_share"] + fell["arm_body_contact_share"])}
+
+
 def main(argv: list[str]) -> int:
     overrides = parse_overrides(argv)
     if overrides.get("video") is True:
@@ -340,6 +446,7 @@ def main(argv: list[str]) -> int:
 
         choose_gl_backend()  # before anything imports mujoco
     check_arguments(overrides, EXTRA, BOUNDS)
+    suite_worlds = check_suite(overrides)
     task_name, policy_file, run_dir, ckpt, shipped = resolve_source(overrides)
     task = load_task(task_name)
     cfg_overrides = {k: v for k, v in overrides.items() if k not in ("policy", "task")}
@@ -348,6 +455,8 @@ def main(argv: list[str]) -> int:
         cfg_overrides.setdefault("episodes", SHIPPED_EVAL["episodes"])
     if run_dir is not None and (run_dir / "params").is_dir():
         cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
+    if suite_worlds:  # one world per episode of the suite, played once
+        cfg_overrides.update(num_envs=suite_worlds, episodes=1)
     cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
     if policy_file:
         meta = load_policy_metadata(Path(policy_file))
@@ -382,6 +491,10 @@ def main(argv: list[str]) -> int:
         check_output_dir(run_dir / "exported")
 
     env = make_env(for_evaluation(env_cfg))
+    labels = None
+    if args["suite"]:
+        args["terrain"], args["level"] = suite_ground(env, args["terrain"], args["level"])
+        labels = set_suite_targets(env, task.name, args["suite_moves"])
     place_for_evaluation(env, args["terrain"], args["level"])
     env.set_training(False)
     if policy_file:
@@ -409,10 +522,16 @@ def main(argv: list[str]) -> int:
         from wbpose.apps.media import VideoRecorder
 
         recorder = VideoRecorder(env, video_file)
-    result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"])
+    result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"],
+                     max_commands=2 if labels else 0)
+    if labels:
+        result.update(suite_figures(result, labels))
+    targets_from = (f"suite {args['suite']}, {args['suite_moves']} per move" if labels else
+                    "the task's command sampler")
     result = {"task": task.name, "policy": source, "num_envs": env.num_envs, "device": str(env.device),
               "seed": env_cfg.seed, "terrain": args["terrain"] or "all", "level": args["level"],
-              **evaluation_conditions(env, env_cfg), "integrator": integrator_in_use(env), **result}
+              **evaluation_conditions(env, env_cfg), "targets_from": targets_from,
+              "integrator": integrator_in_use(env), **result}
     print(f"task {task.name}   policy {source}   envs {env.num_envs}   device {env.device}")
     if result["integrator"]:
         i = result["integrator"]
@@ -420,6 +539,10 @@ def main(argv: list[str]) -> int:
               f"within {100 * i['max_error_m']:g} cm, offsets up to {100 * i['limit_m']:g} cm "
               f"(env.commands.<name>.params.integral_gain=0: the policy alone)")
     print(format_report(result))
+    if labels:
+        from wbpose.targets import format_per_move  # imports mujoco: not at module level (choose_gl_backend first)
+
+        print(format_per_move(result["per_move"]))
     write_report(report, result)
     print(f"report written to {report}")
     if recorder is not None:
