@@ -337,3 +337,34 @@ def test_the_deploy_robot_sees_the_arm_on_the_body(exported, alma):
     robot.data.qpos[arm] = [1.6, 3.0]
     mujoco.mj_forward(robot.model, robot.data)
     assert robot.arm_touches_body()
+
+
+def test_the_onnx_file_alone_deploys_as_the_torchscript_does(exported, tmp_path, monkeypatch):
+    """policy=<policy.onnx>, copied away from its policy.json: the contract comes from its metadata
+    and onnxruntime runs it; the errors are the TorchScript's on the same targets. Without
+    onnxruntime the run is refused, naming what to install."""
+    import shutil
+
+    from wbpose.apps.deploy import main
+    from wbpose.errors import ConfigError
+
+    _, policy = exported
+    alone = tmp_path / "alone" / "ALMA.onnx"
+    alone.parent.mkdir()
+    shutil.copy(policy.with_suffix(".onnx"), alone)
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "onnxruntime", None)  # an import of it fails
+        with pytest.raises(ConfigError, match=r"runs through onnxruntime: pip install onnxruntime"):
+            main([f"policy={alone}", "num_targets=1"])
+    pytest.importorskip("onnxruntime", reason="the ONNX deploy target needs onnxruntime (the onnx extra)")
+    reports = {}
+    for name, path in (("pt", policy), ("onnx", alone)):
+        reports[name] = tmp_path / f"{name}.json"
+        main([f"policy={path}", "num_targets=2", "hold_s=1.0", f"report={reports[name]}"])
+    pt, onnx = (json.loads(p.read_text()) for p in reports.values())
+    assert onnx["policy"] == str(alone)
+    assert onnx["per_command"]["pos_window_cm"] == pytest.approx(pt["per_command"]["pos_window_cm"], abs=0.05)
+    assert onnx["per_command"]["rot_window_deg"] == pytest.approx(pt["per_command"]["rot_window_deg"], abs=0.2)
+    (tmp_path / "bare.onnx").write_bytes(b"not a model")
+    with pytest.raises(ConfigError, match="not an ONNX model"):
+        main([f"policy={tmp_path / 'bare.onnx'}"])

@@ -30,6 +30,9 @@ from wbpose.io import atomic_path, file_sha256
 # Fields of policy.json that policy.onnx does not carry: the checkpoint is a path on the
 # training machine, meaningless to whoever holds only the .onnx.
 ONNX_METADATA_OMITTED = ("checkpoint",)
+ONNX_STRING_FIELDS = ("task", "robot", "mjcf", "ee_site", "imu_site", "action_offset", "action_to_target",
+                      "policy_sha256")
+"""policy.json's text fields: stored in the .onnx as they are, every other field JSON-encoded."""
 
 
 @contextlib.contextmanager
@@ -100,6 +103,61 @@ def load_torchscript(policy: str | Path, key: str = "policy", map_location: str 
         raise ConfigError(f"{key}={policy}: not a TorchScript policy ({reason})") from None
     module.eval()
     return module
+
+
+ONNX_INSTALL = "pip install onnxruntime (or the project's extra: pip install -e '.[onnx]')"
+
+
+class OnnxPolicy:
+    """An exported policy.onnx run through onnxruntime on the CPU, called as the TorchScript
+    policy is: a (batch, observation) float tensor in, a (batch, actions) tensor out."""
+
+    def __init__(self, path: Path, key: str = "policy"):
+        try:
+            import onnxruntime
+        except ImportError:
+            raise ConfigError(f"{key}={path} is an ONNX policy, which runs through onnxruntime: "
+                              f"{ONNX_INSTALL}") from None
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = options.inter_op_num_threads = 1  # batch 1: as on the robot's computer
+        options.log_severity_level = 3  # its warnings about unused initialisers are not the user's concern
+        try:
+            self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConfigError(f"{key}={path}: not an ONNX policy onnxruntime can run ({reason})") from None
+        self.input = self.session.get_inputs()[0].name
+
+    def __call__(self, obs):
+        import numpy as np
+        import torch
+
+        out = self.session.run(None, {self.input: np.ascontiguousarray(obs.detach().cpu().numpy(), dtype=np.float32)})
+        return torch.from_numpy(out[0])
+
+
+def onnx_policy_metadata(path: str | Path, key: str = "policy") -> dict[str, Any]:
+    """policy.json's fields as the .onnx carries them in its ``metadata_props``
+    (``onnx_metadata_props``, decoded): the contract of a policy given as the .onnx alone."""
+    import onnx
+
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as exc:
+        raise ConfigError(f"{key}={path}: not an ONNX model ({type(exc).__name__})") from None
+    meta: dict[str, Any] = {}
+    for prop in model.metadata_props:
+        if prop.key in ONNX_STRING_FIELDS:
+            meta[prop.key] = prop.value
+            continue
+        try:
+            meta[prop.key] = json.loads(prop.value)
+        except json.JSONDecodeError:
+            meta[prop.key] = prop.value  # a string field this version does not know of
+    if not meta:
+        raise ConfigError(f"{key}={path} carries no policy contract in its metadata (export it again with "
+                          f"play.py export=true)")
+    return meta
 
 
 def onnx_metadata_props(metadata: dict[str, Any]) -> dict[str, str]:

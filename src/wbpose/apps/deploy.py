@@ -4,7 +4,8 @@
                      [seed=0] [hold_s=4.0] [viewer=false] [report=<file.json>] [mjcf=<robot.xml>]
                      [integral_gain=<1/s>] [suite=transitions suite_moves=12]
 
-Reads only policy.pt (TorchScript) and policy.json beside it; imports neither the environment
+Reads only policy.pt (TorchScript) and policy.json beside it, or policy.onnx alone (through
+onnxruntime, the contract from its metadata: ``pip install -e '.[onnx]'``); imports neither the environment
 nor the managers (a test checks), so it is the reference for integrating the policy on
 hardware. Before the first step, policy.json is held against the robot file (its joints, each
 driven by the actuator of its name) and against the policy (one number per joint in every
@@ -63,7 +64,7 @@ from wbpose.cli import parse_overrides, resolve
 from wbpose.config import COUNT, NON_NEGATIVE, POSITIVE, Bound
 from wbpose.contacts import apply_contact_options
 from wbpose.errors import ConfigError, closest
-from wbpose.export import check_policy_path, load_policy_metadata, load_torchscript
+from wbpose.export import OnnxPolicy, check_policy_path, load_policy_metadata, load_torchscript, onnx_policy_metadata
 from wbpose.io import check_output_path
 from wbpose.robot import arm_and_body_geoms, dc_motor_limits
 from wbpose.targets import (SAMPLER, SUITES, angle_between, format_per_move, heading, per_move, quat_mul, rotate,
@@ -301,6 +302,13 @@ METADATA_KEYS = {"robot": (), "sim_dt": (), "control_dt": (), "joint_names": (),
                  "default_joint_pos": (), "observation": ("layout", "dim"), "keypoints": ("offsets_ee",)}
 
 
+def contract_source(policy_path: Path) -> str:
+    """Where a policy's contract is read from, as messages name it."""
+    if policy_path.suffix.lower() == ".onnx":
+        return f"{policy_path}'s metadata"
+    return str(policy_path.with_suffix(".json"))
+
+
 def _check_metadata(meta: dict, policy_path: Path) -> None:
     missing = []
     for key, inner in METADATA_KEYS.items():
@@ -309,7 +317,7 @@ def _check_metadata(meta: dict, policy_path: Path) -> None:
         else:
             missing += [f"{key}.{s}" for s in inner if s not in meta[key]]
     if missing:
-        raise ConfigError(f"{policy_path.with_suffix('.json')} lacks {', '.join(missing)} "
+        raise ConfigError(f"{contract_source(policy_path)} lacks {', '.join(missing)} "
                           f"(re-export it: python play.py checkpoint=<model_N.pt> export=true)")
 
 
@@ -340,7 +348,7 @@ def check_contract(meta: dict, policy_path: Path) -> None:
     in every per-joint list, rates a control step can be stepped at, and a layout whose terms
     this deployment builds, at their widths, filling [0, observation.dim) once. A ConfigError
     names the file and the field."""
-    where = policy_path.with_suffix(".json")
+    where = contract_source(policy_path)
     names = meta["joint_names"]
     if not isinstance(names, list) or not names or not all(isinstance(j, str) for j in names):
         raise ConfigError(f"{where}: joint_names must be a non-empty list of joint names, got {names!r}")
@@ -403,7 +411,7 @@ def check_policy_io(policy, meta: dict, policy_path: Path) -> None:
     give one action per joint."""
     import torch
 
-    where = policy_path.with_suffix(".json")
+    where = contract_source(policy_path)
     dim, n = int(meta["observation"]["dim"]), len(meta["joint_names"])
     try:
         with torch.no_grad():
@@ -432,9 +440,17 @@ def check_robot_fits(robot: "Robot", meta: dict, mjcf: Path) -> None:
 
 
 def load_policy(policy_path: Path) -> tuple[Any, dict]:
-    """(TorchScript module, policy.json) of ``policy=``, each checked and then against the
-    other, before the robot is built."""
+    """(policy, contract) of ``policy=``, each checked and then against the other, before the
+    robot is built: a TorchScript file and policy.json beside it, or a policy.onnx alone (run
+    through onnxruntime, its contract read from its metadata)."""
     check_policy_path(policy_path, "policy")
+    if policy_path.suffix.lower() == ".onnx":
+        meta = onnx_policy_metadata(policy_path)
+        policy = OnnxPolicy(policy_path)
+        _check_metadata(meta, policy_path)
+        check_contract(meta, policy_path)
+        check_policy_io(policy, meta, policy_path)
+        return policy, meta
     # the pair first (a policy.json of another policy.pt names that), then the TorchScript, then
     # the metadata's presence: a text file named .pt is not a TorchScript, whether or not a json is there
     meta = load_policy_metadata(policy_path)
@@ -461,7 +477,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         try:
             mjcf = str(get(meta["robot"]).mjcf)
         except KeyError as exc:
-            raise ConfigError(f"{policy_path.with_suffix('.json')}: {exc.args[0]} (or pass mjcf=<robot.xml>)") from None
+            raise ConfigError(f"{contract_source(policy_path)}: {exc.args[0]} (or pass mjcf=<robot.xml>)") from None
     robot = Robot(Path(mjcf), meta)
     check_robot_fits(robot, meta, Path(mjcf))
     build = ObservationBuilder(meta)
