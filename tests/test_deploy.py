@@ -368,3 +368,47 @@ def test_the_onnx_file_alone_deploys_as_the_torchscript_does(exported, tmp_path,
     (tmp_path / "bare.onnx").write_bytes(b"not a model")
     with pytest.raises(ConfigError, match="not an ONNX model"):
         main([f"policy={tmp_path / 'bare.onnx'}"])
+
+
+def test_a_fall_ends_its_episode_at_once_and_the_robot_stands_again(exported, tmp_path, alma):
+    """Training's fall rule travels in policy.json (the trunk and the thighs on the ground); a
+    policy that folds every joint falls within its first target, whose episode then ends: its
+    later targets are skipped and the next episode starts standing."""
+    from wbpose.apps.deploy import Robot, main
+
+    _, policy = exported
+    meta = json.loads(policy.with_suffix(".json").read_text())
+    assert meta["fall"]["ground_contact_n"] == {"base": 1.0, **{f"{leg}_thigh": 1.0 for leg in ("LF", "RF", "LH", "RH")}}
+    q_def, scale = np.array(meta["default_joint_pos"]), np.array(meta["action_scale"])
+
+    def steps_to_fall(contract):
+        robot = Robot(alma.mjcf, contract)
+        robot.stand(q_def, 1.0)
+        assert not robot.fell()  # standing
+        robot.data.ctrl[robot.actuators] = q_def + 8.0 * scale  # every joint folded
+        for step in range(200):
+            for _ in range(4):
+                robot.step()
+            if robot.fell():
+                return step, robot.tilt_deg()
+        return None, robot.tilt_deg()
+
+    by_contact, tilt = steps_to_fall(meta)
+    by_tilt, _ = steps_to_fall({k: v for k, v in meta.items() if k != "fall"})
+    assert by_contact is not None and tilt < 60.0  # a thigh on the ground, the base still far from 60 deg
+    assert by_tilt is not None and by_tilt > by_contact
+
+    class Fold(torch.nn.Module):
+        def forward(self, obs):
+            return torch.full((obs.shape[0], 18), 8.0)
+
+    folding = tmp_path / "fold" / "policy.pt"
+    folding.parent.mkdir()
+    torch.jit.save(torch.jit.script(Fold()), str(folding))
+    folding.with_suffix(".json").write_text(json.dumps({k: v for k, v in meta.items() if k != "policy_sha256"}))
+    report = tmp_path / "fold.json"
+    main([f"policy={folding}", "num_targets=6", "episode_targets=3", "hold_s=2.0", f"report={report}"])
+    data = json.loads(report.read_text())
+    assert data["fallen_targets"] == 2 and data["targets"] == 2 and data["skipped_targets"] == 4
+    assert data["per_command"]["command"] == [0, 3] and data["per_command"]["fallen"] == [True, True]
+    assert data["not_fallen"]["targets"] == 0

@@ -225,6 +225,24 @@ def export_policy(runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def fall_rule(env) -> dict[str, Any]:
+    """Training's falls as policy.json states them (``{}`` when the task has no contact
+    termination): the robot's geoms whose contact with the ground ends an episode, each with its
+    force threshold (N), from the task's base_contact and knee_contact terminations."""
+    from wbpose.envs.mdp.terminations import base_contact, knee_contact
+
+    groups = {base_contact: env.robot.base_geoms, knee_contact: env.robot.knee_geoms}
+    limits: dict[str, float] = {}
+    for term in env.cfg.terminations.values():
+        for geom in groups.get(term.func, ()):
+            limits[geom] = float((term.params or {}).get("threshold", 1.0))
+    if not limits:
+        return {}
+    return {"ground_contact_n": limits,
+            "rule": "the episode ends (fallen) at the first control step in which one of these geoms presses on the "
+                    "ground with a normal force above its threshold (N); the robot is then reset and stands again"}
+
+
 def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
     """What a robot-side integration needs: joint order, q_def, scales, gains, rates, layout."""
     robot = env.robot
@@ -276,6 +294,9 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         }
         if hasattr(cmd, "integrator"):
             meta["command"]["integrator"] = {**cmd.integrator(), "rule": cmd.INTEGRATOR_RULE}
+    fall = fall_rule(env)
+    if fall:
+        meta["fall"] = fall
     if cmd is not None and hasattr(cmd, "keypoints_ee"):
         meta["keypoints"] = {
             "offsets_ee": cmd.keypoints_ee.cpu().tolist(),

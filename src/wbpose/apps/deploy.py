@@ -36,8 +36,14 @@ arm workspace with the training body transform. ``episode_targets=k`` splits the
 episodes of k targets, as in training and play.py: before each the robot is put back standing
 (``home`` keyframe, ``settle_s``) and the frame is taken anew. The default: episodes of
 episode length / command time (12 s / 4 s = 3) for sampled targets, one run (0) for a file's,
-whose poses all refer to the start. The report counts targets that end with the base tilted
-past 60 degrees (``fallen_targets``). Each is held ``hold_s`` seconds; errors are
+whose poses all refer to the start. A fall ends its target at once, at any control step: one of
+policy.json's ``fall.ground_contact_n`` geoms (training's terminations: the trunk or a knee) on
+the ground, or the base tilted past 60 degrees. As in training, the robot is then put back
+standing and its episode ends: the episode's later targets are skipped (``skipped_targets``; a
+one-run file goes on with its next target, the frame taken anew). A fallen target's errors are
+those of its window so far, or where it fell before its window; the report counts the fallen
+targets (``fallen_targets``) and gives the figures with and without them. Each is held
+``hold_s`` seconds; errors are
 averaged over the last ``reward_window_s`` (2 s), like play.py. The report also gives the share of
 targets more than 5 and 20 cm off, the figures without the fallen targets, and how long an arm
 link touched the trunk, a leg or the arm itself.
@@ -72,7 +78,7 @@ from wbpose.targets import (SAMPLER, SUITES, angle_between, format_per_move, hea
 from wbpose.utils.stats import format_tail, percentiles, tail_shares, write_report
 
 FALL_TILT_DEG = 60.0
-"""A target at whose end the base is tilted more than this counts as fallen (reported)."""
+"""A base tilted more than this at any control step is a fall, whatever touches the ground."""
 
 DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
             "viewer": False, "report": "", "mjcf": "", "episode_targets": -1, "integral_gain": -1.0,
@@ -123,6 +129,16 @@ class Robot:
                                 for x in (sat, meta["effort_limit"], meta["velocity_limit"]))
         self._motor_dofs = np.array([m.jnt_dofadr[m.joint(meta["joint_names"][i]).id] for i in self.motors], int)
         self._arm_geom, self._body_geom = arm_and_body_geoms(m, self.ee_site)
+        # training's fall rule (policy.json ``fall``): these geoms on the ground end the episode
+        limits = (meta.get("fall") or {}).get("ground_contact_n") or {}
+        try:
+            self._fall_limit = np.full(m.ngeom, np.inf)
+            for name, limit in limits.items():
+                self._fall_limit[m.geom(name).id] = float(limit)
+        except KeyError as exc:
+            raise ConfigError(f"robot file {mjcf} does not fit the policy: fall.ground_contact_n: {exc.args[0]}") from None
+        self._ground = m.geom_bodyid == 0
+        self._force = np.zeros(6)
         self.reset()
 
     def reset(self) -> None:
@@ -149,6 +165,22 @@ class Robot:
         self.data.ctrl[self.actuators] = q_def
         for _ in range(int(round(settle_s / self.model.opt.timestep))):
             self.step()
+
+    def fell(self) -> bool:
+        """Fallen now: a geom of policy.json's ``fall.ground_contact_n`` pressing on the ground
+        (a world geom) harder than its threshold, as training's terminations rule, or the base
+        tilted past FALL_TILT_DEG (for a contract without the rule, and a robot on its side)."""
+        if self.tilt_deg() > FALL_TILT_DEG:
+            return True
+        d = self.data
+        for i in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+            robot_geom = g2 if self._ground[g1] else g1 if self._ground[g2] else -1
+            if robot_geom >= 0 and np.isfinite(self._fall_limit[robot_geom]):
+                mujoco.mj_contactForce(self.model, d, i, self._force)
+                if abs(self._force[0]) > self._fall_limit[robot_geom]:
+                    return True
+        return False
 
     def tilt_deg(self) -> float:
         """Angle between the base's z axis and the vertical."""
@@ -510,19 +542,24 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     handle = _open_viewer(robot) if viewer else None
     action = np.zeros(len(q_def))
     latencies, records, falls = [], [], 0
+    ran: list[int] = []  # the targets run: a fall ends its episode, whose later targets never come
+    skip_until, after_fall = 0, False
     for index, (pos_h, quat_h) in enumerate(targets):
-        if index == 0 or (episode_targets and index % episode_targets == 0):
+        if index < skip_until:
+            continue
+        if index == 0 or after_fall or (episode_targets and index % episode_targets == 0):
             if index:
                 robot.reset()
             action = np.zeros(len(q_def))
             robot.stand(q_def, settle_s)
             start_pos, start_quat = robot.base_pose()
             frame = heading(start_quat)
+            after_fall = False
         target_pos = start_pos + rotate(frame, pos_h)
         target_quat = quat_mul(frame, quat_h)
         target_kp = build.keypoints_w(target_pos, target_quat)
         integ.restart()
-        pos_err, rot_err, touching = [], [], 0
+        pos_err, rot_err, touching, fallen = [], [], 0, False
         for step in range(hold_steps):
             obs = build(robot, action, integ.observed(target_kp))
             x = torch.as_tensor(obs, dtype=torch.float32)[None]
@@ -537,16 +574,25 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
             if handle is not None:
                 handle.sync()
             touching += robot.arm_touches_body()
+            ee_pos, ee_quat = robot.ee_pose()
             if integ.gain > 0.0:
-                integ.update(target_kp, build.keypoints_w(*robot.ee_pose()), (step + 1) * control_dt)
-            if step >= hold_steps - window_steps:
-                ee_pos, ee_quat = robot.ee_pose()
+                integ.update(target_kp, build.keypoints_w(ee_pos, ee_quat), (step + 1) * control_dt)
+            fallen = robot.fell()
+            # the window's errors; a fall before the window: its error where the command ended
+            if step >= hold_steps - window_steps or (fallen and not pos_err):
                 pos_err.append(float(np.linalg.norm(ee_pos - target_pos)))
                 rot_err.append(angle_between(ee_quat, target_quat))
-        fallen = robot.tilt_deg() > FALL_TILT_DEG
-        records.append((float(np.mean(pos_err)), float(np.mean(rot_err)), pos_err[-1], rot_err[-1], fallen,
-                        touching / hold_steps))
-        falls += int(fallen)
+            if fallen:
+                break
+        final_pos, final_rot = float(np.linalg.norm(ee_pos - target_pos)), angle_between(ee_quat, target_quat)
+        records.append((float(np.mean(pos_err)), float(np.mean(rot_err)), final_pos, final_rot, fallen,
+                        touching / (step + 1)))
+        ran.append(index)
+        if fallen:  # as in training: the episode ends, the robot stands again for the next one
+            falls += 1
+            after_fall = True
+            if episode_targets:
+                skip_until = (index // episode_targets + 1) * episode_targets
     if handle is not None:
         handle.close()
     lat = np.asarray(latencies[5:] or latencies) * 1e3
@@ -556,8 +602,9 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     contact = [r[5] for r in records]
     return {
         "evaluation": "deploy", "policy": str(policy_path), "backend": f"mujoco {mujoco.__version__} (C, CPU)",
-        "targets": len(records), "seed": seed,
+        "targets": len(records), "skipped_targets": len(targets) - len(records), "seed": seed,
         "episode_targets": episode_targets, "fallen_targets": falls, "fall_tilt_deg": FALL_TILT_DEG,
+        "fall_rule": (meta.get("fall") or {}).get("ground_contact_n") or {},
         "hold_s": hold_s, "window_s": window_s, "integrator": integ.settings(),
         "position_error_window_cm": percentiles(pos_cm),
         "orientation_error_window_deg": percentiles(rot_deg),
@@ -572,15 +619,15 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         # the share of control steps in which an arm link touches the trunk, a leg or the arm
         "arm_body_contact": {"mean_share": float(np.mean(contact)),
                              "targets_touching": int(sum(c > 0 for c in contact))},
-        **({"suite": suite, "per_move": per_move(labels, pos_cm, rot_deg, [r[4] for r in records], contact)}
-           if labels else {}),
+        **({"suite": suite, "per_move": per_move([labels[i] for i in ran], pos_cm, rot_deg, [r[4] for r in records],
+                                                 contact)} if labels else {}),
         "inference_latency_ms": {"mean": float(lat.mean()), "p99": float(np.percentile(lat, 99)),
                                  "calls": int(lat.size), "batch": 1, "threads": 1},
         # each target's errors, as play.py's per_command: one robot (world 0), the target's index as
         # its command, so that `python -m wbpose.tools.compare` pairs two policies' runs target by target
-        "per_command": {"world": [0] * len(records), "command": list(range(len(records))),
+        "per_command": {"world": [0] * len(records), "command": ran,
                         "pos_window_cm": pos_cm, "rot_window_deg": rot_deg, "fallen": [r[4] for r in records],
-                        "arm_body_contact_share": contact, **({"label": labels} if labels else {})},
+                        "arm_body_contact_share": contact, **({"label": [labels[i] for i in ran]} if labels else {})},
     }
 
 
@@ -608,7 +655,8 @@ def main(argv: list[str]) -> int:
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
                  args["viewer"], args["mjcf"], args["episode_targets"],
                  None if args["integral_gain"] == -1.0 else args["integral_gain"], args["suite"], args["suite_moves"])
-    print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}   "
+    skipped = f" (and {result['skipped_targets']} skipped after a fall)" if result["skipped_targets"] else ""
+    print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}{skipped}   "
           f"fallen {result['fallen_targets']}")
     print(f"{'metric':<42}{'mean':>9}{'median':>9}{'p90':>9}")
     rows = [(key, result[key]) for key in ("position_error_window_cm", "orientation_error_window_deg",
