@@ -651,3 +651,10 @@ def test_the_transition_suite_plays_each_move_from_a_standing_reset(trained, tmp
     # every world played its second command, unless it fell in its first
     assert moves["all"]["targets"] + sum(p == 1 for p in fell["place"]) == len(TRANSITIONS)
     assert "transition (its second target)" in out.stdout
+
+
+def test_the_viewer_without_a_display_is_refused_before_the_env_is_built(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = run("play.py", "viewer=true", "device=cpu", cwd=tmp_path, env=env, check=False)
+    assert out.returncode == 2 and "viewer=true needs a display" in out.stderr
+    assert not (tmp_path / "logs").exists()

@@ -2,7 +2,7 @@
 
     python deploy.py policy=<exported/policy.pt> [targets=<poses.yaml|json>] [num_targets=10]
                      [seed=0] [hold_s=4.0] [viewer=false] [report=<file.json>] [mjcf=<robot.xml>]
-                     [integral_gain=<1/s>] [suite=transitions suite_moves=12]
+                     [integral_gain=<1/s>] [suite=transitions suite_moves=12] [progress_s=15]
 
 Reads only policy.pt (TorchScript) and policy.json beside it, or policy.onnx alone (through
 onnxruntime, the contract from its metadata: ``pip install -e '.[onnx]'``); imports neither the environment
@@ -58,7 +58,6 @@ each move, drawn from training's target distribution with ``seed``; the table an
 from __future__ import annotations
 
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -81,12 +80,13 @@ FALL_TILT_DEG = 60.0
 """A base tilted more than this at any control step is a fall, whatever touches the ground."""
 
 DEFAULTS = {"policy": "", "targets": "", "num_targets": 10, "seed": 0, "hold_s": 4.0, "settle_s": 1.0,
-            "viewer": False, "report": "", "mjcf": "", "episode_targets": -1, "integral_gain": -1.0,
+            "viewer": False, "report": "", "mjcf": "", "episode_targets": -1, "integral_gain": -1.0, "progress_s": 15.0,
             "suite": "", "suite_moves": 12}
 # episode_targets -1: the default episodes (a file's targets: one run); integral_gain -1: policy.json's
 # gain. suite_moves is the suite's check (it goes with suite=).
 BOUNDS = {"num_targets": COUNT, "seed": NON_NEGATIVE, "hold_s": POSITIVE, "settle_s": NON_NEGATIVE,
-          "episode_targets": Bound(low=0, allow=(-1,)), "integral_gain": Bound(low=0, allow=(-1,))}
+          "episode_targets": Bound(low=0, allow=(-1,)), "integral_gain": Bound(low=0, allow=(-1,)),
+          "progress_s": NON_NEGATIVE}
 
 
 # ----------------------------------------------------------------------------- the robot side
@@ -497,7 +497,7 @@ def load_policy(policy_path: Path) -> tuple[Any, dict]:
 
 def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, hold_s: float, settle_s: float,
         viewer: bool, mjcf: str, episode_targets: int = -1, integral_gain: float | None = None,
-        suite: str = "", suite_moves: int = 12) -> dict[str, Any]:
+        suite: str = "", suite_moves: int = 12, progress_s: float = 0.0) -> dict[str, Any]:
     import torch
 
     policy, meta = load_policy(policy_path)
@@ -544,6 +544,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     latencies, records, falls = [], [], 0
     ran: list[int] = []  # the targets run: a fall ends its episode, whose later targets never come
     skip_until, after_fall = 0, False
+    started = last_line = time.monotonic()
     for index, (pos_h, quat_h) in enumerate(targets):
         if index < skip_until:
             continue
@@ -593,6 +594,9 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
             after_fall = True
             if episode_targets:
                 skip_until = (index // episode_targets + 1) * episode_targets
+        if progress_s and time.monotonic() - last_line >= progress_s:
+            last_line = time.monotonic()
+            print(f"  {last_line - started:.0f} s: target {index + 1} of {len(targets)}, {falls} fallen", flush=True)
     if handle is not None:
         handle.close()
     lat = np.asarray(latencies[5:] or latencies) * 1e3
@@ -632,8 +636,9 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
 
 
 def _open_viewer(robot: Robot):
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise ConfigError("viewer=true needs a display (DISPLAY or WAYLAND_DISPLAY is not set)")
+    from wbpose.apps.media import check_display
+
+    check_display()
     import mujoco.viewer
 
     return mujoco.viewer.launch_passive(robot.model, robot.data)
@@ -654,7 +659,8 @@ def main(argv: list[str]) -> int:
     check_output_path(report, "report")  # the default place too: checked before the run, not after it
     result = run(Path(args["policy"]), targets, args["num_targets"], args["seed"], args["hold_s"], args["settle_s"],
                  args["viewer"], args["mjcf"], args["episode_targets"],
-                 None if args["integral_gain"] == -1.0 else args["integral_gain"], args["suite"], args["suite_moves"])
+                 None if args["integral_gain"] == -1.0 else args["integral_gain"], args["suite"], args["suite_moves"],
+                 args["progress_s"])
     skipped = f" (and {result['skipped_targets']} skipped after a fall)" if result["skipped_targets"] else ""
     print(f"policy {result['policy']}   backend {result['backend']}   targets {result['targets']}{skipped}   "
           f"fallen {result['fallen_targets']}")

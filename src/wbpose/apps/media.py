@@ -36,8 +36,88 @@ def choose_gl_backend() -> str:
                       f"(libosmesa6), or set MUJOCO_GL to a backend that works.")
 
 
+def copy_world_zero(env, data) -> None:
+    """World 0's pose into a C MuJoCo MjData of the env's model, its kinematics computed."""
+    import mujoco
+
+    data.qpos[:] = env.sim.qpos[0].detach().cpu().double().numpy()
+    mujoco.mj_forward(env.sim.mjm, data)
+
+
+def add_pose_markers(scene, env, axis_length: float = 0.12) -> None:
+    """World 0's EE target (green) and current EE pose (red) into ``scene`` (an MjvScene: a
+    renderer's, or a viewer's ``user_scn``, which starts empty each call): a sphere at each
+    position and the frame's three axes (x, y, z) as thin capsules, as far as the scene has room."""
+    import mujoco
+    import numpy as np
+    import torch
+
+    from wbpose.utils.math import quat_apply
+
+    cmd = env.command_manager.primary
+    poses = ((cmd.target_pos_w[0], cmd.target_quat_w[0], (0.1, 0.9, 0.2, 0.8)),
+             (env.state.ee_pos_w[0], env.state.ee_quat_w[0], (0.9, 0.2, 0.1, 0.8)))
+    eye = np.eye(3).flatten()
+    for pos, quat, rgba in poses:
+        axes = quat_apply(quat.expand(3, 4), torch.eye(3, dtype=quat.dtype, device=quat.device)) * axis_length  # rows: the frame's x, y, z
+        origin = pos.detach().cpu().double().numpy()
+        color = np.array(rgba, dtype=np.float32)
+        if scene.ngeom < scene.maxgeom:
+            mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.03, 0, 0]),
+                                origin, eye, color)
+            scene.ngeom += 1
+        for axis in axes.detach().cpu().double().numpy():
+            if scene.ngeom >= scene.maxgeom:
+                return
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), eye, color)
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.006, origin, origin + axis)
+            scene.ngeom += 1
+
+
+class Viewer:
+    """MuJoCo's passive viewer on world 0 of a rollout, with the EE target and the current EE
+    pose drawn as frames (``add_pose_markers``), paced to the policy's real time. Closing its
+    window leaves the rollout running headless."""
+
+    def __init__(self, env):
+        import mujoco
+        import mujoco.viewer
+
+        self.env = env
+        self.data = mujoco.MjData(env.sim.mjm)
+        copy_world_zero(env, self.data)
+        self.handle = mujoco.viewer.launch_passive(env.sim.mjm, self.data)
+        self._last = None
+
+    def capture(self) -> None:
+        import time
+
+        if not self.handle.is_running():
+            return
+        with self.handle.lock():
+            copy_world_zero(self.env, self.data)
+            self.handle.user_scn.ngeom = 0
+            add_pose_markers(self.handle.user_scn, self.env)
+        self.handle.sync()
+        now = time.monotonic()
+        if self._last is not None:  # no faster than the robot would move
+            time.sleep(max(0.0, self.env.step_dt - (now - self._last)))
+        self._last = time.monotonic()
+
+    def close(self) -> None:
+        self.handle.close()
+
+
+def check_display(key: str = "viewer") -> None:
+    """A window needs a display: refused before anything is built where there is none."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ConfigError(f"{key}=true needs a display (DISPLAY or WAYLAND_DISPLAY is not set); "
+                          f"video=true records world 0 headless instead")
+
+
 class VideoRecorder:
-    """Frames of world 0 (robot, EE target and current EE as spheres), written as GIF or MP4."""
+    """Frames of world 0 (robot, EE target and current EE pose as frames), written as GIF or MP4."""
 
     def __init__(self, env, path: Path, width: int = 480, height: int = 360, every: int = 2):
         import mujoco
@@ -54,24 +134,13 @@ class VideoRecorder:
             raise ConfigError(f"video file must end in .gif or .mp4, got {path.name}")
 
     def capture(self) -> None:
-        import mujoco
-        import numpy as np
-
         self.count += 1
         if self.count % self.every:
             return
-        sim = self.env.sim
-        self.data.qpos[:] = sim.qpos[0].detach().cpu().double().numpy()
-        mujoco.mj_forward(self.model, self.data)
+        copy_world_zero(self.env, self.data)
         self.camera.lookat[:] = self.data.qpos[:3]
         self.renderer.update_scene(self.data, camera=self.camera)
-        cmd = self.env.command_manager.primary
-        scene = self.renderer.scene
-        for pos, rgba in ((cmd.target_pos_w[0], (0.1, 0.9, 0.2, 0.8)), (self.env.state.ee_pos_w[0], (0.9, 0.2, 0.1, 0.8))):
-            if scene.ngeom < scene.maxgeom:
-                mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.04, 0, 0]),
-                                    pos.detach().cpu().double().numpy(), np.eye(3).flatten(), np.array(rgba, dtype=np.float32))
-                scene.ngeom += 1
+        add_pose_markers(self.renderer.scene, self.env)
         self.frames.append(self.renderer.render().copy())
 
     def save(self) -> Path:

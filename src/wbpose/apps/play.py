@@ -10,6 +10,9 @@
     video=true            render world 0 to <run>/play.gif (video_file=<.gif|.mp4>, video_steps=300), through
                           MuJoCo's offscreen renderer (EGL or OSMesa)
     plot=true             histograms of both errors to <run>/play_errors.png (needs matplotlib)
+    viewer=true           MuJoCo's viewer on world 0, the EE target (green) and the EE (red) drawn as
+                          frames, at the robot's pace (needs a display)
+    progress_s=15         a progress line every so many seconds of a long rollout (0: none)
     suite=transitions     the transition benchmark (suite_moves=12 episodes per move), below
     env.<path>=value      overrides of the run's env config
     print_config=true     print the env config as played (no curriculum, no training-only events)
@@ -80,10 +83,11 @@ DEFAULT_TASK = "pose_tracking"
 EXTRA = {"checkpoint": "", "policy": "", "log_root": "logs/rsl_rl", "episodes": 1, "export": False,
          "report": "", "max_steps": 0, "terrain": "", "level": -1, "video": False, "video_file": "",
          "video_steps": 300, "plot": False, "plot_file": "",
-         "print_config": False, "verbose": False, "suite": "", "suite_moves": 12}
+         "print_config": False, "verbose": False, "suite": "", "suite_moves": 12, "viewer": False,
+         "progress_s": 15.0}
 # max_steps 0: until every world has played its episodes; level -1: the worlds spread over all levels
 BOUNDS = {"episodes": COUNT, "max_steps": NON_NEGATIVE, "level": Bound(low=0, allow=(-1,)), "video_steps": COUNT,
-          "suite_moves": COUNT}
+          "suite_moves": COUNT, "progress_s": NON_NEGATIVE}
 SUITE_SEED = 0
 """The transition suite's draw: deploy.py's default seed, so that both run targets of one draw."""
 PLAY_NUM_ENVS = 16
@@ -104,9 +108,12 @@ def shipped_policy() -> Path | None:
 
 
 def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0,
-            max_commands: int = 0) -> dict[str, Any]:
+            max_commands: int = 0, viewer=None, progress_s: float = 0.0) -> dict[str, Any]:
     """Run until every world finished ``episodes`` episodes (with ``max_commands``: or completed
-    that many commands of its episode); gather per-command figures."""
+    that many commands of its episode); gather per-command figures. ``recorder`` captures the
+    first ``video_steps`` steps, ``viewer`` every step; ``progress_s``: a progress line that often."""
+    import time
+
     import torch
 
     env.set_training(False)
@@ -136,6 +143,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
+    started = last_line = time.monotonic()
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
             # read before the step: a reset within it zeroes both; a command's place in its episode
@@ -149,6 +157,8 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             steps += 1
             if recorder is not None and steps <= video_steps:
                 recorder.capture()
+            if viewer is not None:
+                viewer.capture()
             active = finished < episodes
             done_cmd = cmd.just_completed & active
             command_steps += 1.0
@@ -185,6 +195,12 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             if max_commands:  # the world has played what it was to play
                 finished += (done_cmd & (place >= max_commands)).long()
             finished += (dones & active).long()
+            if progress_s and time.monotonic() - last_line >= progress_s:
+                last_line = time.monotonic()
+                done = int(finished.clamp(max=episodes).sum())
+                print(f"  {last_line - started:.0f} s: step {steps} of at most {limit}, {done} of "
+                      f"{env.num_envs * episodes} episodes, {len(records['pos_window'])} commands, "
+                      f"{len(falls['world'])} falls", flush=True)
     deg = 180.0 / math.pi
 
     def grouped(keys: list) -> dict[str, dict]:
@@ -446,6 +462,10 @@ def main(argv: list[str]) -> int:
 
         choose_gl_backend()  # before anything imports mujoco
     check_arguments(overrides, EXTRA, BOUNDS)
+    if overrides.get("viewer") is True:
+        from wbpose.apps.media import check_display
+
+        check_display()
     suite_worlds = check_suite(overrides)
     task_name, policy_file, run_dir, ckpt, shipped = resolve_source(overrides)
     task = load_task(task_name)
@@ -522,8 +542,17 @@ def main(argv: list[str]) -> int:
         from wbpose.apps.media import VideoRecorder
 
         recorder = VideoRecorder(env, video_file)
-    result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"],
-                     max_commands=2 if labels else 0)
+    viewer = None
+    if args["viewer"]:
+        from wbpose.apps.media import Viewer
+
+        viewer = Viewer(env)
+    try:
+        result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"],
+                         max_commands=2 if labels else 0, viewer=viewer, progress_s=args["progress_s"])
+    finally:
+        if viewer is not None:
+            viewer.close()
     if labels:
         result.update(suite_figures(result, labels))
     targets_from = (f"suite {args['suite']}, {args['suite_moves']} per move" if labels else
