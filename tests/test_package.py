@@ -23,6 +23,28 @@ def test_ci_runs_the_readme_test_command_exactly():
     assert f"TEST_CMD='{test_cmd}'" in ci
 
 
+def test_the_python_versions_declared_are_the_tested_ones():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = sorted(tuple(int(x) for x in c.rsplit(" :: ", 1)[1].split(".")) for c in project["classifiers"]
+                      if re.fullmatch(r"Programming Language :: Python :: 3\.\d+", c))
+    assert declared, "no Python version classifier"
+    assert project["requires-python"] == f">={declared[0][0]}.{declared[0][1]}"  # the oldest one declared
+    # this suite's interpreter: a version it passes on is declared (add the classifier with the run)
+    assert sys.version_info[:2] in declared, (sys.version_info[:2], declared)
+
+
+def test_the_readme_installs_torch_for_the_machine_before_the_project():
+    install = (ROOT / "README.md").read_text().split("## Installation", 1)[1].split("\n## ", 1)[0]
+    commands = [line.strip() for line in install.splitlines() if line.startswith("    ")]
+    cpu = commands.index("pip install torch --index-url https://download.pytorch.org/whl/cpu")
+    assert commands[cpu + 1] == "pip install -e ."  # the CPU wheel first: pip keeps it
+    assert "R580" in install and "download.pytorch.org/whl/cu" in install  # the CUDA choice: driver and index
+    for extra in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]:
+        assert f"`.[{extra}]`" in install, extra
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ci.index("pip install -q \"torch==") < ci.index("bash -c \"$TEST_CMD\"")
+
+
 def test_every_package_folder_is_listed_in_pyproject():
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     listed = set(cfg["packages"])
