@@ -176,6 +176,34 @@ def check_arm_starts_follow_set_training(env) -> None:
     assert int(env.unstable_count) == 0
 
 
+class Built(Exception):
+    """What the ``cli`` fixture raises where a command would build its env."""
+
+
+@pytest.fixture
+def cli(tmp_path, monkeypatch, capsys):
+    """``cli(module, *args)``: the command's main in this process, in an empty folder, as the
+    command line runs it; building an env raises ``Built`` (the checks are all passed by then)."""
+    import importlib
+
+    import wbpose.apps.play
+    import wbpose.apps.train
+    from wbpose.cli import run
+
+    def no_env(cfg):
+        raise Built
+
+    monkeypatch.setattr(wbpose.apps.train, "make_env", no_env)
+    monkeypatch.setattr(wbpose.apps.play, "make_env", no_env)
+    monkeypatch.chdir(tmp_path)
+
+    def call(module, *args):
+        rc = run(importlib.import_module(module).main, [str(a) for a in args])
+        out = capsys.readouterr()
+        return rc, out.err
+    return call
+
+
 # What builds a simulation (mujoco_warp kernels on the CPU: minutes from a cold kernel cache) or
 # trains; a test that needs one of these, directly or through another fixture, is ``slow``, and
 # ``pytest -m "not slow"`` is the quick check that leaves them out.

@@ -1,8 +1,10 @@
-"""Rollout videos and error histograms for play.py (optional: OpenGL, pillow, matplotlib).
+"""Rollout videos and error histograms for play.py (optional: OpenGL, pillow, imageio, matplotlib).
 
 Videos render world 0 with MuJoCo's offscreen renderer. MuJoCo picks its OpenGL backend when it
 is first imported, so ``choose_gl_backend()`` must run before anything imports mujoco: it
-probes EGL, then OSMesa, in a subprocess and sets ``MUJOCO_GL`` to the first that works.
+probes EGL, then OSMesa, in a subprocess and sets ``MUJOCO_GL`` to the first that works. A GIF
+is written with pillow, an MP4 with imageio and an ffmpeg encoder (imageio-ffmpeg's bundled
+binary, or PyAV); ``require_video_writer`` checks for them before the rollout.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import sys
 from pathlib import Path
 
 from wbpose.errors import ConfigError
+from wbpose.extras import require
 from wbpose.io import atomic_path
 
 _PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\".1\"/>"
@@ -34,6 +37,34 @@ def choose_gl_backend() -> str:
     raise ConfigError(f"video=true needs offscreen OpenGL for MuJoCo's renderer; none works here (tried "
                       f"{', '.join(t.upper() for t in tried)}). Install EGL (e.g. Debian libegl1) or OSMesa "
                       f"(libosmesa6), or set MUJOCO_GL to a backend that works.")
+
+
+def require_video_writer(path: Path) -> None:
+    """ConfigError naming the package to install unless a video of ``path``'s format (.gif or
+    .mp4) can be written here: checked with the arguments, not after the rollout."""
+    if Path(path).suffix.lower() == ".mp4":
+        require("imageio", f"video_file={path}")
+        # imageio writes MP4 through PyAV or through the ffmpeg binary that imageio-ffmpeg bundles
+        require(("imageio_ffmpeg", "av"), f"video_file={path} (an ffmpeg encoder)")
+    else:
+        require("PIL", "video=true (a GIF)")
+
+
+def write_video(frames: list, path: Path, fps: int) -> Path:
+    """RGB frames (H x W x 3 uint8 arrays) as a GIF or MP4 at ``fps``, atomically."""
+    require_video_writer(path)
+    if path.suffix.lower() == ".mp4":
+        import imageio.v3 as iio
+
+        with atomic_path(path) as tmp:
+            iio.imwrite(tmp, frames, fps=fps)
+    else:
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames]
+        with atomic_path(path) as tmp:
+            images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path
 
 
 class VideoRecorder:
@@ -77,33 +108,17 @@ class VideoRecorder:
     def save(self) -> Path:
         if not self.frames:
             raise ConfigError("no video frames were recorded")
-        fps = round(1.0 / (self.env.step_dt * self.every))
-        if self.path.suffix.lower() == ".mp4":
-            try:
-                import imageio.v3 as iio
-            except ImportError:
-                raise ConfigError("an .mp4 video needs imageio with ffmpeg (pip install imageio[ffmpeg]); "
-                                  "a .gif needs only pillow") from None
-            with atomic_path(self.path) as tmp:
-                iio.imwrite(tmp, self.frames, fps=fps)
-        else:
-            from PIL import Image
-
-            images = [Image.fromarray(f) for f in self.frames]
-            with atomic_path(self.path) as tmp:
-                images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-        return self.path
+        return write_video(self.frames, self.path, round(1.0 / (self.env.step_dt * self.every)))
 
 
 def save_histograms(result: dict, records: dict, path: Path) -> Path:
     """Histograms of the window position (cm) and orientation (deg) errors, as a PNG."""
-    try:
-        import matplotlib
+    require("matplotlib", "plot=true")
+    import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise ConfigError("plot=true needs matplotlib: pip install 'wbpose[plot]' (or pip install matplotlib)") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     for ax, key, label in ((axes[0], "pos_window_cm", "position error (cm)"),
                            (axes[1], "rot_window_deg", "orientation error (deg)")):

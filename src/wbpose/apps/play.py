@@ -380,6 +380,15 @@ def main(argv: list[str]) -> int:
         check_output_path(plot_file, "plot_file", PLOT_SUFFIXES)
     if args["export"]:
         check_output_dir(run_dir / "exported")
+    # the optional packages the outputs need, before the rollout rather than at its end
+    if args["video"]:
+        from wbpose.apps.media import require_video_writer
+
+        require_video_writer(video_file)
+    if args["plot"]:
+        from wbpose.extras import require
+
+        require("matplotlib", "plot=true")
 
     env = make_env(for_evaluation(env_cfg))
     place_for_evaluation(env, args["terrain"], args["level"])

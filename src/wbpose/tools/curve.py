@@ -22,6 +22,7 @@ from typing import Any
 
 from wbpose.cli import parse_overrides, resolve
 from wbpose.errors import ConfigError
+from wbpose.extras import require
 from wbpose.io import atomic_path, atomic_write_text, check_output_path
 
 EXTRA = {"reports": "", "out": "", "json": "", "gpu_minutes": ""}
@@ -89,14 +90,13 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
 
 
 def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
-    try:
-        import matplotlib
-        import matplotlib.ticker
+    require("matplotlib", "out=<png>")
+    import matplotlib
+    import matplotlib.ticker
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise ConfigError("out=<png> needs matplotlib: pip install 'wbpose[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     its = [r["iteration"] for r in rows]
     fig, (ax, tail) = plt.subplots(1, 2, figsize=(10, 3.6))
     ax.plot(its, [r["position_cm"]["mean"] for r in rows], "o-", label="mean")
@@ -135,6 +135,8 @@ def main(argv: list[str]) -> int:
     for key, suffix in (("out", ".png"), ("json", ".json")):
         if args[key]:
             check_output_path(Path(args[key]), key, (suffix,))
+    if args["out"]:
+        require("matplotlib", "out=<png>")  # before json= is written
     rows = curve_rows(reports, _minutes_given(str(args["gpu_minutes"])))
     print(format_rows(rows))
     if args["json"]:

@@ -172,6 +172,9 @@ def main(argv: list[str]) -> int:
     flat = Path(str(args["eval"])) / "flat.json"
     histograms = None
     if args["plot"] and flat.is_file():
+        from wbpose.extras import require
+
+        require("matplotlib", "plot=true")  # before out/ is written: a policy without its histograms
         histograms = _read_report(flat)
         if not isinstance(histograms.get("per_command"), dict) or \
                 any(k not in histograms["per_command"] for k in ("pos_window_cm", "rot_window_deg")):
