@@ -104,6 +104,36 @@ def test_play_a_gif_needs_pillow_alone(cli, monkeypatch, gl):
     assert rc == 2 and err.startswith("error: video=true (a GIF) needs pillow, which is not installed")
 
 
+def test_train_with_wandb_missing_is_refused_before_the_env_is_built(cli, monkeypatch):
+    uninstalled(monkeypatch, "wandb")
+    rc, err = cli("wbpose.apps.train", "task=pose_tracking_flat", "device=cpu", "num_envs=2", "agent.logger=wandb")
+    assert rc == 2 and err.startswith("error: agent.logger=wandb needs wandb, which is not installed") and \
+        "'.[wandb]'" in err and len(err.strip().splitlines()) == 1
+    assert not Path("logs").exists()
+    installed(monkeypatch, "wandb")
+    with pytest.raises(Built):
+        cli("wbpose.apps.train", "task=pose_tracking_flat", "device=cpu", "num_envs=2", "agent.logger=wandb")
+    rc, err = cli("wbpose.apps.train", "task=pose_tracking_flat", "device=cpu", "agent.logger=tensorbord")
+    assert rc == 2 and "agent.logger='tensorbord': choose from tensorboard, wandb; did you mean 'tensorboard'?" in err
+
+
+def test_the_logger_reaches_rsl_rl_in_the_form_its_runner_takes():
+    import inspect
+
+    from rsl_rl.utils.utils import resolve_class
+    from rsl_rl.utils.wandb_log_writer import WandbLogWriter
+
+    from wbpose.agents import AgentCfg
+
+    assert AgentCfg().to_rsl_rl()["logger"] == "tensorboard"
+    cfg = AgentCfg(logger="wandb", wandb_project="arms").to_rsl_rl()
+    writer, kwargs = resolve_class(cfg["logger"])  # what rsl_rl's Logger does with it
+    assert writer is WandbLogWriter and kwargs == {"project_name": "arms"}
+    inspect.signature(WandbLogWriter.__init__).bind(None, log_dir="run", **kwargs)
+    with pytest.raises(ConfigError, match="needs agent.wandb_project"):
+        AgentCfg(logger="wandb", wandb_project="").to_rsl_rl()
+
+
 def test_curve_checks_matplotlib_before_it_writes(tmp_path, monkeypatch):
     from wbpose.tools import curve
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 from wbpose.config import NON_NEGATIVE, at_least, bounded, check_bounds, in_range, positive, to_dict
-from wbpose.errors import ConfigError
+from wbpose.errors import ConfigError, closest
 
 
 @dataclasses.dataclass
@@ -94,6 +94,10 @@ class AgentCfg:
     actor: ModelCfg = dataclasses.field(default_factory=lambda: ModelCfg(init_std=1.0))
     critic: ModelCfg = dataclasses.field(default_factory=ModelCfg)
     logger: str = "tensorboard"
+    """Where rsl_rl writes the training curves: "tensorboard" (event files in the run folder) or
+    "wandb" (the same files, and a Weights & Biases run named as the run folder, in
+    ``wandb_project``; needs the wandb package, the ``wandb`` extra)."""
+    wandb_project: str = "wbpose"
     check_for_nan: bool = True
     schedule: ScheduleCfg = dataclasses.field(default_factory=ScheduleCfg)
 
@@ -104,6 +108,7 @@ class AgentCfg:
             raise ConfigError(f"agent.schedule.action_std={self.schedule.action_std} is below agent.actor.min_std={floor}")
         cfg = to_dict(self)
         cfg.pop("schedule")  # applied by wbpose.rl.Runner, not rsl_rl's
+        cfg["logger"] = _log_writer(self.logger, self.wandb_project)
         algorithm = cfg["algorithm"]
         graph = algorithm.pop("cuda_graph")
         critic_lr = algorithm.pop("critic_learning_rate")
@@ -127,6 +132,30 @@ class AgentCfg:
                 if floor is not None:
                     model["distribution_cfg"]["std_range"] = [float(floor), 1e6]
         return cfg
+
+
+    def require_logger(self) -> None:
+        """ConfigError unless the package ``logger`` writes through is installed: what train.py
+        checks before it builds the env (play.py reads a run's agent config without logging)."""
+        if self.logger == "wandb":
+            from wbpose.extras import require
+
+            require("wandb", "agent.logger=wandb")
+
+
+LOGGERS = ("tensorboard", "wandb")
+
+
+def _log_writer(logger: str, wandb_project: str) -> str | dict:
+    """rsl_rl's ``logger`` entry: "tensorboard", or the dict form that rsl_rl 5.5 takes for its
+    other writers (its plain "wandb" still works but warns that it is deprecated)."""
+    if logger not in LOGGERS:
+        raise ConfigError(f"agent.logger={logger!r}: choose from {', '.join(LOGGERS)}{closest(str(logger), LOGGERS)}")
+    if logger == "tensorboard":
+        return "tensorboard"
+    if not wandb_project:
+        raise ConfigError("agent.logger=wandb needs agent.wandb_project (the W&B project to log to)")
+    return {"class_name": "rsl_rl.utils.wandb_log_writer:WandbLogWriter", "project_name": wandb_project}
 
 
 def _check_activation(key: str, name: str) -> None:

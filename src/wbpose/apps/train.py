@@ -24,6 +24,8 @@
                         as params/env.yaml and agent.yaml record them; config= reads it back)
                         and exit, building and writing nothing
     verbose=true        Warp's banner and kernel-module loads too (off by default)
+    agent.logger=wandb  the training curves on Weights & Biases too (agent.wandb_project=wbpose;
+                        needs the wandb package: pip install -e '.[wandb]'), the run named as its folder
 
 Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
 iteration after its last checkpoint, with the curriculum state it had.
@@ -184,6 +186,9 @@ def main(argv: list[str]) -> int:
         return 0
     import os
 
+    agent_cfg.require_logger()  # agent.logger=wandb without the wandb package: refused before the build
+    if run_name:
+        runner_cfg["run_name"] = run_name  # rsl_rl prints it with every iteration's log
     dist = distributed_settings(args["distributed"], dict(os.environ), env_cfg.device, agent_cfg.seed)
     env_cfg.device, env_cfg.seed, agent_cfg.seed = dist["device"], dist["seed"], dist["seed"]
     lead = dist["rank"] == 0
