@@ -1,4 +1,5 @@
-"""Files: atomic writes, output paths checked before the work, YAML, content hashes.
+"""Files: atomic writes, output paths checked before the work, YAML, content hashes, the code
+state a run records.
 
 Every file wbpose writes (checkpoints, params/, reports, exports, meshes) goes through
 ``atomic_path``: written beside its target and renamed onto it, so an interrupted run never
@@ -13,6 +14,7 @@ import contextlib
 import hashlib
 import os
 import re
+import subprocess
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -150,3 +152,49 @@ def check_writable(folder: Path, name: str) -> None:
         raise ConfigError(f"{name}: cannot create a file in {folder} ({exc.strerror or exc})") from None
     os.close(fd)
     os.unlink(probe)
+
+
+def code_state(source: str | Path | None = None) -> tuple[dict, str | None]:
+    """Which code ``source`` (default: the wbpose package) is: (record, diff). The record holds
+    the git checkout, commit, branch and ``git status --porcelain`` lines; the diff is ``git
+    diff HEAD`` there (staged and unstaged changes of tracked files; untracked files are named
+    by the status). Outside a git checkout, without git, or where git fails, the record says so
+    (``commit: null`` and the reason) and the diff is None: recording never stops a run."""
+    source = Path(source if source is not None else Path(__file__).resolve().parent)
+    folder = source if source.is_dir() else source.parent
+    record: dict[str, Any] = {"source": str(source)}
+
+    def git(*args: str) -> str:
+        out = subprocess.run(["git", "-C", str(folder), *args], capture_output=True, text=True,
+                             errors="replace", timeout=60)
+        if out.returncode != 0:
+            raise RuntimeError((out.stderr.strip().splitlines() or [f"git {args[0]} failed"])[-1])
+        return out.stdout
+
+    try:
+        root = git("rev-parse", "--show-toplevel").strip()
+        # a package installed into site-packages inside some other checkout is no file of it
+        if not git("ls-files", "--", str(source)).strip():
+            raise RuntimeError(f"{source} is not tracked by the git checkout {root}")
+        commit = git("rev-parse", "HEAD").strip()
+        branch = git("rev-parse", "--abbrev-ref", "HEAD").strip()
+        status = git("status", "--porcelain").splitlines()
+        diff = git("diff", "HEAD")
+    except FileNotFoundError:
+        return {**record, "commit": None, "reason": "git is not installed"}, None
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        return {**record, "commit": None, "reason": f"not a git checkout: {exc}"}, None
+    return {**record, "repository": root, "commit": commit, "branch": branch, "dirty": bool(status),
+            "status": status}, diff
+
+
+def dump_code_state(folder: str | Path, name: str, source: str | Path | None = None) -> tuple[dict, str | None]:
+    """``code_state(source)`` as ``<folder>/<name>.yaml`` and, from a git checkout, its diff as
+    ``<folder>/<name>.diff`` (``git apply`` takes it onto the commit), atomically; returns both."""
+    folder = Path(folder)
+    record, diff = code_state(source)
+    if diff is not None:
+        record["diff"] = f"{name}.diff"
+        atomic_write_text(folder / f"{name}.diff", diff)
+    dump_yaml(record, folder / f"{name}.yaml")
+    return record, diff

@@ -27,8 +27,11 @@
     agent.logger=wandb  the training curves on Weights & Biases too (agent.wandb_project=wbpose;
                         needs the wandb package: pip install -e '.[wandb]'), the run named as its folder
 
-Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
-iteration after its last checkpoint, with the curriculum state it had.
+Runs go to <log_root>/<task>/<timestamp>/ (with run_name=<name>: <timestamp>_<name>); a resumed run
+continues in its own folder at the iteration after its last checkpoint, with the curriculum state it
+had. A run records its resolved configs (params/env.yaml, agent.yaml) and the code it ran: the git
+commit, status and diff of wbpose's checkout (git/wbpose.yaml and git/wbpose.diff; each resumption
+adds git/wbpose_<iteration>.*), or, installed outside a git checkout, that there is none.
 
 Several GPUs of one host (rsl_rl's multi-GPU PPO over NCCL), one process per GPU:
     torchrun --nproc_per_node=N train.py task=pose_tracking distributed=true
@@ -280,9 +283,9 @@ def main(argv: list[str]) -> int:
         run_dir.mkdir(parents=True, exist_ok=True)
         import yaml
 
-        from wbpose.io import atomic_write_text, remove_stale_temporaries
+        from wbpose.io import atomic_write_text, dump_code_state, remove_stale_temporaries
 
-        for stale in remove_stale_temporaries(run_dir) + remove_stale_temporaries(run_dir / "params"):
+        for stale in [p for sub in ("", "params", "git") for p in remove_stale_temporaries(run_dir / sub)]:
             print(f"removed {stale}, left by a write that was interrupted")
         if resume_from is None or not (run_dir / "params" / "env.yaml").is_file():
             dump_params(run_dir, env_cfg, agent_cfg)
@@ -291,6 +294,10 @@ def main(argv: list[str]) -> int:
                 {"from_iteration": runner.current_learning_iteration, "checkpoint": resume_from.name,
                  "overrides": {k: v for k, v in command.items() if k not in RUN_KEYS},
                  "run_config": bool(args["run_config"]) and not args["other_task"]}], sort_keys=False))
+        # the code that trains: git/wbpose.yaml and .diff for the run, git/wbpose_<iteration>.* for
+        # each resumption (the checkout may have changed in between)
+        dump_code_state(run_dir / "git", "wbpose" if resume_from is None else
+                        f"wbpose_{runner.current_learning_iteration}")
 
         if args["init_policy"]:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(

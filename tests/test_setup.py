@@ -1,0 +1,82 @@
+"""What the machine and the installation give a run: the code state its folder records."""
+
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------- the code state
+def git(folder, *args):
+    out = subprocess.run(["git", "-C", str(folder), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+@pytest.fixture
+def checkout(tmp_path):
+    """A git repository with a package of one committed module, then changed: the module edited,
+    a new file staged, an untracked one beside them."""
+    repo = tmp_path / "repo"
+    (repo / "pkg").mkdir(parents=True)
+    (repo / "pkg" / "mod.py").write_text("A = 1\n")
+    git(repo, "init", "-q")
+    git(repo, "add", ".")
+    git(repo, "commit", "-qm", "first")
+    (repo / "pkg" / "mod.py").write_text("A = 2\n")
+    (repo / "pkg" / "staged.py").write_text("B = 1\n")
+    git(repo, "add", "pkg/staged.py")
+    (repo / "notes.txt").write_text("untracked\n")
+    return repo
+
+
+def test_the_code_state_is_the_commit_and_a_diff_that_rebuilds_the_tree(checkout, tmp_path):
+    from wbpose.io import dump_code_state
+
+    record, diff = dump_code_state(tmp_path / "run" / "git", "wbpose", source=checkout / "pkg")
+    assert record["commit"] == git(checkout, "rev-parse", "HEAD").strip()
+    assert record["dirty"] is True and "?? notes.txt" in record["status"]
+    assert yaml.safe_load((tmp_path / "run" / "git" / "wbpose.yaml").read_text()) == record
+    saved = tmp_path / "run" / "git" / "wbpose.diff"
+    assert saved.read_text() == diff and record["diff"] == "wbpose.diff"
+    assert sorted(p.name for p in saved.parent.iterdir()) == ["wbpose.diff", "wbpose.yaml"]  # no temporaries
+    # the commit and the diff give back the tree the run used, staged changes included
+    git(checkout, "reset", "-q", "--hard", record["commit"])
+    assert not (checkout / "pkg" / "staged.py").exists()
+    git(checkout, "apply", str(saved))
+    assert (checkout / "pkg" / "mod.py").read_text() == "A = 2\n"
+    assert (checkout / "pkg" / "staged.py").read_text() == "B = 1\n"
+
+
+def test_outside_a_git_checkout_the_record_says_so(tmp_path, monkeypatch, checkout):
+    from wbpose.io import dump_code_state
+
+    plain = tmp_path / "site-packages" / "pkg"
+    plain.mkdir(parents=True)
+    record, diff = dump_code_state(tmp_path / "a", "wbpose", source=plain)
+    assert diff is None and record["commit"] is None and record["reason"].startswith("not a git checkout")
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["wbpose.yaml"]
+    # installed into a folder that some other checkout holds, untracked there: not that checkout's code
+    (checkout / "venv" / "pkg").mkdir(parents=True)
+    (checkout / "venv" / "pkg" / "mod.py").write_text("")
+    record, diff = dump_code_state(tmp_path / "b", "wbpose", source=checkout / "venv" / "pkg")
+    assert diff is None and record["commit"] is None and "is not tracked" in record["reason"]
+    monkeypatch.setenv("PATH", str(tmp_path / "no-programs-here"))
+    record, diff = dump_code_state(tmp_path / "c", "wbpose", source=checkout / "pkg")
+    assert diff is None and record == {"source": str(checkout / "pkg"), "commit": None,
+                                       "reason": "git is not installed"}
+
+
+def test_a_training_run_records_its_code_state(flat_run):
+    _, run_dir = flat_run
+    record = yaml.safe_load((run_dir / "git" / "wbpose.yaml").read_text())
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:
+        assert record["commit"] == head.stdout.strip() and (run_dir / "git" / "wbpose.diff").is_file()
+    else:
+        assert record["commit"] is None and record["reason"]
