@@ -1,4 +1,5 @@
-"""What the machine and the installation give a run: the code state its folder records."""
+"""What the machine and the installation give a run: the device it falls back to and the code
+state its folder records."""
 
 import subprocess
 from pathlib import Path
@@ -6,8 +7,51 @@ from pathlib import Path
 import pytest
 import yaml
 
+from conftest import Built
 
 ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "policies" / "pose_tracking_alma.pt"
+NOTE = "note: no CUDA GPU found, running on the CPU (device=cpu chooses it without this note)"
+TRAIN = ["wbpose.apps.train", "task=pose_tracking_flat", "num_envs=2"]
+PLAY = ["wbpose.apps.play", f"policy={SHIPPED}", "task=pose_tracking_flat", "num_envs=2"]
+
+
+# ----------------------------------------------------------------------------- the device
+@pytest.fixture
+def no_gpu(monkeypatch):
+    monkeypatch.setattr("warp.is_cuda_available", lambda: False)
+
+
+@pytest.mark.parametrize("command", [TRAIN, PLAY], ids=["train", "play"])
+def test_a_run_that_falls_back_to_the_cpu_says_so_once(cli, capsys, no_gpu, command):
+    with pytest.raises(Built):
+        cli(*command)
+    assert capsys.readouterr().err.splitlines().count(NOTE) == 1
+
+
+@pytest.mark.parametrize("command", [TRAIN, PLAY], ids=["train", "play"])
+@pytest.mark.parametrize("asked", [["device=cpu"], ["backend=mujoco"], ["env.device=cpu"]])
+def test_a_run_asked_to_use_the_cpu_prints_no_note(cli, capsys, no_gpu, command, asked):
+    with pytest.raises(Built):
+        cli(*command, *asked)
+    assert "no CUDA GPU" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [TRAIN, PLAY], ids=["train", "play"])
+@pytest.mark.parametrize("asked", [[], ["device=cuda"]], ids=["default", "device=cuda"])
+def test_a_gpu_that_torch_cannot_use_is_refused_before_the_build(cli, monkeypatch, command, asked):
+    import torch
+    import warp
+
+    class Device:
+        alias = "cuda:0"
+
+    monkeypatch.setattr(warp, "is_cuda_available", lambda: True)
+    monkeypatch.setattr(warp, "get_devices", lambda: [Device()])
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    rc, err = cli(*command, *asked)
+    assert rc == 2 and err.startswith("error: device cuda:0: Warp finds a CUDA GPU but torch") and \
+        "device=cpu" in err and len(err.strip().splitlines()) == 1
 
 
 # ----------------------------------------------------------------------------- the code state

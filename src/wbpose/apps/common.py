@@ -75,9 +75,41 @@ def _check_device(device: str) -> None:
     from wbpose.sim import resolve_device
 
     try:
-        resolve_device(device)
+        name = resolve_device(device)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    _check_torch_cuda(name)
+
+
+def _check_torch_cuda(device: str) -> None:
+    """Warp has its own CUDA runtime, so it can find a GPU that torch cannot use (torch's CPU
+    wheel, or a driver older than torch's CUDA build needs): refused now, not at the first
+    tensor the env puts on the device."""
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device {device}: Warp finds a CUDA GPU but torch {torch.__version__} cannot use it "
+                              f"(a CPU build, or a driver too old for its CUDA); install torch's CUDA build "
+                              f"(README, Installation) or pass device=cpu")
+
+
+def note_cpu_fallback(env_cfg) -> None:
+    """Where no device was asked for (device=, env.device) and no CUDA GPU is found, one line on
+    stderr says that the run falls back to the CPU, which is slower by orders of magnitude for a
+    training run: a missing driver or a CPU-only machine is seen at once. Anything else the
+    device check has refused already; device=cpu chooses the CPU and prints nothing."""
+    if env_cfg.device:
+        return
+    import sys
+
+    from wbpose.sim import resolve_device
+
+    device = resolve_device(None)
+    if device == "cpu":
+        print("note: no CUDA GPU found, running on the CPU (device=cpu chooses it without this note)", file=sys.stderr)
+    else:
+        _check_torch_cuda(device)
 
 
 def _check_sim(env_cfg) -> None:

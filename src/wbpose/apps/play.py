@@ -389,6 +389,9 @@ def main(argv: list[str]) -> int:
         from wbpose.extras import require
 
         require("matplotlib", "plot=true")
+    from wbpose.apps.common import note_cpu_fallback
+
+    note_cpu_fallback(env_cfg)
 
     env = make_env(for_evaluation(env_cfg))
     place_for_evaluation(env, args["terrain"], args["level"])

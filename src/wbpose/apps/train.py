@@ -45,7 +45,7 @@ import contextlib
 import datetime
 from pathlib import Path
 
-from wbpose.apps.common import build_configs, check_arguments, config_yaml, load_task, make_env
+from wbpose.apps.common import build_configs, check_arguments, config_yaml, load_task, make_env, note_cpu_fallback
 from wbpose.apps.common import tasks_help as help_appendix  # noqa: F401  (--help lists the tasks)
 from wbpose.cli import parse_overrides
 from wbpose.config import NON_NEGATIVE, POSITIVE, check_value
@@ -194,6 +194,7 @@ def main(argv: list[str]) -> int:
         runner_cfg["run_name"] = run_name  # rsl_rl prints it with every iteration's log
     dist = distributed_settings(args["distributed"], dict(os.environ), env_cfg.device, agent_cfg.seed)
     env_cfg.device, env_cfg.seed, agent_cfg.seed = dist["device"], dist["seed"], dist["seed"]
+    note_cpu_fallback(env_cfg)
     lead = dist["rank"] == 0
     log_root = Path(args["log_root"])
 
