@@ -1,13 +1,17 @@
-"""What the machine and the installation give a run: the device it falls back to and the code
-state its folder records."""
+"""What the machine and the installation give a run: the device it falls back to, the code state
+its folder records, and tasks and robots that other installed packages register."""
 
+import os
+import re
 import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
 import yaml
 
-from conftest import Built
+from conftest import Built, run_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "pose_tracking_alma.pt"
@@ -124,3 +128,97 @@ def test_a_training_run_records_its_code_state(flat_run):
         assert record["commit"] == head.stdout.strip() and (run_dir / "git" / "wbpose.diff").is_file()
     else:
         assert record["commit"] is None and record["reason"]
+
+
+# ----------------------------------------------------------------------------- entry points
+PLUGIN = {
+    "__init__.py": "",
+    "tasks.py": '''
+        import dataclasses
+
+        from wbpose.tasks import TaskSpec, register
+        from wbpose.tasks.pose_tracking.agent_cfg import PoseTrackingFlatAgentCfg
+        from wbpose.tasks.pose_tracking.flat_env_cfg import PoseTrackingFlatEnvCfg
+
+
+        @dataclasses.dataclass
+        class ReachEnvCfg(PoseTrackingFlatEnvCfg):
+            def __post_init__(self):
+                super().__post_init__()
+                self.scene = dataclasses.replace(self.scene, robot="fakebot")
+
+
+        register(TaskSpec("fake_reach", ReachEnvCfg, PoseTrackingFlatAgentCfg, "a task another package registers"))
+        SPEC = TaskSpec("fake_named", ReachEnvCfg, PoseTrackingFlatAgentCfg, "a TaskSpec its entry point names")
+    ''',
+    "robot.py": '''
+        import dataclasses
+
+        from wbpose.robots.alma import ALMA
+
+        FAKEBOT = dataclasses.replace(ALMA, name="fakebot")
+        MISNAMED = dataclasses.replace(ALMA, name="other")
+    ''',
+}
+ENTRY_POINTS = """
+[wbpose.tasks]
+reach = wbpose_fake_plugin.tasks
+named = wbpose_fake_plugin.tasks:SPEC
+broken = wbpose_fake_plugin.no_such_module
+
+[wbpose.robots]
+fakebot = wbpose_fake_plugin.robot:FAKEBOT
+misnamed = wbpose_fake_plugin.robot:MISNAMED
+alma = wbpose_fake_plugin.robot:FAKEBOT
+"""
+
+
+@pytest.fixture
+def plugin(tmp_path, monkeypatch):
+    """An installed distribution, wbpose-fake-plugin, as pip leaves one in site-packages: its
+    package and its dist-info with the entry points, on sys.path. The registry is put back after."""
+    from wbpose import robots, tasks
+
+    site = tmp_path / "site"
+    (site / "wbpose_fake_plugin").mkdir(parents=True)
+    for name, text in PLUGIN.items():
+        (site / "wbpose_fake_plugin" / name).write_text(textwrap.dedent(text))
+    info = site / "wbpose_fake_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: wbpose-fake-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(ENTRY_POINTS)
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.setattr(tasks, "_REGISTRY", dict(tasks._REGISTRY))
+    monkeypatch.setattr(tasks, "_LOADED", set())
+    monkeypatch.setattr(robots, "_SHADOWED", set())
+    yield site
+    for name in [m for m in sys.modules if m.startswith("wbpose_fake_plugin")]:
+        del sys.modules[name]
+
+
+def test_tasks_and_robots_of_another_package_are_listed_and_load(plugin, capsys, tmp_path):
+    from wbpose import robots, tasks
+
+    names = tasks.names()
+    assert {"fake_reach", "fake_named", "pose_tracking", "pose_tracking_flat"} <= set(names)
+    err = capsys.readouterr().err
+    # the broken entry point: one line naming it, and the other tasks are there all the same
+    assert err.count("warning: task entry point 'broken' (wbpose_fake_plugin.no_such_module of "
+                     "wbpose-fake-plugin) not loaded: ModuleNotFoundError") == 1
+    tasks.names()
+    assert "broken" not in capsys.readouterr().err  # reported once
+    assert tasks.get("fake_reach").env_cfg().scene.robot == "fakebot"
+    assert set(robots.available()) == {"alma", "fakebot", "misnamed"}
+    assert robots.get("fakebot").name == "fakebot" and robots.get("fakebot").mjcf == robots.get("alma").mjcf
+    assert robots.get("alma").mjcf.parent.name == "alma"  # the shipped robot keeps its name
+    assert "has the name of a robot wbpose ships" in capsys.readouterr().err
+    from wbpose.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="names a RobotCfg called 'other'"):
+        robots.get("misnamed")
+    # the command line: --help lists the task, and its configs resolve with the plugin's robot
+    env = {**os.environ, "PYTHONPATH": str(plugin)}  # for WBPOSE_TEST_SUBPROCESS=1's interpreters
+    out = run_script("train.py", "--help", cwd=tmp_path, env=env).stdout
+    assert re.search(r"^ +fake_reach +a task another package registers$", out, re.MULTILINE), out[-800:]
+    printed = run_script("train.py", "task=fake_reach", "print_config=true", cwd=tmp_path, env=env).stdout
+    assert yaml.safe_load(printed)["env"]["scene"]["robot"] == "fakebot"
