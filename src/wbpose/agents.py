@@ -133,7 +133,6 @@ class AgentCfg:
                     model["distribution_cfg"]["std_range"] = [float(floor), 1e6]
         return cfg
 
-
     def require_logger(self) -> None:
         """ConfigError unless the package ``logger`` writes through is installed: what train.py
         checks before it builds the env (play.py reads a run's agent config without logging)."""
