@@ -160,3 +160,23 @@ def test_an_mp4_and_a_gif_are_written_where_the_packages_are(tmp_path):
     pytest.importorskip("imageio_ffmpeg")
     path = write_video(frames, tmp_path / "v.mp4", fps=10)
     assert path.stat().st_size > 0 and path.read_bytes()[4:8] == b"ftyp"
+
+
+def test_the_env_config_reaches_the_wandb_writer_as_plain_data(monkeypatch):
+    import types as t
+
+    import yaml
+    from rsl_rl.utils import wandb_log_writer
+
+    from wbpose import tasks
+    from wbpose.config import to_dict
+    from wbpose.envs.rsl_rl import EnvCfgRecord
+
+    uploaded = {}
+    fake = t.SimpleNamespace(config=t.SimpleNamespace(update=uploaded.update))
+    monkeypatch.setattr(wandb_log_writer, "wandb", fake)
+    record = EnvCfgRecord(to_dict(tasks.get("pose_tracking_flat").env_cfg()))  # what RslRlVecEnv.cfg holds
+    # what rsl_rl's Logger does with the runner's env.cfg once the writer is made
+    wandb_log_writer.WandbLogWriter.store_config(None, record, {"logger": "wandb"})
+    assert uploaded["env_cfg"] == record and type(uploaded["env_cfg"]) is dict
+    yaml.safe_dump(uploaded["env_cfg"])  # plain data all through

@@ -9,6 +9,15 @@ from tensordict import TensorDict
 from wbpose.config import to_dict
 
 
+class EnvCfgRecord(dict):
+    """The env config as plain data, with the ``to_dict()`` that rsl_rl's W&B and Neptune writers
+    call to upload it: their fallback, ``dataclasses.asdict``, takes no dict, and a dataclass
+    itself would hand them the terms' functions."""
+
+    def to_dict(self) -> dict:
+        return dict(self)
+
+
 class RslRlVecEnv(VecEnv):
     def __init__(self, env):
         self.env = env
@@ -16,7 +25,7 @@ class RslRlVecEnv(VecEnv):
         self.num_actions = env.num_actions
         self.max_episode_length = env.max_episode_length
         self.device = env.device
-        self.cfg = to_dict(env.cfg)
+        self.cfg = EnvCfgRecord(to_dict(env.cfg))
         # set by train.py's SIGINT/SIGTERM handler: the next step ends training (KeyboardInterrupt).
         # A handler that raised itself could land inside a finaliser (warp's array.__del__), where
         # Python prints the exception and carries on: training then ran on to max_iterations.
