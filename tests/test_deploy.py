@@ -354,7 +354,7 @@ def test_the_onnx_file_alone_deploys_as_the_torchscript_does(exported, tmp_path,
     shutil.copy(policy.with_suffix(".onnx"), alone)
     with monkeypatch.context() as m:
         m.setitem(sys.modules, "onnxruntime", None)  # an import of it fails
-        with pytest.raises(ConfigError, match=r"runs through onnxruntime: pip install onnxruntime"):
+        with pytest.raises(ConfigError, match=r"\(an ONNX policy\) needs onnxruntime, which .*pip install -e '\.\[onnx\]'"):
             main([f"policy={alone}", "num_targets=1"])
     pytest.importorskip("onnxruntime", reason="the ONNX deploy target needs onnxruntime (the onnx extra)")
     reports = {}

@@ -105,19 +105,16 @@ def load_torchscript(policy: str | Path, key: str = "policy", map_location: str 
     return module
 
 
-ONNX_INSTALL = "pip install onnxruntime (or the project's extra: pip install -e '.[onnx]')"
-
-
 class OnnxPolicy:
     """An exported policy.onnx run through onnxruntime on the CPU, called as the TorchScript
     policy is: a (batch, observation) float tensor in, a (batch, actions) tensor out."""
 
     def __init__(self, path: Path, key: str = "policy"):
-        try:
-            import onnxruntime
-        except ImportError:
-            raise ConfigError(f"{key}={path} is an ONNX policy, which runs through onnxruntime: "
-                              f"{ONNX_INSTALL}") from None
+        from wbpose.extras import require
+
+        require("onnxruntime", f"{key}={path} (an ONNX policy)")
+        import onnxruntime
+
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = options.inter_op_num_threads = 1  # batch 1: as on the robot's computer
         options.log_severity_level = 3  # its warnings about unused initialisers are not the user's concern

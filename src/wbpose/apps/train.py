@@ -24,9 +24,14 @@
                         as params/env.yaml and agent.yaml record them; config= reads it back)
                         and exit, building and writing nothing
     verbose=true        Warp's banner and kernel-module loads too (off by default)
+    agent.logger=wandb  the training curves on Weights & Biases too (agent.wandb_project=wbpose;
+                        needs the wandb package: pip install -e '.[wandb]'), the run named as its folder
 
-Runs go to <log_root>/<task>/<timestamp>/; a resumed run continues in its own folder at the
-iteration after its last checkpoint, with the curriculum state it had.
+Runs go to <log_root>/<task>/<timestamp>/ (with run_name=<name>: <timestamp>_<name>); a resumed run
+continues in its own folder at the iteration after its last checkpoint, with the curriculum state it
+had. A run records its resolved configs (params/env.yaml, agent.yaml) and the code it ran: the git
+commit, status and diff of wbpose's checkout (git/wbpose.yaml and git/wbpose.diff; each resumption
+adds git/wbpose_<iteration>.*), or, installed outside a git checkout, that there is none.
 
 Several GPUs of one host (rsl_rl's multi-GPU PPO over NCCL), one process per GPU:
     torchrun --nproc_per_node=N train.py task=pose_tracking distributed=true
@@ -40,7 +45,7 @@ import contextlib
 import datetime
 from pathlib import Path
 
-from wbpose.apps.common import build_configs, check_arguments, config_yaml, load_task, make_env
+from wbpose.apps.common import build_configs, check_arguments, config_yaml, load_task, make_env, note_cpu_fallback
 from wbpose.apps.common import tasks_help as help_appendix  # noqa: F401  (--help lists the tasks)
 from wbpose.cli import parse_overrides
 from wbpose.config import NON_NEGATIVE, POSITIVE, check_value
@@ -184,8 +189,12 @@ def main(argv: list[str]) -> int:
         return 0
     import os
 
+    agent_cfg.require_logger()  # agent.logger=wandb without the wandb package: refused before the build
+    if run_name:
+        runner_cfg["run_name"] = run_name  # rsl_rl prints it with every iteration's log
     dist = distributed_settings(args["distributed"], dict(os.environ), env_cfg.device, agent_cfg.seed)
     env_cfg.device, env_cfg.seed, agent_cfg.seed = dist["device"], dist["seed"], dist["seed"]
+    note_cpu_fallback(env_cfg)
     lead = dist["rank"] == 0
     log_root = Path(args["log_root"])
 
@@ -275,9 +284,9 @@ def main(argv: list[str]) -> int:
         run_dir.mkdir(parents=True, exist_ok=True)
         import yaml
 
-        from wbpose.io import atomic_write_text, remove_stale_temporaries
+        from wbpose.io import atomic_write_text, dump_code_state, remove_stale_temporaries
 
-        for stale in remove_stale_temporaries(run_dir) + remove_stale_temporaries(run_dir / "params"):
+        for stale in [p for sub in ("", "params", "git") for p in remove_stale_temporaries(run_dir / sub)]:
             print(f"removed {stale}, left by a write that was interrupted")
         if resume_from is None or not (run_dir / "params" / "env.yaml").is_file():
             dump_params(run_dir, env_cfg, agent_cfg)
@@ -286,6 +295,10 @@ def main(argv: list[str]) -> int:
                 {"from_iteration": runner.current_learning_iteration, "checkpoint": resume_from.name,
                  "overrides": {k: v for k, v in command.items() if k not in RUN_KEYS},
                  "run_config": bool(args["run_config"]) and not args["other_task"]}], sort_keys=False))
+        # the code that trains: git/wbpose.yaml and .diff for the run, git/wbpose_<iteration>.* for
+        # each resumption (the checkout may have changed in between)
+        dump_code_state(run_dir / "git", "wbpose" if resume_from is None else
+                        f"wbpose_{runner.current_learning_iteration}")
 
         if args["init_policy"]:
             atomic_write_text(run_dir / "params" / "init.yaml", yaml.safe_dump(
