@@ -78,6 +78,9 @@ def command_terms() -> dict[str, CommandTermCfg]:
         "replay_probability": 0.0,
         "replay_min_error": 0.05,
         "replay_buffer_size": 4096,
+        # the observed command: keypoints (the paper's), or quaternion | euler | rot6d with the
+        # paper's separate position and orientation rewards (its representation study; mdp/commands.py)
+        "representation": "keypoints",
     })}
 
 

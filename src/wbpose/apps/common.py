@@ -185,6 +185,12 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
         elif _is_dotted(key):
             dotted[key] = value
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
+    from wbpose.envs.env_cfg import adapt_to_commands
+
+    try:
+        adapt_to_commands(env_cfg)
+    except (KeyError, ValueError) as exc:
+        raise ConfigError(f"env.commands: {exc}") from None
     check_bounds({"env": env_cfg, "agent": agent_cfg})
     check_robot(env_cfg.scene.robot, "env.scene.robot")
     if env_cfg.device:  # also when it came from a config file

@@ -18,7 +18,7 @@ import math
 
 import torch
 
-from wbpose.envs.env_cfg import EnvCfg
+from wbpose.envs.env_cfg import EnvCfg, adapt_to_commands
 from wbpose.envs.state import RobotState
 from wbpose.managers import (
     ActionManager,
@@ -37,7 +37,7 @@ class ManagerBasedRLEnv:
     def __init__(self, cfg: EnvCfg):
         from wbpose.robots import get as get_robot
 
-        self.cfg = cfg
+        self.cfg = adapt_to_commands(cfg)
         self.robot = get_robot(cfg.scene.robot)
         torch.manual_seed(cfg.seed)
         self.terrain = None

@@ -45,3 +45,16 @@ class EnvCfg:
     terminations: dict[str, TerminationTermCfg] = dataclasses.field(default_factory=dict)
     events: dict[str, EventTermCfg] = dataclasses.field(default_factory=dict)
     curriculum: dict[str, CurriculumTermCfg] = dataclasses.field(default_factory=dict)
+
+
+def adapt_to_commands(cfg: EnvCfg) -> EnvCfg:
+    """Let each command term fit the config's other terms to its own settings (a class method
+    ``adapt_config(cfg, name)`` on the term, where it has one: e.g. the pose command's
+    representation swaps the observation and reward terms that read it). Run on the resolved
+    config before the env is built, so that what is recorded and printed is what runs; a term's
+    hook must be idempotent. Returns ``cfg``, changed in place."""
+    for name, term in cfg.commands.items():
+        hook = getattr(term.func, "adapt_config", None)
+        if hook is not None:
+            hook(cfg, name)
+    return cfg

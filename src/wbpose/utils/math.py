@@ -47,6 +47,26 @@ def quat_from_euler_xyz(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tens
     ), dim=-1)
 
 
+def euler_xyz(q: torch.Tensor) -> torch.Tensor:
+    """(roll, pitch, yaw) of q, (..., 3), the inverse of ``quat_from_euler_xyz``: roll and yaw in
+    (-pi, pi], pitch in [-pi/2, pi/2]."""
+    w, x, y, z = q.unbind(-1)
+    roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = torch.asin((2.0 * (w * y - z * x)).clamp(-1.0, 1.0))
+    yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return torch.stack((roll, pitch, yaw), dim=-1)
+
+
+def rotation_6d(q: torch.Tensor) -> torch.Tensor:
+    """The first two columns of q's rotation matrix, (..., 6) (Zhou et al. 2019's continuous
+    representation): R e_x, then R e_y."""
+    ex = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
+    ey = ex.clone()
+    ex[..., 0] = 1.0
+    ey[..., 1] = 1.0
+    return torch.cat((quat_apply(q, ex), quat_apply(q, ey)), dim=-1)
+
+
 def quat_error_angle(q_meas: torch.Tensor, q_cmd: torch.Tensor) -> torch.Tensor:
     """Angle (rad, in [0, pi]) of q_meas * conj(q_cmd): the orientation error metric."""
     dq = quat_mul(q_meas, quat_conj(q_cmd))

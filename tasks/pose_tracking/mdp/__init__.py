@@ -13,5 +13,6 @@ from wbpose.tasks.pose_tracking.mdp import commands, curriculum, events, kernels
 from wbpose.tasks.pose_tracking.mdp.commands import KeypointPoseCommand, cube_keypoints
 from wbpose.tasks.pose_tracking.mdp.curriculum import TerrainLevels, TrackingStd
 from wbpose.tasks.pose_tracking.mdp.events import RandomArmStart
-from wbpose.tasks.pose_tracking.mdp.observations import command_phase, keypoint_best_dist, keypoint_error
-from wbpose.tasks.pose_tracking.mdp.rewards import keypoint_progress, keypoint_tracking
+from wbpose.tasks.pose_tracking.mdp.observations import (command_phase, keypoint_best_dist, keypoint_error,
+                                                        pose_best_error, pose_error)
+from wbpose.tasks.pose_tracking.mdp.rewards import keypoint_progress, keypoint_tracking, pose_progress, pose_tracking

@@ -8,6 +8,16 @@ differences in the base frame are the observed command, their distances drive th
 
 Everything rewards, observations, curricula and play read is computed once per step here.
 
+``representation`` picks the observed command for the paper's representation study (its Sec.
+V-A): ``keypoints`` (the default, the three keypoints' differences, 9 values) or the EE position
+difference with (A) ``quaternion`` (the orientation difference q_cmd * conj(q_ee), both in the
+base frame, w >= 0: 7 values), (B) ``euler`` (XYZ Euler angles of the command minus those of the
+EE, base frame, not wrapped: 6) or (C) ``rot6d`` (the first two columns of the rotation matrices,
+command minus EE, base frame: 9). With the last three the rewards are the paper's separate-error
+forms (``pose_tracking``: exp(-(|dp| + angle) / std) in the window; ``pose_progress``: the gain in
+both errors, paid only when both fall below their best of the command), and
+``adapt_config`` puts those terms in place of the keypoint ones.
+
 An integral term (``integral_gain`` > 0; off in training) moves the *observed* targets, never the
 measured ones: from ``integral_start_s`` into a command, each keypoint within
 ``integral_max_error`` of its target accumulates ``integral_gain`` x its error per second into an
@@ -29,6 +39,7 @@ kept in checkpoints: a resumed run fills it again.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Annotated, ClassVar
 
@@ -40,10 +51,13 @@ from wbpose.config import COUNT, FINITE, NON_NEGATIVE, ORDERED, POSITIVE, UNIT
 from wbpose.managers.base import masked_mean, masked_median
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
+    euler_xyz,
     quat_apply,
     quat_apply_inverse,
     quat_conj,
+    quat_error_angle,
     quat_mul,
+    rotation_6d,
     transform_points,
     yaw_quat,
 )
@@ -53,6 +67,24 @@ def cube_keypoints(size: float) -> torch.Tensor:
     """Three non-collinear vertices of a cube of side ``size`` centred on the EE, EE frame."""
     h = size / 2.0
     return torch.tensor([[h, h, h], [-h, h, h], [h, -h, h]])
+
+
+REPRESENTATIONS = {"keypoints": 9, "quaternion": 7, "euler": 6, "rot6d": 9}
+"""The observed command's representations and their widths."""
+
+
+def rotation_difference(representation: str, q_cmd: torch.Tensor, q_ee: torch.Tensor) -> torch.Tensor:
+    """The observed orientation difference of the separate-error representations, from the
+    commanded and current orientations (both in the base frame): ``quaternion`` q_cmd * conj(q_ee)
+    with w >= 0 (4), ``euler`` the XYZ angles' difference (3), ``rot6d`` the 6D vectors' (6)."""
+    if representation == "quaternion":
+        dq = quat_mul(q_cmd, quat_conj(q_ee))
+        return dq * torch.where(dq[..., :1] < 0.0, -1.0, 1.0)  # one of the double cover: w >= 0
+    if representation == "euler":
+        return euler_xyz(q_cmd) - euler_xyz(q_ee)
+    if representation == "rot6d":
+        return rotation_6d(q_cmd) - rotation_6d(q_ee)
+    raise ValueError(f"no rotation difference for representation {representation!r}")
 
 
 class KeypointPoseCommand:
@@ -88,6 +120,7 @@ class KeypointPoseCommand:
         replay_probability: Annotated[float, UNIT] = 0.0,
         replay_min_error: Annotated[float, POSITIVE] = 0.05,
         replay_buffer_size: Annotated[int, COUNT] = 4096,
+        representation: str = "keypoints",
     ):
         from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate, resolve_path
 
@@ -101,8 +134,14 @@ class KeypointPoseCommand:
                              f"replay_min_error > 0 and replay_buffer_size >= 1 (got {replay_probability}, "
                              f"{replay_min_error}, {replay_buffer_size})")
 
+        if representation not in REPRESENTATIONS:
+            raise ValueError(f"unknown command representation {representation!r}; choose from "
+                             f"{', '.join(REPRESENTATIONS)}")
+        if representation != "keypoints" and integral_gain > 0.0:
+            raise ValueError("the command's integral term moves observed keypoints: it needs representation=keypoints")
         self.env = env
         n, dev = env.num_envs, env.device
+        self.representation = representation
         self.resampling_time_s = resampling_time_s
         self.reward_window_s = reward_window_s
         self.body_offset_xy = body_offset_xy
@@ -178,6 +217,11 @@ class KeypointPoseCommand:
         self.replayed = torch.zeros(1, dtype=torch.int32, device=dev)
         """Resamples that took a target from the buffer."""
         self._sequence: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.best_pose_error = torch.zeros(n, 2, device=dev)
+        """The smallest position (m) and orientation (rad) errors so far in this command (the
+        separate-error representations' progress reward)."""
+        self.pose_progress = torch.zeros(n, device=dev)
+        """This step's gain in both errors, where both beat their best (else 0)."""
         self.update_keypoints()
 
     def integrator(self) -> dict[str, float]:
@@ -260,6 +304,65 @@ class KeypointPoseCommand:
             diff = diff + self.target_offset_w
         return quat_apply_inverse(self.env.state.base_quat_w[:, None, :], diff).reshape(-1, 9)
 
+    @property
+    def command_b(self) -> torch.Tensor:
+        """The observed command in ``representation``, (N, REPRESENTATIONS[representation])."""
+        if self.representation == "keypoints":
+            return self.keypoint_error_b
+        s = self.env.state
+        base_conj = quat_conj(s.base_quat_w)
+        dp = quat_apply_inverse(s.base_quat_w, self.target_pos_w - s.ee_pos_w)
+        q_cmd, q_ee = quat_mul(base_conj, self.target_quat_w), quat_mul(base_conj, s.ee_quat_w)
+        return torch.cat((dp, rotation_difference(self.representation, q_cmd, q_ee)), dim=-1)
+
+    def _pose_errors(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """|p_ee - p_target| (m) and the angle of q_ee * conj(q_target) (rad), from the state."""
+        s = self.env.state
+        return (torch.linalg.vector_norm(s.ee_pos_w - self.target_pos_w, dim=-1),
+                quat_error_angle(s.ee_quat_w, self.target_quat_w))
+
+    @classmethod
+    def adapt_config(cls, env_cfg, name: str) -> None:
+        """With a separate-error ``representation``, the config's keypoint terms of command
+        ``name`` give way to the representation's (same places, same weights): the observation
+        ``keypoint_error`` to ``pose_error``, the critic's ``keypoint_best_dist`` to
+        ``pose_best_error``, the rewards ``keypoint_tracking`` and ``keypoint_progress`` to
+        ``pose_tracking`` (std 0.15, the paper's) and ``pose_progress``; a curriculum on the
+        keypoint kernel's std goes (the paper's kernel is fixed). Idempotent: a run's recorded
+        config, read back onto the task's, ends the same."""
+        from wbpose.tasks.pose_tracking.mdp import curriculum, observations, rewards
+
+        representation = (env_cfg.commands[name].params or {}).get("representation", "keypoints")
+        if representation not in REPRESENTATIONS:
+            raise ValueError(f"{name}: unknown representation {representation!r}; choose from "
+                             f"{', '.join(REPRESENTATIONS)}")
+        if representation == "keypoints":
+            return
+        mine = lambda t: (t.params or {}).get("command", "ee_pose") == name  # noqa: E731
+        swaps = {observations.keypoint_error: ("pose_error", observations.pose_error, {}),
+                 observations.keypoint_best_dist: ("pose_best_error", observations.pose_best_error, {}),
+                 rewards.keypoint_tracking: ("pose_tracking", rewards.pose_tracking, {"std": 0.15}),
+                 rewards.keypoint_progress: ("pose_progress", rewards.pose_progress, {})}
+        groups = [group.terms for group in env_cfg.observations.values()] + [env_cfg.rewards]
+        for terms in groups:
+            for key, t in list(terms.items()):
+                if t.func in swaps and mine(t):
+                    new_key, func, params = swaps[t.func]
+                    rebuilt = {}
+                    for k, v in terms.items():  # the same place in the group: the observation layout
+                        if k == key:
+                            v = dataclasses.replace(v, func=func, params={**(v.params or {}), **params})
+                            if func in (observations.pose_error, observations.pose_best_error):
+                                v = dataclasses.replace(v, units="m, then the representation's rotation difference"
+                                                        if func is observations.pose_error else "m, rad")
+                            k = new_key
+                        rebuilt[k] = v
+                    terms.clear()
+                    terms.update(rebuilt)
+        for key, t in list(env_cfg.curriculum.items()):
+            if t.func is curriculum.TrackingStd:
+                del env_cfg.curriculum[key]
+
     # --------------------------------------------------------------- per step
     def update(self, dt: float) -> None:
         """The step's keypoints, distances, progress, errors, window sums and the metrics of
@@ -276,6 +379,11 @@ class KeypointPoseCommand:
             self._integrate(dt)
         if self.replay_probability > 0.0:
             self._store_hard()
+        if self.representation != "keypoints":  # the kernel's errors of this step against the command's best
+            err = torch.stack((self.pos_error, self.rot_error), dim=-1)
+            better = (err < self.best_pose_error).all(-1)
+            torch.mul((self.best_pose_error - err).sum(-1), better, out=self.pose_progress)
+            torch.where(better[:, None], err, self.best_pose_error, out=self.best_pose_error)
 
     def _store_hard(self) -> None:
         """Into the replay buffer: the targets of the commands that end now (in training) with a
@@ -333,6 +441,9 @@ class KeypointPoseCommand:
             f(self.replayed, wp.int32)])
         if self._sequence is not None:
             self._take_sequence(mask)
+        if self.representation != "keypoints":
+            pe, re = self._pose_errors()
+            torch.where(mask[:, None], torch.stack((pe, re), dim=-1), self.best_pose_error, out=self.best_pose_error)
         self.command_index.add_(mask.long())
         self.progress.masked_fill_(mask, 0.0)
         self.time_in_command.masked_fill_(mask, 0.0)

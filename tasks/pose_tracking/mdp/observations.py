@@ -35,3 +35,15 @@ def keypoint_best_dist(env, command: str = "ee_pose") -> torch.Tensor:
     """Privileged (critic): each keypoint's closest distance so far in this command, m, (N, 3):
     the state behind the progress reward, which pays only for beating it."""
     return env.command(command).best_dist
+
+
+def pose_error(env, command: str = "ee_pose") -> torch.Tensor:
+    """The command in its representation (``KeypointPoseCommand.command_b``): position difference
+    in the base frame, then the rotation difference, (N, 7 | 6 | 9)."""
+    return env.command(command).command_b
+
+
+def pose_best_error(env, command: str = "ee_pose") -> torch.Tensor:
+    """Privileged (critic): the smallest position (m) and orientation (rad) errors so far in this
+    command, (N, 2): the state behind ``pose_progress``."""
+    return env.command(command).best_pose_error

@@ -35,3 +35,17 @@ def keypoint_tracking(env, command: str = "ee_pose", std: Annotated[float, POSIT
 def keypoint_progress(env, command: str = "ee_pose") -> torch.Tensor:
     """(1/3) sum over keypoints of how much closer than ever before in this command."""
     return env.command(command).progress
+
+
+def pose_tracking(env, command: str = "ee_pose", std: Annotated[float, POSITIVE] = 0.15) -> torch.Tensor:
+    """(1/T_r) exp(-(|p - p*| + angle(q q*^-1)) / std), only in the last T_r seconds of a command:
+    the paper's tracking term for the separate-error representations (metres plus radians)."""
+    cmd = env.command(command)
+    value = torch.exp(-(cmd.pos_error + cmd.rot_error) / std) / cmd.reward_window_s
+    return value * cmd.in_window.float()
+
+
+def pose_progress(env, command: str = "ee_pose") -> torch.Tensor:
+    """The gain in position (m) plus orientation (rad) error, in a step where both fall below
+    their best of the command (else 0)."""
+    return env.command(command).pose_progress
