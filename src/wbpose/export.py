@@ -229,6 +229,7 @@ def fall_rule(env) -> dict[str, Any]:
     """Training's falls as policy.json states them (``{}`` when the task has no contact
     termination): the robot's geoms whose contact with the ground ends an episode, each with its
     force threshold (N), from the task's base_contact and knee_contact terminations."""
+    from wbpose.apps.deploy import FALL_TILT_DEG  # numpy and MuJoCo only
     from wbpose.envs.mdp.terminations import base_contact, knee_contact
 
     groups = {base_contact: env.robot.base_geoms, knee_contact: env.robot.knee_geoms}
@@ -239,8 +240,13 @@ def fall_rule(env) -> dict[str, Any]:
     if not limits:
         return {}
     return {"ground_contact_n": limits,
-            "rule": "the episode ends (fallen) at the first control step in which one of these geoms presses on the "
-                    "ground with a normal force above its threshold (N); the robot is then reset and stands again"}
+            "rule": f"the episode ends (fallen) at the first control step in which one of these geoms presses on the "
+                    "ground harder than its threshold (N): the length of the geom's net contact force with the "
+                    "world body (normal and friction parts, summed over its contacts), as MuJoCo's contact sensor "
+                    "gives it in the control step's last physics substep; the "
+                    "robot is then reset and stands again: as at any episode start (episode_start), the previous "
+                    "action is 0, a new command is drawn and the target frame taken anew, and the episode's later "
+                    f"commands never come. deploy.py also counts a base tilted past {FALL_TILT_DEG:g} deg as a fall"}
 
 
 def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
@@ -273,8 +279,11 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         "decimation": env.sim.cfg.decimation,
         "observation": {
             "dim": int(env.obs_buf["policy"].shape[-1]),
-            "layout": env.observation_manager.layout("policy"),
+            "layout": observation_layout(env),
             "quaternion_convention": "wxyz",
+            "timing": "read at each control step after that step's physics (the state the previous action led to), "
+                      "before the policy runs; every row is the term's value, clipped to its clip (null: none), "
+                      "times its scale",
         },
         "num_actions": env.num_actions,
     }
@@ -283,6 +292,7 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
     contacts = contact_options(env.cfg.sim)
     if contacts:  # trained on other contact options than the MJCF's: deploy.py and play.py use them too
         meta["contact_options"] = contacts
+    meta.update(contract_fields(env, cmd, checkpoint))
     if cmd is not None and hasattr(cmd, "resampling_time_s"):
         meta["command"] = {
             "resampling_time_s": cmd.resampling_time_s, "reward_window_s": cmd.reward_window_s,
@@ -293,7 +303,7 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
             "target_frame": "heading frame of the base at the episode's start (yaw only, base position)",
         }
         if hasattr(cmd, "integrator"):
-            meta["command"]["integrator"] = {**cmd.integrator(), "rule": cmd.INTEGRATOR_RULE}
+            meta["command"]["integrator"] = {**cmd.integrator(), "rule": cmd.INTEGRATOR_RULE, **INTEGRATOR_WORDS}
     fall = fall_rule(env)
     if fall:
         meta["fall"] = fall
@@ -301,6 +311,337 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         meta["keypoints"] = {
             "offsets_ee": cmd.keypoints_ee.cpu().tolist(),
             "frame": "end-effector site " + robot.ee_site,
-            "command": "for each keypoint k: R_base^T (p_target_k - p_current_k), p_k = p_ee + R_ee offset_k",
+            "command": "for each keypoint k: R_base^T (p_target_k - p_current_k), p_k = p_ee + R_ee offset_k "
+                       "(p_target_k = p_target + R_target offset_k); observation.layout's keypoint_error says it "
+                       "with the integrator's offset",
         }
     return meta
+
+
+# ----------------------------------------------------------------------------- the contract in words
+# policy.json is read by integrators who never see this code: each field below gives the values the
+# training used, read from the env, its model and its config at export time, with a rule in plain
+# words wherever the values alone leave a choice open.
+
+def _enum_name(enum, value: int) -> str:
+    """A MuJoCo enum value as the MJCF writes it: mjINT_IMPLICITFAST -> implicitfast."""
+    return enum(int(value)).name.split("_", 1)[1].lower()
+
+
+def _floats(values) -> list[float]:
+    return [float(x) for x in values]
+
+
+def ground_contract(env) -> dict[str, Any]:
+    """The ground the training simulation added to the robot's MJCF (which has none): its geom's
+    type and contact parameters as compiled, and how MuJoCo combines them with a robot geom's."""
+    import mujoco
+    import numpy as np
+
+    from wbpose.sim.model import GROUND_CONTYPE
+
+    m = env.sim.mjm
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and m.geom_contype[g] & GROUND_CONTYPE]
+    if not geoms:
+        return {}
+    g = geoms[0]
+    kind = _enum_name(mujoco.mjtGeom, m.geom_type[g])
+    out = {
+        "geom": m.geom(g).name,
+        "type": kind,
+        "height_m": float(m.geom_pos[g][2]) if kind == "plane" else None,
+        "friction": _floats(m.geom_friction[g]),
+        "condim": int(m.geom_condim[g]),
+        "solref": _floats(m.geom_solref[g]),
+        "solimp": _floats(m.geom_solimp[g]),
+        "margin": float(m.geom_margin[g]),
+        "gap": float(m.geom_gap[g]),
+        "priority": int(m.geom_priority[g]),
+        "contype": int(m.geom_contype[g]),
+        "conaffinity": int(m.geom_conaffinity[g]),
+        "rule": "add this geom to the MJCF's world body (the MJCF has no ground): a plane at height_m with "
+                "normal +z, or the training terrain (hfield) whose deployment counterpart is such a plane; "
+                "friction is (sliding, torsional, rolling). A robot geom's contact with it takes MuJoCo's "
+                "combination of the two geoms' parameters (the larger condim, the larger of each friction value, "
+                "solref and solimp mixed; robot_geoms_alike: every robot geom that touches the ground has these "
+                "same friction, condim, solref and solimp, so the contact has them as they are) and is solved "
+                "with solver_options",
+    }
+    robot = [r for r in range(m.ngeom) if m.geom_bodyid[r] != 0 and m.geom_conaffinity[r] & GROUND_CONTYPE]
+    out["robot_geoms_alike"] = bool(robot) and all(
+        np.allclose(getattr(m, f)[r], getattr(m, f)[g]) for r in robot
+        for f in ("geom_friction", "geom_condim", "geom_solref", "geom_solimp"))
+    if kind != "plane":
+        out["training_terrain"] = f"{kind} of {len(geoms)} geom(s); deploy.py stands on a plane of these parameters"
+    return out
+
+
+def solver_options(env) -> dict[str, Any]:
+    """The solver and contact options the training simulation stepped with (the MJCF's
+    ``<option>`` with env.sim's settings applied), every time, whether or not they differ from
+    the MJCF's."""
+    import mujoco
+
+    opt = env.sim.mjm.opt
+    disabled = [name[len("mjDSBL_"):].lower() for name, flag in mujoco.mjtDisableBit.__members__.items()
+                if name.startswith("mjDSBL_") and opt.disableflags & int(flag)]
+    return {
+        "timestep": float(opt.timestep),
+        "integrator": _enum_name(mujoco.mjtIntegrator, opt.integrator),
+        "solver": _enum_name(mujoco.mjtSolver, opt.solver),
+        "cone": _enum_name(mujoco.mjtCone, opt.cone),
+        "impratio": float(opt.impratio),
+        "iterations": int(opt.iterations),
+        "ls_iterations": int(opt.ls_iterations),
+        "noslip_iterations": int(opt.noslip_iterations),
+        "disabled": disabled,
+        "rule": "the options training stepped with: the MJCF's <option> with contact_options (where present) "
+                "in place of its cone and impratio; set all of them on the compiled model",
+    }
+
+
+def actuation_contract(env) -> dict[str, Any]:
+    """How an action becomes joint torque in training: the action clip, the MJCF's position
+    actuators (whose kp and kv are ``pd_gains``), their control-range clamp and force range."""
+    import mujoco
+
+    m, robot, am = env.sim.mjm, env.robot, env.action_manager
+    acts = [m.actuator(j).id for j in am.joint_names]
+    jnts = [m.actuator_trnid[a, 0] for a in acts]
+    biastype = {_enum_name(mujoco.mjtBias, m.actuator_biastype[a]) for a in acts}
+    clamped = not opt_disabled(m, mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL)
+    lo, hi = am.clip_lo.tolist(), am.clip_hi.tolist()
+    clip = None if all(x == float("-inf") for x in lo) and all(x == float("inf") for x in hi) else [lo, hi]
+    integrator = _enum_name(mujoco.mjtIntegrator, m.opt.integrator)
+    return {
+        "pd": "mjcf_position_actuators" if biastype == {"affine"} else "mjcf_actuators",
+        "kp": _floats(m.actuator_gainprm[acts, 0]),
+        "kv": _floats(-m.actuator_biasprm[acts, 2]),
+        "action_clip": clip,
+        "ctrl_range": [_floats(m.actuator_ctrlrange[a]) if m.actuator_ctrllimited[a] and clamped else None
+                       for a in acts],
+        "force_range": [_floats(m.actuator_forcerange[a]) if m.actuator_forcelimited[a] else None for a in acts],
+        "joint_damping": _floats(m.dof_damping[[m.jnt_dofadr[j] for j in jnts]]),
+        "joint_armature": _floats(m.dof_armature[[m.jnt_dofadr[j] for j in jnts]]),
+        "damping_implicit": integrator in ("implicit", "implicitfast"),
+        "rule": "pd_gains ARE the MJCF's <position> actuators (kp = stiffness, kv = damping): write q* to their "
+                "ctrl and add no PD of your own on top, or the gains count twice. Per control step: "
+                "a = policy output, clipped to action_clip (null: not clipped) before scaling; q* = action_scale "
+                "* a + default_joint_pos; MuJoCo then clamps q* to ctrl_range (null: no clamp) and at every "
+                f"substep applies tau = kp (q* - q) - kv qdot (target velocity 0), clipped to force_range and to "
+                f"the motor_model's torque-speed line. kv, joint_damping and joint_armature are the MJCF's; "
+                f"damping_implicit: the {integrator} integrator treats the kv and joint damping terms implicitly, "
+                f"so on hardware the drive's D gain is kv on the measured joint velocity. last_action observes "
+                f"the clipped a, not the clamped q*",
+    }
+
+
+def opt_disabled(m, bit) -> bool:
+    return bool(m.opt.disableflags & int(bit))
+
+
+def training_events(env, checkpoint: Path | None) -> tuple[list[dict[str, Any]], str]:
+    """The event terms training ran, with where they were read: the run's ``params/env.yaml``
+    beside the checkpoint when there is one (an evaluation env, which exports, leaves out the
+    training-only terms and may change a payload range), else the export env's config. Each:
+    name, func (the term's class or function name), mode, params, interval_range_s."""
+    params_file = Path(checkpoint).parent / "params" / "env.yaml" if checkpoint else None
+    if params_file is not None and params_file.is_file():
+        from wbpose.io import load_yaml
+
+        try:
+            events = (load_yaml(params_file) or {}).get("events") or {}
+        except Exception:
+            events = None
+        if isinstance(events, dict):
+            out = []
+            for name, term in events.items():
+                if not isinstance(term, dict):
+                    continue  # a term switched off (null)
+                out.append({"name": name, "func": str(term.get("func", "")).rsplit(":", 1)[-1],
+                            "mode": term.get("mode", "reset"), "params": dict(term.get("params") or {}),
+                            "interval_range_s": list(term.get("interval_range_s") or [])})
+            return out, f"the run's {params_file.parent.name}/{params_file.name}"
+    out = [{"name": name, "func": getattr(term.func, "__name__", str(term.func)), "mode": term.mode,
+            "params": dict(term.params or {}), "interval_range_s": list(term.interval_range_s or [])}
+           for name, term in env.cfg.events.items() if term is not None]
+    return out, "the export's env config"
+
+
+def _describe_reset(term: dict[str, Any], env) -> str:
+    p, func = term["params"], term["func"]
+    if func == "reset_to_default":
+        noise = float(p.get("joint_pos_noise", 0.0))
+        return ("standing at q_def: the MJCF's home keyframe qpos (base at height "
+                f"{float(env.sim.home_qpos[2]):g} m over the cell's ground, yaw 0), joints at default_joint_pos"
+                + (f" + U[-{noise:g}, {noise:g}] rad each" if noise else "") + ", every velocity 0")
+    if func == "ResetFromDataset":
+        if p.get("source", "settle") == "file":
+            return f"a state drawn from the dataset file {p.get('path')!r} (another controller's), every velocity 0"
+        return ("a state drawn from a set settled before training: robots spawned at q_def 0.03 m above random "
+                f"spots of every terrain cell (random yaw) held their PD targets at default_joint_pos for "
+                f"{float(p.get('duration_s', 2.0)):g} s, and those tilted less than "
+                f"{float(p.get('max_tilt_deg', 55.0)):g} deg were kept; the episode starts at its base pose and "
+                f"joint angles with every velocity 0")
+    if func == "RandomArmStart":
+        return (f"in a {float(p.get('probability', 0.0)):g} share of the training episodes the arm joints then start "
+                f"at a stored collision-free workspace configuration instead of the state above (training only)")
+    return f"{func} with {p}"
+
+
+def episode_start(env, events: list[dict[str, Any]], source: str) -> dict[str, Any]:
+    """What state an episode starts in, in training and in deploy.py, and when the target frame is
+    taken in each."""
+    from wbpose.apps.deploy import DEFAULTS as DEPLOY_DEFAULTS  # numpy and MuJoCo only
+
+    resets = [e for e in events if e["mode"] == "reset"]
+    settle_s = float(DEPLOY_DEFAULTS["settle_s"])
+    return {
+        "training": {
+            "reset": [{"term": e["name"], "func": e["func"], "params": e["params"],
+                       "state": _describe_reset(e, env)} for e in resets],
+            "settling": "none inside the episode: its first control step runs from the reset state",
+            "target_frame": "taken at the reset state, before the first control step",
+            "source": source,
+        },
+        "deploy": {
+            "reset": "the MJCF's home keyframe (standing at q_def, every velocity 0)",
+            "settle_s": settle_s,
+            "settling": f"PD targets held at default_joint_pos for settle_s ({settle_s:g} s by default; deploy.py "
+                        f"settle_s=) before the first control step",
+            "target_frame": "taken after settling, from the settled base",
+        },
+        "previous_action": "0 for every joint at an episode start, in both",
+        "rule": "an episode starts in training's reset state with the previous action 0; its commands' targets are "
+                "placed in the heading frame (yaw only, base position) of the base taken then. deploy.py stands the "
+                "robot first and takes the frame from the settled base: on flat ground that is training's state "
+                "after settle_s of standing, not the keyframe's",
+    }
+
+
+def payload_contract(env, events: list[dict[str, Any]]) -> dict[str, Any]:
+    """The end-effector payload of training (the RandomizeEEMass event): its body and range."""
+    ee = env.robot.ee_body
+    mass = float(env.sim.mjm.body_mass[env.sim.mjm.body(ee).id])
+    terms = [e for e in events if e["func"] == "RandomizeEEMass"]
+    if not terms:
+        return {"body": ee, "mjcf_mass_kg": mass, "added_mass_range_kg": None,
+                "rule": "no payload in training"}
+    lo, hi = (float(x) for x in terms[0]["params"].get("mass_range", (0.0, 2.0)))
+    return {"body": ee, "mjcf_mass_kg": mass, "added_mass_range_kg": [lo, hi],
+            "rule": f"training: at start-up each world's body {ee} got U[{lo:g}, {hi:g}] kg added to its MJCF mass, "
+                    f"kept for the whole run, its inertia scaled by the mass ratio and its centre of mass where the "
+                    f"MJCF has it; deploy.py adds none (the MJCF's mass), a robot carries its real payload"}
+
+
+OBSERVATION_DEFINITIONS = {
+    "projected_gravity": "R_base^T (0, 0, -1): the unit gravity direction in the frame of body {base} (R_base from "
+                         "the free joint's qpos[3:7], w x y z){imu_quat}",
+    "base_lin_vel": "R_base^T v: v the world linear velocity of the origin of body {base} (the free joint's "
+                    "qvel[0:3]), expressed in the frame of body {base}{imu_linvel}",
+    "base_ang_vel": "the angular velocity of body {base} expressed in its own frame (the free joint's "
+                    "qvel[3:6]){imu_gyro}",
+    "joint_pos_rel": "q_j - default_joint_pos_j for each joint j of joint_names, in that order (rad)",
+    "last_action": "the previous control step's policy output a after action_clip, before action_scale (not the "
+                   "PD target); 0 for every joint at an episode start",
+    "keypoint_error": "for each keypoint k of keypoints.offsets_ee in order: R_base^T (p_target_k + offset_k - p_k), "
+                      "x y z; p_k = p_ee + R_ee o_k with p_ee, R_ee the world position and orientation of site "
+                      "{ee}; p_target_k = p_target + R_target o_k; offset_k the command integrator's (0 while its "
+                      "gain is 0); R_base as above",
+}
+
+
+def _imu_equivalence(env) -> dict[str, str]:
+    """Where the IMU site's sensors read what the base terms observe: the site at the base's
+    origin with the base's orientation; the sensors' names from the MJCF."""
+    import mujoco
+    import numpy as np
+
+    m, robot = env.sim.mjm, env.robot
+    site = m.site(robot.imu_site)
+    at_origin = (int(site.bodyid[0]) == env.sim.base_body_id and np.allclose(site.pos, 0.0)
+                 and np.allclose(site.quat, [1.0, 0.0, 0.0, 0.0]))
+    sensors = {}
+    for s in range(m.nsensor):
+        if m.sensor_objtype[s] == mujoco.mjtObj.mjOBJ_SITE and m.sensor_objid[s] == site.id:
+            sensors[_enum_name(mujoco.mjtSensor, m.sensor_type[s])] = m.sensor(s).name
+    out = {"imu_quat": "", "imu_linvel": "", "imu_gyro": ""}
+    if not at_origin:
+        return out
+    for key, kind, how in (("imu_quat", "framequat", "its rotation"), ("imu_linvel", "velocimeter", "it"),
+                           ("imu_gyro", "gyro", "it")):
+        if kind in sensors:
+            out[key] = (f"; site {robot.imu_site} sits at that origin with that orientation, so {how} is what its "
+                        f"{kind} sensor {sensors[kind]} reads")
+    return out
+
+
+def observation_layout(env) -> list[dict[str, Any]]:
+    """The policy group's layout with each term's clip and its definition in words."""
+    rows = env.observation_manager.layout("policy")
+    terms = env.observation_manager.groups["policy"]
+    words = {"base": env.robot.base_body, "ee": env.robot.ee_site, **_imu_equivalence(env)}
+    for row in rows:
+        term = terms[row["name"]]
+        clip = term.cfg.clip
+        row["clip"] = None if clip is None else [float(clip[0]), float(clip[1])]
+        func = getattr(term.cfg.func, "__name__", "")
+        if func in OBSERVATION_DEFINITIONS:
+            row["definition"] = OBSERVATION_DEFINITIONS[func].format(**words)
+        else:
+            doc = (getattr(term.cfg.func, "__doc__", None) or "").strip().split("\n\n")[0]
+            row["definition"] = " ".join(doc.split()) or func
+    return rows
+
+
+def metrics_contract(cmd, control_dt: float) -> dict[str, Any]:
+    """How training (and play.py, deploy.py) measure the tracking errors."""
+    steps = int(round(cmd.reward_window_s / control_dt))
+    return {
+        "position_error": "|p_ee - p_target| (m): p_ee the world position of the end-effector site's origin",
+        "orientation_error": "the rotation angle of q_ee * conj(q_target), 2 atan2(|(x, y, z)|, |w|) (rad): q_ee the "
+                             "site's world orientation, q_target the target's (w x y z)",
+        "window": f"the mean of each error over a command's control steps whose time into the command, read after "
+                  f"the step's physics, exceeds resampling_time_s - reward_window_s: its last {steps} control steps "
+                  f"(reward_window_s / control_dt); deploy.py: the last {steps} steps of each held target",
+        "final": "the value at the command's last control step",
+        "window_steps": steps,
+    }
+
+
+INTEGRATOR_WORDS = {
+    "norm": "the Euclidean length of each keypoint's 3-vector (one per keypoint, not per axis), both in the "
+            "|p_target_k - p_current_k| < max_error_m test and in the limit_m cap",
+    "first_step": "a command's offsets are 0 for its first observation; the update of control step n of the command "
+                  "(n = 1, 2, ...) runs after that step's physics and before its observation, with t = n * "
+                  "control_dt, and acts when t >= start_s; p_current_k are the keypoints after that step's physics",
+}
+
+
+def contract_fields(env, cmd, checkpoint: Path | None) -> dict[str, Any]:
+    """policy.json's fields that say in words what the values alone leave open: the ground and
+    solver options, the actuation, the episode start, the payload, the observation's noise and
+    previous action, and the error metrics."""
+    events, source = training_events(env, checkpoint)
+    layout = env.observation_manager.layout("policy")
+    fields: dict[str, Any] = {
+        "ground": ground_contract(env),
+        "solver_options": solver_options(env),
+        "actuation": actuation_contract(env),
+        "episode_start": episode_start(env, events, source),
+        "payload": payload_contract(env, events),
+        "observation_noise": {
+            "deployment": "none: build the observation without noise",
+            "training_half_width": {row["name"]: row["noise"] for row in layout},
+            "rule": "training only (the actor's observations, not evaluations): each value got U[-w, w] added, w its "
+                    "term's half-width, after the term's clip and scale",
+        },
+        "previous_action": {
+            "initial": [0.0] * env.num_actions,
+            "rule": "last_action at an episode start (and after a fall, which ends one) is 0 for every joint; "
+                    "afterwards the previous control step's clipped policy output",
+        },
+    }
+    if cmd is not None and hasattr(cmd, "reward_window_s"):
+        fields["metrics"] = metrics_contract(cmd, env.step_dt)
+    return fields
