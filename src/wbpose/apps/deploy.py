@@ -90,6 +90,46 @@ BOUNDS = {"num_targets": COUNT, "seed": NON_NEGATIVE, "hold_s": POSITIVE, "settl
 
 
 # ----------------------------------------------------------------------------- the robot side
+GROUND_DEFAULTS = {"friction": [1.0, 0.005, 0.0001], "condim": 3, "solref": [0.02, 1.0],
+                   "solimp": [0.9, 0.95, 0.001, 0.5, 2.0], "margin": 0.0, "gap": 0.0, "priority": 0,
+                   "contype": 1, "conaffinity": 0, "height_m": 0.0}
+"""The ground a policy.json without a ``ground`` field gets: the plane the training simulation
+has always added (wbpose.sim.model.add_ground, MuJoCo's default contact parameters)."""
+
+
+def add_contract_ground(spec: mujoco.MjSpec, ground: dict) -> None:
+    """policy.json's ``ground`` as a plane in the world body: its friction, condim, solref,
+    solimp, margin, gap, priority and collision bits (a training terrain's too: deploy.py stands
+    on flat ground), each field missing from the contract at ``GROUND_DEFAULTS``."""
+    g = {**GROUND_DEFAULTS, **{k: v for k, v in ground.items() if k in GROUND_DEFAULTS and v is not None}}
+    try:
+        spec.worldbody.add_geom(
+            name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1], pos=[0.0, 0.0, float(g["height_m"])],
+            friction=[float(x) for x in g["friction"]], condim=int(g["condim"]),
+            solref=[float(x) for x in g["solref"]], solimp=[float(x) for x in g["solimp"]],
+            margin=float(g["margin"]), gap=float(g["gap"]), priority=int(g["priority"]),
+            contype=int(g["contype"]), conaffinity=int(g["conaffinity"]))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"policy.json's ground: {exc}") from None
+
+
+SOLVER_OPTIONS = {"iterations": int, "ls_iterations": int, "noslip_iterations": int}
+"""policy.json ``solver_options`` that deploy.py sets on the model beside the cone and impratio
+(``contact_options``) and the timestep (``sim_dt``); the integrator and solver are the MJCF's."""
+
+
+def apply_solver_options(mjm: mujoco.MjModel, options: dict) -> None:
+    """Training's solver iterations and contact options from policy.json's ``solver_options``
+    (where present; a contract without them keeps the MJCF's)."""
+    try:
+        for key, kind in SOLVER_OPTIONS.items():
+            if options.get(key) is not None:
+                setattr(mjm.opt, key, kind(options[key]))
+        apply_contact_options(mjm, options.get("cone"), options.get("impratio"))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"policy.json's solver_options: {exc}") from None
+
+
 class Robot:
     """C MuJoCo model of the robot on flat ground, read through its sensors."""
 
@@ -98,12 +138,15 @@ class Robot:
             raise ConfigError(f"robot file not found: {mjcf}")
         try:
             spec = mujoco.MjSpec.from_file(str(mjcf))
-            spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1],
-                                    contype=1, conaffinity=0)
+        except Exception as exc:
+            raise ConfigError(f"could not compile robot file {mjcf}: {exc}") from None
+        add_contract_ground(spec, meta.get("ground") or {})
+        try:
             self.model = spec.compile()
         except Exception as exc:
             raise ConfigError(f"could not compile robot file {mjcf}: {exc}") from None
         self.model.opt.timestep = float(meta["sim_dt"])
+        apply_solver_options(self.model, meta.get("solver_options") or {})
         try:  # the cone and impratio the policy was trained with, where not the MJCF's
             apply_contact_options(self.model, **(meta.get("contact_options") or {}))
         except (TypeError, ValueError) as exc:
@@ -253,7 +296,10 @@ class ObservationBuilder:
         obs = np.zeros(self.dim)
         for row in self.layout:
             lo, hi = row["slice"]
-            obs[lo:hi] = np.asarray(self.terms[row["name"]](robot, ctx)) * float(row.get("scale", 1.0))
+            value = np.asarray(self.terms[row["name"]](robot, ctx))
+            if row.get("clip") is not None:  # as the env's observation manager: clip, then scale
+                value = np.clip(value, *row["clip"])
+            obs[lo:hi] = value * float(row.get("scale", 1.0))
         return obs
 
 
@@ -395,6 +441,11 @@ def check_contract(meta: dict, policy_path: Path) -> None:
                 got = f"{len(value)} values" if isinstance(value, list) and len(value) != n else repr(value)
                 raise ConfigError(f"{where}: {key} must be {n} finite numbers, one per joint of joint_names; "
                                   f"got {got}")
+    clip = _field(meta, "actuation.action_clip")
+    if clip is not None and not (isinstance(clip, list) and len(clip) == 2 and all(
+            isinstance(b, list) and len(b) == n and all(isinstance(x, (int, float)) for x in b) for b in clip)):
+        raise ConfigError(f"{where}: actuation.action_clip must be null or [low, high], {n} numbers each (one per "
+                          f"joint of joint_names); got {clip!r}")
     if "num_actions" in meta and meta["num_actions"] != n:
         raise ConfigError(f"{where}: num_actions is {meta['num_actions']!r} but joint_names has {n} joints")
     sim_dt, control_dt = meta["sim_dt"], meta["control_dt"]
@@ -431,6 +482,10 @@ def check_contract(meta: dict, policy_path: Path) -> None:
         if not _is_number(row.get("scale", 1.0)):
             raise ConfigError(f"{where}: observation.layout {name}: scale must be a finite number, "
                               f"got {row['scale']!r}")
+        clip = row.get("clip")
+        if clip is not None and not (isinstance(clip, list) and len(clip) == 2 and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in clip) and clip[0] <= clip[1]):
+            raise ConfigError(f"{where}: observation.layout {name}: clip must be null or [low, high], got {clip!r}")
         filled[span[0]:span[1]] += 1
     if (filled != 1).any():
         bad = np.flatnonzero(filled != 1)
@@ -518,6 +573,8 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
     integ = CommandIntegrator((meta.get("command") or {}).get("integrator") or {}, control_dt, integral_gain)
     scale = np.asarray(meta["action_scale"], dtype=float)
     q_def = np.asarray(meta["default_joint_pos"], dtype=float)
+    clip = (meta.get("actuation") or {}).get("action_clip")
+    clip = None if clip is None else np.asarray(clip, dtype=float)
     window_s = float(meta.get("command", {}).get("reward_window_s", 2.0))
     hold_steps = int(round(hold_s / float(meta["control_dt"])))
     window_steps = int(round(window_s / float(meta["control_dt"])))
@@ -568,6 +625,8 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
                 out = policy(x)
             latencies.append(time.perf_counter() - t0)
             action = out[0].numpy().astype(float)
+            if clip is not None:  # training's clip on the policy output, before scaling
+                action = np.clip(action, clip[0], clip[1])
             robot.data.ctrl[robot.actuators] = scale * action + q_def
             for _ in range(decimation):
                 robot.step()
