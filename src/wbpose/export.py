@@ -4,9 +4,13 @@ An export is three files in one folder: ``policy.pt`` (TorchScript, the observat
 inside), ``policy.onnx`` and ``policy.json``. The JSON is the contract with whoever runs the
 policy without wbpose (deploy.py, a robot-side integration): the joint order, q_def, action
 scale and offset, PD gains, effort and velocity limits, the motor model, control and
-simulation rates, the observation layout, the command's settings and keypoints, the contact
-options where the training had its own, the training's action std, and the SHA-256 of the
-policy.pt it describes. ``python -m wbpose.tools.ship`` copies both files into policies/ with the
+simulation rates, the observation layout with each term defined in words, the command's
+settings and keypoints, the contact options where the training had its own, the ground and
+solver options training stepped with, the actuation (what the PD gains are, clips and
+clamps), the episode start in training and in deploy.py, the fall rule, the payload, the
+observation noise, the previous action's start value, the error metrics, the training's
+action std, and the SHA-256 of the policy.pt it describes (docs/deployment.md, field by
+field). ``python -m wbpose.tools.ship`` copies both files into policies/ with the
 evaluation added.
 
 ``policy.onnx`` is one self-contained file (the weights inside, whatever exporter torch used) and
@@ -166,8 +170,10 @@ def onnx_metadata_props(metadata: dict[str, Any]) -> dict[str, str]:
     only the .onnx reads the same contract: task, robot, mjcf, ee_site, imu_site, joint_names,
     default_joint_pos, action_scale, action_offset, action_to_target, pd_gains, effort_limit,
     velocity_limit, motor_model, control_dt, sim_dt, decimation, observation (dim, layout,
-    quaternion_convention), num_actions, and where the export has them contact_options,
-    command, keypoints, action_std and policy_sha256 (of the policy.pt exported with it).
+    quaternion_convention, timing), num_actions, ground, solver_options, actuation,
+    episode_start, payload, observation_noise, previous_action, and where the export has them
+    contact_options, command, fall, keypoints, metrics, action_std and policy_sha256 (of the
+    policy.pt exported with it).
 
     ONNX metadata values are strings: a string field is stored as it is, every other value
     (numbers, lists, objects, null) JSON-encoded."""

@@ -25,9 +25,12 @@ observation from what the robot has:
   value replaces the file's gain),
 and writes PD targets q* = action_scale * a + q_def, which the MJCF's position actuators track at
 the simulation rate (``sim_dt``); the leg drives' torque follows policy.json's ``motor_model``
-(the DC-motor torque-speed line), applied before every substep as in training. Contacts are
-the MJCF's, or the cone and impratio of policy.json's ``contact_options`` where the policy was
-trained with its own.
+(the DC-motor torque-speed line), applied before every substep as in training; the policy's
+output is clipped first where ``actuation.action_clip`` says so, and each observation term where
+its layout row has a ``clip``. The ground is policy.json's ``ground`` (a plane of its friction,
+condim, solref and solimp), the solver's iterations, cone and impratio its ``solver_options``,
+then its ``contact_options`` where the policy was trained with its own; a policy.json without
+the newer fields gets the plane training has always added and the MJCF's options.
 
 Targets: a YAML/JSON list of ``{pos: [x, y, z], quat: [w, x, y, z]}`` in the heading frame of
 the base at the start (yaw only, base position), as in training (each quat a unit quaternion, to
