@@ -464,33 +464,59 @@ def training_events(env, checkpoint: Path | None) -> tuple[list[dict[str, Any]],
             for name, term in events.items():
                 if not isinstance(term, dict):
                     continue  # a term switched off (null)
-                out.append({"name": name, "func": str(term.get("func", "")).rsplit(":", 1)[-1],
+                path = str(term.get("func", ""))
+                out.append({"name": name, "func": path.rsplit(":", 1)[-1], "callable": _resolve(path),
                             "mode": term.get("mode", "reset"), "params": dict(term.get("params") or {}),
                             "interval_range_s": list(term.get("interval_range_s") or [])})
             return out, f"the run's {params_file.parent.name}/{params_file.name}"
-    out = [{"name": name, "func": getattr(term.func, "__name__", str(term.func)), "mode": term.mode,
-            "params": dict(term.params or {}), "interval_range_s": list(term.interval_range_s or [])}
+    out = [{"name": name, "func": getattr(term.func, "__name__", str(term.func)), "callable": term.func,
+            "mode": term.mode, "params": dict(term.params or {}),
+            "interval_range_s": list(term.interval_range_s or [])}
            for name, term in env.cfg.events.items() if term is not None]
     return out, "the export's env config"
+
+
+def _resolve(path: str):
+    """The function or class a run's env.yaml names as ``module:name``; None if it does not import."""
+    import importlib
+
+    module, _, name = path.partition(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError):
+        return None
+
+
+def _param(term: dict[str, Any], key: str) -> Any:
+    """A term's parameter: the config's value, else the default of the term's own signature."""
+    import inspect
+
+    if key in term["params"]:
+        return term["params"][key]
+    func = term.get("callable")
+    try:
+        default = inspect.signature(func).parameters[key].default if func is not None else None
+    except (KeyError, TypeError, ValueError):
+        return None
+    return None if default is inspect.Parameter.empty else default
 
 
 def _describe_reset(term: dict[str, Any], env) -> str:
     p, func = term["params"], term["func"]
     if func == "reset_to_default":
-        noise = float(p.get("joint_pos_noise", 0.0))
+        noise = float(_param(term, "joint_pos_noise") or 0.0)
         return ("standing at q_def: the MJCF's home keyframe qpos (base at height "
                 f"{float(env.sim.home_qpos[2]):g} m over the cell's ground, yaw 0), joints at default_joint_pos"
                 + (f" + U[-{noise:g}, {noise:g}] rad each" if noise else "") + ", every velocity 0")
     if func == "ResetFromDataset":
-        if p.get("source", "settle") == "file":
+        if _param(term, "source") == "file":
             return f"a state drawn from the dataset file {p.get('path')!r} (another controller's), every velocity 0"
-        return ("a state drawn from a set settled before training: robots spawned at q_def 0.03 m above random "
+        return ("a state drawn from a set settled before training: robots spawned at q_def just above random "
                 f"spots of every terrain cell (random yaw) held their PD targets at default_joint_pos for "
-                f"{float(p.get('duration_s', 2.0)):g} s, and those tilted less than "
-                f"{float(p.get('max_tilt_deg', 55.0)):g} deg were kept; the episode starts at its base pose and "
-                f"joint angles with every velocity 0")
+                f"{_param(term, 'duration_s')} s, and those tilted less than {_param(term, 'max_tilt_deg')} deg "
+                f"were kept; the episode starts at its base pose and joint angles with every velocity 0")
     if func == "RandomArmStart":
-        return (f"in a {float(p.get('probability', 0.0)):g} share of the training episodes the arm joints then start "
+        return (f"in a {_param(term, 'probability')} share of the training episodes the arm joints then start "
                 f"at a stored collision-free workspace configuration instead of the state above (training only)")
     return f"{func} with {p}"
 
@@ -504,7 +530,7 @@ def episode_start(env, events: list[dict[str, Any]], source: str) -> dict[str, A
     settle_s = float(DEPLOY_DEFAULTS["settle_s"])
     return {
         "training": {
-            "reset": [{"term": e["name"], "func": e["func"], "params": e["params"],
+            "reset": [{"term": e["name"], "func": e["func"], "params": _jsonable(e["params"]),
                        "state": _describe_reset(e, env)} for e in resets],
             "settling": "none inside the episode: its first control step runs from the reset state",
             "target_frame": "taken at the reset state, before the first control step",
@@ -525,6 +551,11 @@ def episode_start(env, events: list[dict[str, Any]], source: str) -> dict[str, A
     }
 
 
+def _jsonable(params: dict[str, Any]) -> dict[str, Any]:
+    """A term's parameters as JSON holds them (tuples as lists, anything else as its text)."""
+    return json.loads(json.dumps(params, default=str))
+
+
 def payload_contract(env, events: list[dict[str, Any]]) -> dict[str, Any]:
     """The end-effector payload of training (the RandomizeEEMass event): its body and range."""
     ee = env.robot.ee_body
@@ -533,7 +564,7 @@ def payload_contract(env, events: list[dict[str, Any]]) -> dict[str, Any]:
     if not terms:
         return {"body": ee, "mjcf_mass_kg": mass, "added_mass_range_kg": None,
                 "rule": "no payload in training"}
-    lo, hi = (float(x) for x in terms[0]["params"].get("mass_range", (0.0, 2.0)))
+    lo, hi = (float(x) for x in _param(terms[0], "mass_range"))
     return {"body": ee, "mjcf_mass_kg": mass, "added_mass_range_kg": [lo, hi],
             "rule": f"training: at start-up each world's body {ee} got U[{lo:g}, {hi:g}] kg added to its MJCF mass, "
                     f"kept for the whole run, its inertia scaled by the mass ratio and its centre of mass where the "
