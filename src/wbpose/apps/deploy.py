@@ -213,20 +213,24 @@ class Robot:
             self.step()
 
     def fell(self) -> bool:
-        """Fallen now: a geom of policy.json's ``fall.ground_contact_n`` pressing on the ground
-        (a world geom) harder than its threshold, as training's terminations rule, or the base
-        tilted past FALL_TILT_DEG (for a contract without the rule, and a robot on its side)."""
+        """Fallen now: a geom of policy.json's ``fall.ground_contact_n`` pressed on the ground (a
+        world geom) harder than its threshold, as training's terminations rule it (the length of
+        the geom's net contact force, normal and friction, summed over its contacts with the
+        ground), or the base tilted past FALL_TILT_DEG (for a contract without the rule, and a
+        robot on its side)."""
         if self.tilt_deg() > FALL_TILT_DEG:
             return True
         d = self.data
+        net: dict[int, np.ndarray] = {}
         for i in range(d.ncon):
             g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
             robot_geom = g2 if self._ground[g1] else g1 if self._ground[g2] else -1
             if robot_geom >= 0 and np.isfinite(self._fall_limit[robot_geom]):
                 mujoco.mj_contactForce(self.model, d, i, self._force)
-                if abs(self._force[0]) > self._fall_limit[robot_geom]:
-                    return True
-        return False
+                # the contact frame's rows are its normal and tangents: the force in the world frame
+                world = d.contact.frame[i].reshape(3, 3).T @ self._force[:3]
+                net[robot_geom] = net.get(robot_geom, 0.0) + world
+        return any(float(np.linalg.norm(f)) > self._fall_limit[g] for g, f in net.items())
 
     def tilt_deg(self) -> float:
         """Angle between the base's z axis and the vertical."""
