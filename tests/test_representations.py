@@ -147,3 +147,36 @@ def test_an_unknown_representation_and_the_integrator_with_another_are_refused()
     cfg.commands["ee_pose"].params.update(representation="euler", integral_gain=1.0)
     with pytest.raises(ValueError, match="integral term moves observed keypoints"):
         ManagerBasedRLEnv(cfg)
+
+
+@pytest.mark.parametrize("representation", ["quaternion", "euler", "rot6d"])
+def test_deploy_builds_each_representations_command_as_the_env_does(representation):
+    """policy.json states the representation; deploy.py's observation of it, from the same state
+    on C MuJoCo, is the env's."""
+    from pathlib import Path
+
+    import mujoco
+    import numpy as np
+
+    from wbpose.apps.deploy import ObservationBuilder, Robot, check_contract
+    from wbpose.export import policy_metadata
+
+    env = _env(representation)
+    env.set_training(False)
+    for _ in range(5):  # off the reset pose
+        env.step(0.3 * torch.ones(env.num_envs, env.num_actions))
+    env.set_training(False)
+    meta = policy_metadata(env, "pose_tracking_flat", None)
+    assert meta["command"]["representation"]["name"] == representation
+    check_contract(meta, Path("policy.pt"))
+    robot = Robot(Path(env.robot.mjcf), meta)
+    robot.data.qpos[:] = env.sim.qpos[0].double().numpy()
+    robot.data.qvel[:] = env.sim.qvel[0].double().numpy()
+    mujoco.mj_forward(robot.model, robot.data)
+    cmd = env.command("ee_pose")
+    target = (cmd.target_pos_w[0].double().numpy(), cmd.target_quat_w[0].double().numpy())
+    build = ObservationBuilder(meta)
+    obs = build(robot, np.zeros(env.num_actions), build.keypoints_w(*target), target)
+    (row,) = [r for r in meta["observation"]["layout"] if r["name"] == "pose_error"]
+    lo, hi = row["slice"]
+    np.testing.assert_allclose(obs[lo:hi], env.get_observations()["policy"][0, lo:hi].double().numpy(), atol=2e-4)

@@ -228,6 +228,22 @@ def export_policy(runner, env, out_dir: Path, metadata: dict[str, Any]) -> dict[
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+REPRESENTATION_WORDS = {
+    "keypoints": "the observation's keypoint_error term: for each keypoint, target minus current position in "
+                 "the base frame",
+    "quaternion": "the observation's pose_error term: R_base^T (p_target - p_ee), then q_c * conj(q_e) with its "
+                  "w >= 0, where q_c = conj(q_base) * q_target and q_e = conj(q_base) * q_ee (w, x, y, z)",
+    "euler": "the observation's pose_error term: R_base^T (p_target - p_ee), then euler(q_c) - euler(q_e), "
+             "q_c = conj(q_base) * q_target, q_e = conj(q_base) * q_ee, euler = (roll, pitch, yaw) of "
+             "R = Rz(yaw) Ry(pitch) Rx(roll): roll = atan2(2(wx + yz), 1 - 2(x^2 + y^2)), pitch = "
+             "asin(2(wy - zx)), yaw = atan2(2(wz + xy), 1 - 2(y^2 + z^2)), not wrapped",
+    "rot6d": "the observation's pose_error term: R_base^T (p_target - p_ee), then six(q_c) - six(q_e), "
+             "q_c = conj(q_base) * q_target, q_e = conj(q_base) * q_ee, six(q) = the first two columns of "
+             "q's rotation matrix (R e_x, then R e_y)",
+}
+"""policy.json's words for each command representation (``command.representation.rule``)."""
+
+
 def fall_rule(env) -> dict[str, Any]:
     """Training's falls as policy.json states them (``{}`` when the task has no contact
     termination): the robot's geoms whose contact with the ground ends an episode, each with its
@@ -307,6 +323,9 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         }
         if hasattr(cmd, "integrator"):
             meta["command"]["integrator"] = {**cmd.integrator(), "rule": cmd.INTEGRATOR_RULE, **INTEGRATOR_WORDS}
+        if hasattr(cmd, "representation"):
+            meta["command"]["representation"] = {"name": cmd.representation, "rule": REPRESENTATION_WORDS.get(
+                cmd.representation, "")}
     fall = fall_rule(env)
     if fall:
         meta["fall"] = fall
@@ -408,7 +427,7 @@ def actuation_contract(env) -> dict[str, Any]:
     actuators (whose kp and kv are ``pd_gains``), their control-range clamp and force range."""
     import mujoco
 
-    m, robot, am = env.sim.mjm, env.robot, env.action_manager
+    m, am = env.sim.mjm, env.action_manager
     acts = [m.actuator(j).id for j in am.joint_names]
     jnts = [m.actuator_trnid[a, 0] for a in acts]
     biastype = {_enum_name(mujoco.mjtBias, m.actuator_biastype[a]) for a in acts}

@@ -258,6 +258,25 @@ class Robot:
         return self.data.site_xpos[self.ee_site].copy(), q
 
 
+def rotation_difference_np(rep: str, q_cmd: np.ndarray, q_ee: np.ndarray) -> np.ndarray:
+    """The pose command's rotation difference (w, x, y, z quaternions in the base frame):
+    ``quaternion`` q_cmd * conj(q_ee) with w >= 0, ``euler`` the XYZ Euler angles of q_cmd minus
+    those of q_ee (roll and yaw by atan2, pitch by asin; not wrapped), ``rot6d`` the first two
+    columns of the rotation matrices, q_cmd's minus q_ee's."""
+    if rep == "quaternion":
+        dq = quat_mul(q_cmd, np.array([q_ee[0], -q_ee[1], -q_ee[2], -q_ee[3]]))
+        return dq if dq[0] >= 0.0 else -dq
+    if rep == "euler":
+        def euler(q):
+            w, x, y, z = q
+            return np.array([math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+                             math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+                             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))])
+        return euler(q_cmd) - euler(q_ee)
+    six = lambda q: np.concatenate([rotate(q, np.array([1.0, 0.0, 0.0])), rotate(q, np.array([0.0, 1.0, 0.0]))])  # noqa: E731
+    return six(q_cmd) - six(q_ee)
+
+
 class ObservationBuilder:
     """The policy input from sensors, term by term in policy.json's layout."""
 
@@ -266,10 +285,11 @@ class ObservationBuilder:
         self.dim = int(meta["observation"]["dim"])
         self.q_def = np.asarray(meta["default_joint_pos"], dtype=float)
         self.keypoints_ee = np.asarray(meta["keypoints"]["offsets_ee"], dtype=float)
+        self.representation = representation(meta)
         self.terms = {
             "projected_gravity": self._projected_gravity, "base_lin_vel": self._lin_vel,
             "base_ang_vel": self._ang_vel, "joint_pos": self._joint_pos, "last_action": self._last_action,
-            "keypoint_error": self._keypoint_error,
+            "keypoint_error": self._keypoint_error, "pose_error": self._pose_error,
         }
         unknown = [row["name"] for row in self.layout if row["name"] not in self.terms]
         if unknown:
@@ -298,8 +318,20 @@ class ObservationBuilder:
         current = self.keypoints_w(*robot.ee_pose())
         return np.concatenate([rotate_inverse(base_quat, t - c) for t, c in zip(ctx["target_keypoints_w"], current)])
 
-    def __call__(self, robot: Robot, last_action: np.ndarray, target_keypoints_w: np.ndarray) -> np.ndarray:
-        ctx = {"last_action": last_action, "target_keypoints_w": target_keypoints_w}
+    def _pose_error(self, robot, ctx):
+        """Position difference in the base frame, then the representation's rotation difference
+        of the commanded and current orientations in the base frame."""
+        _, base_quat = robot.base_pose()
+        ee_pos, ee_quat = robot.ee_pose()
+        target_pos, target_quat = ctx["target_pose_w"]
+        base_conj = np.array([base_quat[0], *(-np.asarray(base_quat[1:]))])
+        q_cmd, q_ee = quat_mul(base_conj, target_quat), quat_mul(base_conj, ee_quat)
+        return np.concatenate([rotate_inverse(base_quat, target_pos - ee_pos),
+                               rotation_difference_np(self.representation, q_cmd, q_ee)])
+
+    def __call__(self, robot: Robot, last_action: np.ndarray, target_keypoints_w: np.ndarray,
+                 target_pose_w: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        ctx = {"last_action": last_action, "target_keypoints_w": target_keypoints_w, "target_pose_w": target_pose_w}
         obs = np.zeros(self.dim)
         for row in self.layout:
             lo, hi = row["slice"]
@@ -406,10 +438,20 @@ def _check_metadata(meta: dict, policy_path: Path) -> None:
                           f"(re-export it: python play.py checkpoint=<model_N.pt> export=true)")
 
 
-OBSERVATION_WIDTHS = {"projected_gravity": lambda n, k: 3, "base_lin_vel": lambda n, k: 3,
-                      "base_ang_vel": lambda n, k: 3, "joint_pos": lambda n, k: n, "last_action": lambda n, k: n,
-                      "keypoint_error": lambda n, k: 3 * k}
-"""The width of each observation term ObservationBuilder knows, for n joints and k keypoints."""
+ROTATION_WIDTHS = {"quaternion": 4, "euler": 3, "rot6d": 6}
+"""The rotation part of ``pose_error`` per command representation (policy.json ``command.representation``)."""
+OBSERVATION_WIDTHS = {"projected_gravity": lambda n, k, r: 3, "base_lin_vel": lambda n, k, r: 3,
+                      "base_ang_vel": lambda n, k, r: 3, "joint_pos": lambda n, k, r: n,
+                      "last_action": lambda n, k, r: n, "keypoint_error": lambda n, k, r: 3 * k,
+                      "pose_error": lambda n, k, r: 3 + ROTATION_WIDTHS.get(r, 0)}
+"""The width of each observation term ObservationBuilder knows, for n joints, k keypoints and
+the command's representation r."""
+
+
+def representation(meta: dict) -> str:
+    """The command's representation policy.json states (``keypoints`` where it states none)."""
+    rep = (meta.get("command") or {}).get("representation") or {}
+    return rep.get("name", "keypoints") if isinstance(rep, dict) else str(rep)
 PER_JOINT = ("default_joint_pos", "action_scale", "effort_limit", "velocity_limit", "pd_gains.stiffness",
              "pd_gains.damping", "motor_model.saturation_effort")
 """policy.json's lists with one number per joint (in joint_names' order), where present."""
@@ -482,7 +524,11 @@ def check_contract(meta: dict, policy_path: Path) -> None:
                 and 0 <= span[0] < span[1] <= dim):
             raise ConfigError(f"{where}: observation.layout {name}: slice {span!r} is not [start, end) within "
                               f"observation.dim={dim}")
-        width = OBSERVATION_WIDTHS[name](n, len(offsets))
+        rep = representation(meta)
+        if name == "pose_error" and rep not in ROTATION_WIDTHS:
+            raise ConfigError(f"{where}: observation.layout pose_error needs command.representation, one of "
+                              f"{', '.join(ROTATION_WIDTHS)} (got {rep!r})")
+        width = OBSERVATION_WIDTHS[name](n, len(offsets), rep)
         if span[1] - span[0] != width:
             raise ConfigError(f"{where}: observation.layout {name}: slice {span} holds {span[1] - span[0]} values; "
                               f"the term has {width} ({n} joints, {len(offsets)} keypoints)")
@@ -626,7 +672,7 @@ def run(policy_path: Path, targets: list | None, num_targets: int, seed: int, ho
         integ.restart()
         pos_err, rot_err, touching, fallen = [], [], 0, False
         for step in range(hold_steps):
-            obs = build(robot, action, integ.observed(target_kp))
+            obs = build(robot, action, integ.observed(target_kp), (target_pos, target_quat))
             x = torch.as_tensor(obs, dtype=torch.float32)[None]
             t0 = time.perf_counter()
             with torch.no_grad():
