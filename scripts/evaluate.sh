@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The evaluation of one checkpoint on a GPU host, every play.py run at once; outputs (one report
 # and one log per protocol) to <out dir>:
-#   bash scripts/evaluate.sh <checkpoint> <out dir> [<worlds, default 4096>] [flat|sweep|terrains|all (default)]
+#   bash scripts/evaluate.sh <checkpoint> <out dir> [<worlds, default 4096>] [flat|sweep|terrains|transitions|all (default)]
 # flat: flat ground, EE payload U[0, 2] kg (one episode per world: 3 commands each); sweep: the same
 # with the payload fixed at 2.5 ... 4.5 kg (the paper's Table I); terrains: the rough mix, every
-# terrain type at the hardest level (9) and at the middle one (5). A checkpoint of the rough task
+# terrain type at the hardest level (9) and at the middle one (5); transitions: the transition
+# benchmark (play.py suite=transitions, 64 episodes per move, flat ground). A checkpoint of the rough task
 # is evaluated on its flat cells (terrain=flat); one of the flat task on its plane. The reports are
 # what `python -m wbpose.tools.ship eval=<out dir>` reads; scripts/evaluate_cpu.sh is the CPU version.
 ck=$1; out=$2; n=${3:-4096}; what=${4:-all}
@@ -22,5 +23,9 @@ fi
 if [ "$task" = pose_tracking ] && { [ "$what" = terrains ] || [ "$what" = all ]; }; then
   play terrains_level9 level=9 &
   play terrains_level5 level=5 &
+fi
+if [ "$what" = transitions ] || [ "$what" = all ]; then
+  { python play.py checkpoint="$ck" suite=transitions suite_moves=64 report="$out/transitions.json" \
+      > "$out/transitions.log" 2>&1; echo "== transitions"; grep -A10 "^transition" "$out/transitions.log"; } &
 fi
 wait

@@ -497,6 +497,9 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
         f"report={evals / 'flat.json'}", cwd=work)
     shutil.copy(evals / "flat.json", evals / "mass_2.5.json")  # the sweep's files are read the same way
     shutil.copy(evals / "flat.json", evals / "flat_no_integrator.json")  # ... and the policy-alone row
+    moves = {"front_low->rear_high": {"targets": 2, "fallen": 0}, "all": {"targets": 2, "fallen": 0}}
+    flat_report = json.loads((evals / "flat.json").read_text())
+    (evals / "transitions.json").write_text(json.dumps({**flat_report, "per_move": moves}))
     run("deploy.py", f"policy={run_dir / 'exported' / 'policy.pt'}", "num_targets=1", "hold_s=0.5",
         f"report={evals / 'deploy.json'}", cwd=work)
     out = run("-m", "wbpose.tools.ship", f"exported={run_dir / 'exported'}", f"eval={evals}",
@@ -507,6 +510,7 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     assert meta["evaluation"]["flat"]["commands"] == 4 and "per_command" not in meta["evaluation"]["flat"]
     assert meta["evaluation"]["flat"]["position_error_window_cm"] == report["position_error_window_cm"]
     assert list(meta["evaluation"]["mass_sweep"]) == ["2.5"]
+    assert meta["evaluation"]["transitions"] == moves
     assert meta["evaluation"]["flat"]["integrator"] is None  # the run's command has none
     assert meta["evaluation"]["flat_no_integrator"]["commands"] == 4
     assert "| the same, the policy alone (no command integrator) | 4 |" in out.stdout
@@ -528,8 +532,11 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
     for bad, message in (({**report, "commands": 0}, "no commands evaluated"),
                          ({k: v for k, v in report.items() if k != "position_error_final_cm"},
                           "position_error_final_cm lacks"),
-                         ({k: v for k, v in report.items() if k != "per_command"}, "no per_command errors")):
-        (broken / "flat.json").write_text(json.dumps(bad))
+                         ({k: v for k, v in report.items() if k != "per_command"}, "no per_command errors"),
+                         (None, "not a play.py suite=transitions report")):
+        (broken / "flat.json").write_text(json.dumps(bad or report))
+        if bad is None:  # a transitions.json without its per_move
+            (broken / "transitions.json").write_text(json.dumps(report))
         with pytest.raises(ConfigError, match=message):
             ship([f"exported={run_dir / 'exported'}", f"eval={broken}", f"out={tmp_path / 'policies'}", "plot=true"])
     stale = tmp_path / "stale_export"  # an export stopped between its two files

@@ -2,7 +2,8 @@
 
     exported=<run>/exported     what ``play.py export=true`` wrote (policy.pt + policy.json)
     eval=<folder>               play.py JSON reports (scripts/evaluate.sh): flat.json, mass_<kg>.json,
-                                terrains_level<k>.json, and deploy.py's deploy.json; any may be missing;
+                                terrains_level<k>.json, transitions.json (suite=transitions) and
+                                deploy.py's deploy.json; any may be missing;
                                 flat_no_integrator.json: the flat protocol with the command integrator
                                 off, when the others ran with it
     name=pose_tracking_alma     out=policies   plot=true (histograms of flat.json, needs matplotlib)
@@ -107,11 +108,18 @@ def collect_evaluation(folder: Path) -> dict[str, Any]:
                 "all types": summarise(report)}  # with the episodes that ended fallen
     if terrains:
         evaluation["terrains"] = terrains
+    transitions = folder / "transitions.json"
+    if transitions.is_file():  # the transition benchmark: its figures per move and over all moves
+        report = _read_report(transitions)
+        if "per_move" not in report:
+            raise ConfigError(f"{transitions} is not a play.py suite=transitions report (it has no per_move)")
+        evaluation["transitions"] = report["per_move"]
     deploy = folder / "deploy.json"
     if deploy.is_file():
         evaluation["deploy"] = summarise_deploy(deploy)
     if not evaluation:
-        raise ConfigError(f"no reports (flat.json, mass_<kg>.json, terrains_level<k>.json, deploy.json) in {folder}")
+        raise ConfigError(f"no reports (flat.json, mass_<kg>.json, terrains_level<k>.json, transitions.json, "
+                          f"deploy.json) in {folder}")
     return evaluation
 
 
