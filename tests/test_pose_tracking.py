@@ -642,3 +642,33 @@ def test_a_target_sequence_replaces_the_drawn_targets_command_by_command(pose_en
         cmd.set_target_sequence(None)
     restart(pose_env)
     assert (cmd.targets_in_start_heading()[0] - pos_h[:, 0]).norm(dim=-1).min() > 1e-3  # drawn again
+
+
+def test_distant_targets_are_farther_in_training_and_change_nothing_outside_it(pose_env):
+    """far_probability=1: each resample keeps the farthest of far_candidates targets from the EE,
+    in training; in evaluation, or at 0, the very stream of targets the sampler draws without it."""
+    cmd = pose_env.command("ee_pose")
+    restart(pose_env)
+    states = cmd._rng_states.clone()
+
+    def draws(far_p, training, n=150):
+        cmd._rng_states.copy_(states)
+        cmd.far_probability, cmd.far_candidates = far_p, 8
+        pose_env.training_flag.fill_(training)
+        pos = []
+        try:
+            for _ in range(n):
+                cmd.resample(ALL)
+                pos.append(cmd.target_pos_w.clone())
+        finally:
+            cmd.far_probability = 0.0
+            pose_env.training_flag.fill_(False)
+        return torch.stack(pos)
+
+    plain = draws(0.0, True)
+    torch.testing.assert_close(draws(1.0, False), plain)  # evaluation: untouched
+    before = int(cmd.far_drawn.item())
+    far = draws(1.0, True)
+    assert int(cmd.far_drawn.item()) - before == 150 * 4
+    ee = pose_env.state.ee_pos_w
+    assert (far - ee).norm(dim=-1).mean() > 1.3 * (plain - ee).norm(dim=-1).mean()  # 1.55 x measured

@@ -81,6 +81,9 @@ def command_terms() -> dict[str, CommandTermCfg]:
         # the observed command: keypoints (the paper's), or quaternion | euler | rot6d with the
         # paper's separate position and orientation rewards (its representation study; mdp/commands.py)
         "representation": "keypoints",
+        # distant targets in training (mdp/commands.py): off by default
+        "far_probability": 0.0,
+        "far_candidates": 4,
     })}
 
 

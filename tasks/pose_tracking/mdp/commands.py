@@ -35,6 +35,11 @@ episode's heading frame and checked against the ground as a fresh one is. The fa
 near and low targets where the arm ends in another configuration, are then met more often than
 the sampler draws them. The buffer is not
 kept in checkpoints: a resumed run fills it again.
+
+Distant targets (``far_probability`` > 0; training only, off by default): a resample then draws
+``far_candidates`` targets that clear the ground and keeps the one farthest from where the EE is,
+so that moves between distant poses, where the arm jams on the body, come more often than the
+sampler's uniform draw gives them. Without it, the stream of targets is the same as before.
 """
 
 from __future__ import annotations
@@ -121,6 +126,8 @@ class KeypointPoseCommand:
         replay_min_error: Annotated[float, POSITIVE] = 0.05,
         replay_buffer_size: Annotated[int, COUNT] = 4096,
         representation: str = "keypoints",
+        far_probability: Annotated[float, UNIT] = 0.0,
+        far_candidates: Annotated[int, COUNT] = 4,
     ):
         from wbpose.tasks.pose_tracking.workspace import WorkspaceSampler, load_or_generate, resolve_path
 
@@ -216,6 +223,10 @@ class KeypointPoseCommand:
         """How many far-off commands have gone into the buffer (the newest ``replay_buffer_size`` stay)."""
         self.replayed = torch.zeros(1, dtype=torch.int32, device=dev)
         """Resamples that took a target from the buffer."""
+        self.far_probability = float(far_probability)
+        self.far_candidates = int(far_candidates)
+        self.far_drawn = torch.zeros(1, dtype=torch.int32, device=dev)
+        """Resamples that took the farthest of ``far_candidates`` targets."""
         self._sequence: tuple[torch.Tensor, torch.Tensor] | None = None
         self.best_pose_error = torch.zeros(n, 2, device=dev)
         """The smallest position (m) and orientation (rad) errors so far in this command (the
@@ -438,7 +449,7 @@ class KeypointPoseCommand:
             f(self.keypoint_dist), f(self.best_dist), f(self.fallbacks, wp.int32),
             self.replay_probability, wp.from_torch(env.training_flag.view(1), dtype=wp.bool),
             f(self._replay_pos[:-1]), f(self._replay_quat[:-1]), f(self.replay_pushed, wp.int64),
-            f(self.replayed, wp.int32)])
+            f(self.replayed, wp.int32), self.far_probability, self.far_candidates, f(self.far_drawn, wp.int32)])
         if self._sequence is not None:
             self._take_sequence(mask)
         if self.representation != "keypoints":
@@ -475,6 +486,8 @@ class KeypointPoseCommand:
             "Metrics/orientation_error_window_median_deg": masked_median(self.last["rot_window"], done) * (180.0 / math.pi),
             "Metrics/fallback_targets_total": self.fallbacks.float().sum(),
         }
+        if self.far_probability > 0.0:
+            log["Metrics/far_targets_total"] = self.far_drawn.float().sum()
         if self.replay_probability > 0.0:
             log["Metrics/replayed_targets_total"] = self.replayed.float().sum()
             log["Metrics/replay_buffer_stored"] = self.replay_pushed.clamp(max=self.replay_buffer_size).float().sum()

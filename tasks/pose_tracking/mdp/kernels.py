@@ -106,6 +106,9 @@ def resample_targets(
     replay_quat: wp.array2d(dtype=wp.float32),
     replay_count: wp.array(dtype=wp.int64),
     replayed: wp.array(dtype=wp.int32),
+    far_p: float,
+    far_k: int,
+    far_drawn: wp.array(dtype=wp.int32),
 ):
     i = wp.tid()
     if not mask[i]:
@@ -127,8 +130,22 @@ def resample_targets(
                 quat = wp.normalize(heading * _quat(replay_quat, k))
                 found = 1
                 wp.atomic_add(replayed, 0, 1)
-    for _t in range(tries):
-        if found == 0:
+    # a distant target (training only, with probability far_p): the farthest from the EE of far_k
+    # candidates that clear the ground. Off (far_p 0) it draws no random number, so the stream of
+    # targets is the one without it
+    far = int(0)
+    if far_p > 0.0 and training[0] and found == 0:
+        if wp.randf(state) < far_p:
+            far = 1
+            wp.atomic_add(far_drawn, 0, 1)
+    ee_now = _vec(ee_pos, i)
+    farthest = float(-1.0)
+    valid = int(0)
+    draws = tries
+    if far == 1:
+        draws = tries * far_k
+    for _t in range(draws):
+        if found == 0 or (far == 1 and valid < far_k):
             ring = nonempty[wp.randi(state, 0, nonempty.shape[0])]
             k = bin_start[ring] + wp.randi(state, 0, bin_count[ring])
             u0 = offset_lo[0] + offset_span[0] * wp.randf(state)
@@ -143,8 +160,12 @@ def resample_targets(
             rel_pos = wp.vec3(u0, u1, u2) + wp.quat_rotate(q_delta, _vec(ws_pos, k))
             cand_pos = start + wp.quat_rotate(heading, rel_pos)
             if cand_pos[2] >= ground_height(hmap, has_map, origin, spacing, cand_pos[0], cand_pos[1]) + min_height:
-                pos = cand_pos
-                quat = wp.normalize(heading * (q_delta * _quat(ws_quat, k)))
+                valid += 1
+                d = wp.length(cand_pos - ee_now)
+                if far == 0 or d > farthest:
+                    farthest = d
+                    pos = cand_pos
+                    quat = wp.normalize(heading * (q_delta * _quat(ws_quat, k)))
                 found = 1
     if found == 0:
         wp.atomic_add(fallbacks, 0, 1)
