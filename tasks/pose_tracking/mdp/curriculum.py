@@ -3,19 +3,19 @@
 from __future__ import annotations
 
 import math
-import warnings
-
 from typing import Annotated
 
 import torch
 
 from wbpose.config import NON_NEGATIVE, POSITIVE, UNIT
+from wbpose.envs.mdp.curriculum import TerrainLevelsBase
 
 
-class TerrainLevels:
+class TerrainLevels(TerrainLevelsBase):
     """Per episode: mean window position error < 20 cm and orientation error < 20 deg over its
     commands -> one level up at the reset; > 80 cm and > 120 deg -> one level down; past the
-    top level -> a random level. Episodes that completed no command keep their level."""
+    top level -> a random level. Episodes that completed no command keep their level. The
+    levels' bookkeeping (start levels, the move, checkpoints) is ``wbpose.envs.mdp.TerrainLevelsBase``."""
 
     def __init__(self, env, command: str = "ee_pose", up_position_m: Annotated[float, POSITIVE] = 0.20,
                  up_orientation_deg: Annotated[float, POSITIVE] = 20.0,
@@ -25,46 +25,14 @@ class TerrainLevels:
         self.command = command
         self.up = (up_position_m, math.radians(up_orientation_deg))
         self.down = (down_position_m, math.radians(down_orientation_deg))
-        self.levels = env.terrain_levels
-        self.num_levels = int(env.terrain_origins.shape[0])
-        self.types, self.num_types = env.terrain_types, int(env.terrain_origins.shape[1])
-        top = min(max_init_level, self.num_levels - 1)
-        self.levels.copy_(torch.randint(0, top + 1, self.levels.shape, device=self.levels.device))
+        super().__init__(env, max_init_level)
 
     def __call__(self, env) -> torch.Tensor:
-        mask = env.curriculum_mask
         pos, rot, count = env.command(self.command).episode_errors()
         done = count > 0
         up = done & (pos < self.up[0]) & (rot < self.up[1])
         down = done & (pos > self.down[0]) & (rot > self.down[1])
-        new = (self.levels + up.long() - down.long()).clamp(min=0)
-        beyond = new >= self.num_levels
-        new = torch.where(beyond, torch.randint_like(new, 0, self.num_levels), new)
-        self.levels.copy_(torch.where(mask, new, self.levels))
-        return self.levels.float().mean()
-
-    def state_dict(self) -> dict:
-        return {"levels": self.levels.detach().cpu().clone()}
-
-    def load_state_dict(self, state: dict) -> None:
-        levels = state["levels"].to(self.levels.device)
-        if levels.shape == self.levels.shape:
-            self.levels.copy_(levels)
-            return
-        # another env count (a 4096-env GPU run resumed with 1024 on the CPU, or with 8192): each
-        # env takes the level of a random checkpoint env of its own terrain type (env i has type
-        # i % columns in both runs, env.py), so the curriculum goes on where it was instead of
-        # starting over; a type the checkpoint lacks draws from all of it. Once, at load: a loop is fine.
-        warnings.warn(f"terrain levels: the checkpoint holds {levels.shape[0]} envs, this run has "
-                      f"{self.levels.shape[0]}; each env takes the level of a random checkpoint env "
-                      f"of its terrain type")
-        saved = levels.clamp(0, self.num_levels - 1)
-        saved_types = torch.arange(saved.shape[0], device=saved.device) % self.num_types
-        for t in range(self.num_types):
-            mine = self.types == t
-            pool = saved[saved_types == t]
-            pool = pool if len(pool) else saved
-            self.levels[mine] = pool[torch.randint(len(pool), (int(mine.sum()),), device=saved.device)]
+        return self.move(env, up, down)
 
 
 class TrackingStd:
