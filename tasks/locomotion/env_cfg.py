@@ -157,9 +157,11 @@ def termination_terms() -> dict[str, TerminationTermCfg]:
 
 def event_terms() -> dict[str, EventTermCfg]:
     return {
-        # the pose task's reset: states settled at q_def on every terrain cell (shared cache)
+        # the pose task's reset: states settled at q_def on every terrain cell (shared cache); not
+        # the walked states a locomotion policy collects for the pose task (walked=False)
         "reset_robot": EventTermCfg(mdp.ResetFromDataset, mode="reset", params={
-            "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0}),
+            "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0,
+            "walked": False}),
         "ee_mass": EventTermCfg(mdp.RandomizeEEMass, mode="startup", params={"mass_range": (0.0, 2.0)}),
         "push_base": EventTermCfg(mdp.push_base, mode="interval", interval_range_s=(10.0, 15.0),
                                   params={"velocity": 0.5}),

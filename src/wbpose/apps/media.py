@@ -58,6 +58,8 @@ def add_pose_markers(scene, env, axis_length: float = 0.12) -> None:
     from wbpose.utils.math import quat_apply
 
     cmd = env.command_manager.primary
+    if not hasattr(cmd, "target_pos_w"):  # a command without an EE target (locomotion): nothing to draw
+        return
     poses = ((cmd.target_pos_w[0], cmd.target_quat_w[0], (0.1, 0.9, 0.2, 0.8)),
              (env.state.ee_pos_w[0], env.state.ee_quat_w[0], (0.9, 0.2, 0.1, 0.8)))
     eye = np.eye(3).flatten()

@@ -559,9 +559,19 @@ def main(argv: list[str]) -> int:
         from wbpose.apps.media import Viewer
 
         viewer = Viewer(env)
+    from wbpose.apps.evaluation import evaluation_of, term_rollout
+
+    # a task whose command term brings its own figures (wbpose.apps.evaluation) reports those
+    own = None if labels else evaluation_of(env)
+    if own is not None and args["plot"]:
+        raise ConfigError(f"plot=true draws pose-tracking error histograms; task {task.name!r} reports its own figures")
     try:
-        result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"],
-                         max_commands=2 if labels else 0, viewer=viewer, progress_s=args["progress_s"])
+        if own is not None:
+            result = term_rollout(env, act, own, args["episodes"], args["max_steps"], recorder, args["video_steps"],
+                                  viewer=viewer, progress_s=args["progress_s"])
+        else:
+            result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"],
+                             max_commands=2 if labels else 0, viewer=viewer, progress_s=args["progress_s"])
     finally:
         if viewer is not None:
             viewer.close()
@@ -579,7 +589,7 @@ def main(argv: list[str]) -> int:
         print(f"command integrator: gain {i['gain']:g}/s from {i['start_s']:g} s into each command, keypoints "
               f"within {100 * i['max_error_m']:g} cm, offsets up to {100 * i['limit_m']:g} cm "
               f"(env.commands.<name>.params.integral_gain=0: the policy alone)")
-    print(format_report(result))
+    print(own.format(result) if own is not None else format_report(result))
     if labels:
         from wbpose.targets import format_per_move  # imports mujoco: not at module level (choose_gl_backend first)
 

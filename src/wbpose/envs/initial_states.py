@@ -9,7 +9,11 @@ Two sources:
     qpos  float32 (rows, cols, K, nq)  full MuJoCo qpos (free base in world, then joints)
     valid bool    (rows, cols, K)      which of the K slots hold a usable state
     meta  0-d str                      JSON with at least {"robot": ..., "terrain_key": ...}
+    qvel  float32 (rows, cols, K, nv)  optional: the full qvel of each state (zeros without it)
   ``rows``/``cols`` are the terrain grid (difficulty levels x columns).
+  ``python -m wbpose.tasks.locomotion.collect_states`` writes such a file from a locomotion
+  policy's walk to ``walked_path(robot, terrain)`` in the cache, where ``ResetFromDataset``'s
+  ``settle`` source looks first (it says so in one line), the settled states its fallback.
 
 Datasets are cached on disk (``$WBPOSE_CACHE`` or ``~/.cache/wbpose``) keyed by robot,
 terrain and settle parameters. ``InitialStates.sample(levels, types)`` draws for each world a
@@ -98,20 +102,31 @@ def dataset_key(robot, terrain, params: dict) -> str:
     return h.hexdigest()[:16]
 
 
+def walked_path(robot, terrain) -> Path:
+    """Where the locomotion collector caches the walked states of this robot and terrain (the
+    terrain's key covers its seed and every setting); the file's meta names the policy."""
+    return cache_dir() / "initial_states" / f"{robot.name}_walked_{terrain.key()[:16]}.npz"
+
+
 def save(path: Path, data: dict[str, np.ndarray], meta: dict) -> None:
+    extra = {"qvel": data["qvel"]} if data.get("qvel") is not None else {}
     with atomic_path(path) as tmp:
-        np.savez(tmp, qpos=data["qpos"], valid=data["valid"], meta=np.array(json.dumps(meta)))
+        np.savez(tmp, qpos=data["qpos"], valid=data["valid"], meta=np.array(json.dumps(meta)), **extra)
 
 
 def load(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     try:
         with np.load(path, allow_pickle=False) as f:
             data = {"qpos": f["qpos"].astype(np.float32), "valid": f["valid"].astype(bool)}
+            if "qvel" in f.files:
+                data["qvel"] = f["qvel"].astype(np.float32)
             meta = json.loads(str(f["meta"]))
     except Exception as exc:
         raise ValueError(f"malformed initial-state file {path}: {exc}") from None
     if data["qpos"].ndim != 4 or data["valid"].shape != data["qpos"].shape[:3]:
         raise ValueError(f"malformed initial-state file {path}: qpos must be (rows, cols, K, nq) and valid (rows, cols, K)")
+    if "qvel" in data and (data["qvel"].ndim != 4 or data["qvel"].shape[:3] != data["valid"].shape):
+        raise ValueError(f"malformed initial-state file {path}: qvel must be (rows, cols, K, nv)")
     return data, meta
 
 
@@ -146,6 +161,11 @@ class InitialStates:
         # valid slots first in each cell, so slot = randint % count picks among them only
         order = torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
         self.qpos = torch.gather(qpos, 2, order[..., None].expand_as(qpos)).to(device)
+        self.qvel = None
+        """(rows, cols, K, nv) the states' velocities where the dataset has them (walked states)."""
+        if data.get("qvel") is not None:
+            qvel = torch.as_tensor(data["qvel"], dtype=torch.float32)
+            self.qvel = torch.gather(qvel, 2, order[..., None].expand_as(qvel)).to(device)
         self.count = valid.sum(-1).to(device)
         # a cell with no stable state falls back to q_def standing at the cell's origin
         fb = fallback_qpos.to(device).expand(self.rows, self.cols, nq).clone()
@@ -154,10 +174,19 @@ class InitialStates:
         self.device = device
 
     def sample(self, levels: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
+        return self.sample_state(levels, types)[0]
+
+    def sample_state(self, levels: torch.Tensor, types: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(qpos, qvel) of one drawn state per world; qvel None when the dataset has none, zeros
+        where a cell falls back to q_def."""
         count = self.count[levels, types]
         slot = torch.randint(2**62, levels.shape, device=self.device) % count.clamp(min=1)
-        drawn = self.qpos[levels, types, slot]
-        return torch.where((count > 0)[:, None], drawn, self.fallback[levels, types])
+        have = (count > 0)[:, None]
+        qpos = torch.where(have, self.qpos[levels, types, slot], self.fallback[levels, types])
+        if self.qvel is None:
+            return qpos, None
+        drawn = self.qvel[levels, types, slot]
+        return qpos, torch.where(have, drawn, torch.zeros_like(drawn))
 
     @property
     def kept_fraction(self) -> float:

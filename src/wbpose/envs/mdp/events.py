@@ -34,33 +34,71 @@ def reset_to_default(env, joint_pos_noise: Annotated[float, NON_NEGATIVE] = 0.0)
 class ResetFromDataset:
     """Reset states drawn per terrain cell from a dataset (``wbpose.envs.initial_states``):
     ``source="settle"`` builds (and caches) it by holding q_def on every cell; ``source="file"``
-    reads one written by another controller, e.g. a locomotion policy."""
+    reads one written by another controller, e.g. a locomotion policy. With ``walked`` (the
+    default), ``settle`` takes the states a locomotion policy walked on this terrain when the
+    cache holds them (``python -m wbpose.tasks.locomotion.collect_states``) and says so in one
+    line; the settled states are the fallback. States with velocities (walked ones) reset qvel too."""
 
     def __init__(self, env, source: str = "settle", path: str = "", per_cell: Annotated[int, COUNT] = 16,
                  duration_s: Annotated[float, POSITIVE] = 2.0, max_tilt_deg: Annotated[float, TILT] = 55.0,
-                 spot_range: Annotated[float, NON_NEGATIVE] = 0.75, seed: int = 0):
+                 spot_range: Annotated[float, NON_NEGATIVE] = 0.75, seed: int = 0, walked: bool = True):
         from wbpose.contacts import contact_options
         from wbpose.envs import initial_states as ist
 
         if env.terrain is None:
             raise ValueError("ResetFromDataset needs a terrain (env.scene.terrain)")
-        if source == "settle":
+        data = _walked_states(env, ist.walked_path(env.robot, env.terrain)) if source == "settle" and walked else None
+        if data is None and source == "settle":
             # settling runs on the env's model (its contact options) at the default timestep and iterations
             data = ist.load_or_settle(env.robot, env.terrain, env.sim.mjm, device=env.sim.device,
                                       solver=contact_options(env.cfg.sim),
                                       per_cell=per_cell, duration_s=duration_s, max_tilt_deg=max_tilt_deg,
                                       spot_range=spot_range, seed=seed)
-        elif source == "file":
+        elif data is None and source == "file":
             data, meta = ist.load(Path(path))
-            if meta.get("robot") != env.robot.name or meta.get("terrain_key") != env.terrain.key():
-                raise ValueError(f"initial-state file {path} was made for robot {meta.get('robot')!r} and terrain "
-                                 f"{meta.get('terrain_key')!r}, not {env.robot.name!r} / {env.terrain.key()!r}")
-        else:
+            _check_dataset(env, data, meta, path)
+        elif data is None:
             raise ValueError(f"unknown initial-state source {source!r}; choose settle or file")
         self.states = ist.InitialStates(data, env.sim.home_qpos_t, env.terrain_origins, env.device)
 
     def __call__(self, env) -> None:
-        env.reset_qpos.copy_(self.states.sample(env.terrain_levels, env.terrain_types))
+        qpos, qvel = self.states.sample_state(env.terrain_levels, env.terrain_types)
+        env.reset_qpos.copy_(qpos)
+        if qvel is not None:
+            env.reset_qvel.copy_(qvel)
+
+
+def _walked_states(env, path: Path) -> dict | None:
+    """The walked states cached for this robot and terrain, with one line saying where they come
+    from; None (the settled states then) where there are none, or where the file does not fit
+    this env (one line says why)."""
+    from wbpose.envs import initial_states as ist
+
+    if not path.is_file():
+        return None
+    try:
+        data, meta = ist.load(path)
+        _check_dataset(env, data, meta, path)
+    except ValueError as exc:
+        print(f"initial states: walked states not used, {exc}; the settled ones instead")
+        return None
+    print(f"initial states: {int(data['valid'].sum())} walked by locomotion policy "
+          f"{str(meta.get('policy_sha256', '?'))[:12]} ({path}); the settled ones with "
+          f"env.events.<reset term>.params.walked=false")
+    return data
+
+
+def _check_dataset(env, data: dict, meta: dict, path) -> None:
+    """ValueError unless the dataset was made for this robot, terrain and model size."""
+    if meta.get("robot") != env.robot.name or meta.get("terrain_key") != env.terrain.key():
+        raise ValueError(f"initial-state file {path} was made for robot {meta.get('robot')!r} and terrain "
+                         f"{meta.get('terrain_key')!r}, not {env.robot.name!r} / {env.terrain.key()!r}")
+    rows, cols = env.terrain_origins.shape[:2]
+    nq, nv = env.sim.mjm.nq, env.sim.mjm.nv
+    if data["qpos"].shape[:2] != (rows, cols) or data["qpos"].shape[3] != nq or \
+            ("qvel" in data and data["qvel"].shape[3] != nv):
+        raise ValueError(f"initial-state file {path} holds {tuple(data['qpos'].shape)} states; this env needs "
+                         f"({rows}, {cols}, K, {nq})")
 
 
 class RandomizeEEMass:

@@ -1,0 +1,55 @@
+"""Evaluation rollouts of tasks whose command term brings its own figures.
+
+A command term that defines ``evaluation()`` returns an object with
+- ``step(extras, active)``: called after every env step, with the step's extras (``terminated``,
+  ``time_outs``) and the worlds still playing (bool per world);
+- ``summary() -> dict``: the figures, JSON-ready (play.py writes them into its report, with
+  ``episodes`` and ``steps`` added);
+- ``format(result) -> str``: the table play.py prints.
+
+play.py then runs ``term_rollout`` in place of its pose-tracking rollout (the pose task's command
+has no ``evaluation``, so its report stays as it is).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+
+def evaluation_of(env):
+    """The primary command's evaluation object, or None when its term has none."""
+    cmd = env.command_manager.primary
+    make = getattr(cmd, "evaluation", None)
+    return make() if callable(make) else None
+
+
+def term_rollout(env, act, evaluation, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0,
+                 viewer=None, progress_s: float = 0.0) -> dict[str, Any]:
+    """Run until every world finished ``episodes`` episodes (or ``max_steps``), handing each
+    step to ``evaluation``; returns its summary with ``episodes`` and ``steps``."""
+    import torch
+
+    env.set_training(False)
+    finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+    steps = 0
+    limit = max_steps or episodes * env.max_episode_length + 1
+    obs = env.get_observations()
+    started = last_line = time.monotonic()
+    with torch.inference_mode():
+        while bool((finished < episodes).any()) and steps < limit:
+            obs, _, dones, extras = env.step(act(obs))
+            steps += 1
+            if recorder is not None and steps <= video_steps:
+                recorder.capture()
+            if viewer is not None:
+                viewer.capture()
+            active = finished < episodes
+            evaluation.step(extras, active)
+            finished += (dones & active).long()
+            if progress_s and time.monotonic() - last_line >= progress_s:
+                last_line = time.monotonic()
+                done = int(finished.clamp(max=episodes).sum())
+                print(f"  {last_line - started:.0f} s: step {steps} of at most {limit}, {done} of "
+                      f"{env.num_envs * episodes} episodes", flush=True)
+    return {"episodes": int(finished.clamp(max=episodes).sum()), "steps": steps, **evaluation.summary()}
