@@ -57,7 +57,8 @@ MAINS = {"train.py": "wbpose.apps.train", "play.py": "wbpose.apps.play", "deploy
          "wbpose.tools.compare": "wbpose.tools.compare",
          "wbpose.tools.curve": "wbpose.tools.curve", "wbpose.tools.workspace": "wbpose.tools.workspace",
          "wbpose.terrains": "wbpose.terrains.__main__",
-         "wbpose.bench": "wbpose.bench.__main__"}
+         "wbpose.bench": "wbpose.bench.__main__",
+         "wbpose.tasks.locomotion.collect_states": "wbpose.tasks.locomotion.collect_states"}
 
 
 def run_script(script, *args, cwd, env=None, check=True):
@@ -207,7 +208,8 @@ def cli(tmp_path, monkeypatch, capsys):
 # What builds a simulation (mujoco_warp kernels on the CPU: minutes from a cold kernel cache) or
 # trains; a test that needs one of these, directly or through another fixture, is ``slow``, and
 # ``pytest -m "not slow"`` is the quick check that leaves them out.
-SLOW_FIXTURES = frozenset({"alma_model", "make_sim", "pose_env", "rough_env", "flat_run", "exported_flat_run"})
+SLOW_FIXTURES = frozenset({"alma_model", "make_sim", "pose_env", "rough_env", "flat_run", "exported_flat_run",
+                           "loco_env"})
 
 
 def pytest_collection_modifyitems(config, items):
