@@ -206,6 +206,7 @@ def test_the_collector_writes_walked_states_that_the_pose_task_loads(tmp_path, m
 
     from wbpose.envs import ManagerBasedRLEnv
     from wbpose.envs import initial_states as ist
+    from wbpose.export import quiet_torchscript_deprecation
     from wbpose.io import file_sha256
 
     cache = tmp_path / "cache"
@@ -214,7 +215,8 @@ def test_the_collector_writes_walked_states_that_the_pose_task_loads(tmp_path, m
     actor = torch.nn.Linear(60, 12)
     torch.nn.init.normal_(actor.weight, std=0.01)
     torch.nn.init.zeros_(actor.bias)
-    torch.jit.script(actor).save(str(tmp_path / "policy.pt"))
+    with quiet_torchscript_deprecation():
+        torch.jit.script(actor).save(str(tmp_path / "policy.pt"))
     args = ["wbpose.tasks.locomotion.collect_states", f"policy={tmp_path / 'policy.pt'}", "per_cell=2",
             "walk_s=0.3", "stop_s=0.1", "device=cpu", "env.events.reset_robot.params.per_cell=1", *TINY]
     out = run_script("-m", *args, cwd=tmp_path, env=env)
@@ -248,7 +250,8 @@ def test_train_then_play_reports_velocity_errors(tmp_path):
                cwd=tmp_path)
     runs = list((tmp_path / "logs" / "locomotion_flat").iterdir())
     assert len(runs) == 1
-    out = run_script("play.py", f"checkpoint={runs[0]}", "num_envs=4", "max_steps=70", "device=cpu", cwd=tmp_path)
+    out = run_script("play.py", f"checkpoint={runs[0]}", "num_envs=4", "max_steps=70", "device=cpu", "export=true",
+                     cwd=tmp_path)
     for key in ("velocity_error_x_mps", "velocity_error_y_mps", "velocity_error_yaw_radps"):
         assert key in out.stdout, out.stdout
     report = json.loads((runs[0] / "play_report.json").read_text())
@@ -257,3 +260,6 @@ def test_train_then_play_reports_velocity_errors(tmp_path):
         assert set(report[key]) == {"mean", "median", "p90"}
     assert report["steps_tracked"] > 0 and "flat" in report["per_terrain"]
     assert report["failures"] == len(report["per_failure"]["world"])
+    meta = json.loads((runs[0] / "exported" / "policy.json").read_text())  # the export path works for the task
+    assert meta["task"] == "locomotion_flat" and meta["num_actions"] == 12 and meta["observation"]["dim"] == 60
+    assert meta["command"]["lin_vel_x"] == [-1.0, 1.0] and len(meta["joint_names"]) == 12

@@ -280,7 +280,9 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
     contacts = contact_options(env.cfg.sim)
     if contacts:  # trained on other contact options than the MJCF's: deploy.py and play.py use them too
         meta["contact_options"] = contacts
-    if cmd is not None and hasattr(cmd, "resampling_time_s"):
+    if cmd is not None and hasattr(cmd, "export_metadata"):  # a command that states its own settings
+        meta["command"] = cmd.export_metadata()
+    elif cmd is not None and hasattr(cmd, "resampling_time_s"):
         meta["command"] = {
             "resampling_time_s": cmd.resampling_time_s, "reward_window_s": cmd.reward_window_s,
             "episode_length_s": env.cfg.episode_length_s,

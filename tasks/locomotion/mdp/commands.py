@@ -158,6 +158,16 @@ class BaseVelocityCommand:
         """Drawn commands again from the next resample on."""
         self._fixed.zero_()
 
+    def export_metadata(self) -> dict:
+        """The command's settings as an exported policy's policy.json records them."""
+        return {"observation": "v_x, v_y (base frame, m/s), yaw rate (rad/s)",
+                **{k: list(v) for k, v in self.ranges.items()},
+                "resampling_time_s": self.resampling_time_s, "standing_share": self.standing_share,
+                "heading_command": self.heading_command, "heading_share": self.heading_share,
+                "heading_range": list(self.heading_range), "heading_stiffness": self.heading_stiffness,
+                "heading_rule": "yaw rate = clip(heading_stiffness * wrap_to_pi(heading - base yaw), ang_vel_z)",
+                "episode_length_s": self.env.cfg.episode_length_s}
+
     # --------------------------------------------------------------- metrics
     def log(self) -> dict[str, torch.Tensor]:
         done = self.has_completed
