@@ -549,6 +549,12 @@ def main(argv: list[str]) -> int:
             written = export_policy(runner, env, run_dir / "exported", policy_metadata(env, task.name, ckpt))
             print("exported: " + ", ".join(str(p) for p in written.values()))
 
+    from wbpose.apps.evaluation import evaluation_of, term_rollout
+
+    # a task whose command term brings its own figures (wbpose.apps.evaluation) reports those
+    own = None if labels else evaluation_of(env)
+    if own is not None and args["plot"]:
+        raise ConfigError(f"plot=true draws pose-tracking error histograms; task {task.name!r} reports its own figures")
     recorder = None
     if args["video"]:
         from wbpose.apps.media import VideoRecorder
@@ -559,12 +565,6 @@ def main(argv: list[str]) -> int:
         from wbpose.apps.media import Viewer
 
         viewer = Viewer(env)
-    from wbpose.apps.evaluation import evaluation_of, term_rollout
-
-    # a task whose command term brings its own figures (wbpose.apps.evaluation) reports those
-    own = None if labels else evaluation_of(env)
-    if own is not None and args["plot"]:
-        raise ConfigError(f"plot=true draws pose-tracking error histograms; task {task.name!r} reports its own figures")
     try:
         if own is not None:
             result = term_rollout(env, act, own, args["episodes"], args["max_steps"], recorder, args["video_steps"],
