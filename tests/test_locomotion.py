@@ -35,8 +35,8 @@ def test_both_variants_are_registered_and_the_flat_one_overrides_ground_reset_cu
     changed = {".".join(k.split(".")[:2]) for k in set(rough) ^ set(flat)}
     changed |= {".".join(k.split(".")[:2]) for k in set(rough) & set(flat) if rough[k] != flat[k]}
     # the flat variant has no curriculum term left: its empty dict flattens to the key "curriculum"
-    assert changed == {"scene.terrain", "events.reset_robot", "curriculum", "curriculum.terrain_levels", "rewards.flat_orientation",
-                       "rewards.joint_torque", "rewards.feet_air_time"}
+    assert changed == {"scene.terrain", "events.reset_robot", "curriculum", "curriculum.terrain_levels",
+                       "rewards.flat_orientation", "rewards.joint_torque", "rewards.feet_air_time"}
     assert flat["rewards.flat_orientation.weight"] == -5.0 and rough["rewards.flat_orientation.weight"] == 0.0
     cfg = tasks.get("locomotion").env_cfg()
     from wbpose.robots import get

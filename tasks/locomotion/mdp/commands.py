@@ -62,7 +62,8 @@ class BaseVelocityCommand:
             if not lo <= hi:
                 raise ValueError(f"{name} must be [lo, hi] with lo <= hi, got {[lo, hi]}")
         if not 0.0 <= standing_share <= 1.0 or not 0.0 <= heading_share <= 1.0:
-            raise ValueError(f"standing_share and heading_share must lie in [0, 1], got {standing_share}, {heading_share}")
+            raise ValueError(f"standing_share and heading_share must lie in [0, 1], got {standing_share}, "
+                             f"{heading_share}")
         self.env = env
         n, dev = env.num_envs, env.device
         self.resampling_time_s = float(resampling_time_s)
@@ -149,7 +150,8 @@ class BaseVelocityCommand:
         """Hold ``value`` ((N, 3) or (3,): v_x, v_y, yaw rate) in the worlds of the boolean mask
         ``worlds`` (all when None) from now on, through resamples, until ``release``."""
         mask = torch.ones_like(self._fixed) if worlds is None else worlds.to(torch.bool)
-        value = torch.as_tensor(value, dtype=self.command.dtype, device=self.command.device).expand(self.env.num_envs, 3)
+        value = torch.as_tensor(value, dtype=self.command.dtype, device=self.command.device)
+        value = value.expand(self.env.num_envs, 3)
         self._fixed_value.copy_(torch.where(mask[:, None], value, self._fixed_value))
         self._fixed.logical_or_(mask)
         self._apply_heading_and_fixed()

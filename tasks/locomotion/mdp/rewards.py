@@ -66,7 +66,8 @@ class FeetAirTime:
 
     def __init__(self, env, command: str = "base_velocity", threshold: Annotated[float, POSITIVE] = 0.5,
                  contact_force: Annotated[float, FINITE] = 1.0, min_command: Annotated[float, FINITE] = 0.1):
-        self.command, self.threshold, self.contact_force, self.min_command = command, threshold, contact_force, min_command
+        self.command, self.threshold = command, threshold
+        self.contact_force, self.min_command = contact_force, min_command
         self.dt = env.step_dt
         feet = len(env.robot.foot_geoms)
         self.air_time = torch.zeros(env.num_envs, feet, device=env.device)
