@@ -138,6 +138,25 @@ def pyramid_slope(difficulty: float, size_px: int, horizontal_scale: float, vert
     return (gradient * (half - d)).astype(np.float32)
 
 
+def pyramid_slope_frustum(difficulty: float, size_px: int, horizontal_scale: float) -> np.ndarray | None:
+    """The solid ``pyramid_slope`` is the top of: (8, 3) vertices, from the cell centre, or None (flat).
+
+    The surface ``gradient * (half - max(|x|, |y|, PLATFORM_SIZE / 2))`` is the minimum of four
+    planes and the platform, which is the top of one convex solid: the square frustum between the
+    cell's edge at height 0 and the platform at its height (the union of four sloped boxes would
+    give their maximum instead). For an even ``size_px`` the samples lie on it, the cell's edge
+    (``half`` from the centre) being where the next cell's first sample is.
+    """
+    gradient = np.tan(0.4 * difficulty)
+    half = size_px * horizontal_scale / 2
+    p = PLATFORM_SIZE / 2
+    top = gradient * (half - p)
+    if top <= 0:
+        return None
+    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+    return np.concatenate([np.c_[half * corners, np.zeros(4)], np.c_[p * corners, np.full(4, top)]])
+
+
 TERRAIN_TYPES: dict[str, TerrainFn] = {
     "flat": flat,
     "rough": random_rough,
