@@ -5,6 +5,8 @@
     rows=10  cols=20        difficulty levels, and columns (terrain types)
     seed=0                  cell_size=8.0 (m)   horizontal_scale=0.1 (m between height samples)
     border=5.0              width of the flat border (m)
+    geometry=heightfield    or primitives: the mesh is then the boxes, slope frustums and
+                            height fields the simulation collides with
 
 ``export`` builds a ``TerrainGenerator`` from these (defaults: ``TerrainCfg``'s) and writes its
 surface mesh.
@@ -26,7 +28,7 @@ COMMANDS = ("export",)
 def export_defaults() -> dict:
     cfg = TerrainCfg()
     return {"out": "", "rows": cfg.num_rows, "cols": cfg.num_cols, "seed": cfg.seed, "cell_size": cfg.cell_size,
-            "horizontal_scale": cfg.horizontal_scale, "border": cfg.border}
+            "horizontal_scale": cfg.horizontal_scale, "border": cfg.border, "geometry": cfg.geometry}
 
 
 def main(argv: list[str]) -> int:
@@ -38,7 +40,7 @@ def main(argv: list[str]) -> int:
         raise ConfigError("out=<mesh file> is required (.obj, .stl or .ply)")
     check_output_path(args["out"], "out", MESH_SUFFIXES)
     cfg = TerrainCfg(num_rows=args["rows"], num_cols=args["cols"], seed=args["seed"], cell_size=args["cell_size"],
-                     horizontal_scale=args["horizontal_scale"], border=args["border"])
+                     horizontal_scale=args["horizontal_scale"], border=args["border"], geometry=args["geometry"])
     try:
         terrain = TerrainGenerator(cfg)
         path = terrain.export_mesh(args["out"])
@@ -47,8 +49,10 @@ def main(argv: list[str]) -> int:
     except (ValueError, KeyError) as exc:  # sizes the generator refuses
         raise ConfigError(str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)) from None
     nx, ny = terrain.heights.shape
+    geoms = ", ".join(f"{n} {kind}" for kind, n in terrain.geom_counts().items())
     print(f"wrote {path}: {nx} x {ny} samples, {terrain.size[0]:g} m x {terrain.size[1]:g} m, "
-          f"heights {terrain.heights.min():.2f} .. {terrain.heights.max():.2f} m, key {terrain.key()[:12]}")
+          f"heights {terrain.heights.min():.2f} .. {terrain.heights.max():.2f} m, {cfg.geometry} ({geoms}), "
+          f"key {terrain.key()[:12]}")
     return 0
 
 
