@@ -280,3 +280,47 @@ def test_cli_exports_the_primitives(tmp_path, capsys):
     assert "primitives (" in text and " box" in text and "1 hfield" in text
     mesh = trimesh.load(out, force="mesh", process=False)
     np.testing.assert_allclose(mesh.bounds[:, :2], [[-5.0, -13.0], [5.0, 13.0]], atol=1e-4)
+
+
+# ---------------------------------------------------------------------- the env on primitives
+@pytest.fixture(scope="module")
+def prims_env(tmp_path_factory):
+    from wbpose import tasks
+    from wbpose.config import apply_overrides
+    from wbpose.envs import ManagerBasedRLEnv
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("WBPOSE_CACHE", str(tmp_path_factory.mktemp("cache")))
+        cfg = tasks.get("pose_tracking").env_cfg()
+        # the override a command line passes (train.py, python -m wbpose.bench)
+        apply_overrides({"env": cfg}, {"env.scene.terrain.geometry": "primitives", "env.scene.num_envs": 12,
+                                       "env.device": "cpu", "env.scene.terrain.num_rows": 2,
+                                       "env.scene.terrain.num_cols": 6, "env.scene.terrain.cell_size": 4.0,
+                                       "env.events.reset_robot.params.per_cell": 3})
+        yield ManagerBasedRLEnv(cfg)
+
+
+def test_the_env_stands_on_the_primitive_stairs(prims_env):
+    env = prims_env
+    assert env.terrain.cfg.geometry == "primitives"
+    mjm = env.sim.mjm
+    assert sum(mjm.geom_bodyid == 0) == sum(env.terrain.geom_counts().values())
+    stairs = torch.tensor([t.startswith("stairs") for t in env.terrain_col_types])
+    # every row of both stairs types
+    env.terrain_levels.copy_(torch.arange(12) // 6 % 2)
+    env.reset(torch.arange(12))
+    on_stairs = stairs[env.terrain_types]
+    assert on_stairs.sum() == 4
+    assert ((env.sim.qpos[:, :2] - env.env_origins[:, :2]).abs() < 2.0).all()  # on the chosen cells
+    up = env.terrain_col_types.index("stairs_up")
+    assert env.env_origins[6 + up, 2] > env.env_origins[up, 2] > 0  # the stairs' platforms, both rows
+    for _ in range(10):
+        obs, rew, dones, extras = env.step(torch.zeros(12, env.num_actions))
+        assert torch.isfinite(rew).all()
+    assert int(env.unstable_count) == 0
+    ground = env.height_map.query(env.sim.qpos[:, :2])
+    assert (env.sim.qpos[:, 2] - ground > 0.3).all()  # standing, not fallen through the boxes
+    # the feet's contact sensors (terminations and rewards read them) register the boxes
+    feet = env.state.foot_forces_w[on_stairs]
+    assert (feet.norm(dim=-1) > 1.0).all(), feet
+    assert not dones[on_stairs].any()
