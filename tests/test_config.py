@@ -291,7 +291,9 @@ def test_the_benchmarks_parse_key_value_arguments_before_anything_is_built():
                                             "backend=mujoco", "agent.algorithm.num_mini_batches=2"])
     assert command == "ppo" and agent == {"algorithm.num_mini_batches": 2}
     assert args == {"task": ["pose_tracking"], "worlds": [1024], "iterations": 2, "device": "cpu", "markdown": "",
-                    "backend": "mujoco"}
+                    "backend": "mujoco", "env": {}}
+    _, args, _ = parse_arguments(["env", "task=pose_tracking", "env.scene.terrain.geometry=primitives"])
+    assert args["env"] == {"scene.terrain.geometry": "primitives"}
     _, args, _ = parse_arguments(["env", "worlds=[1024, 4096]"])
     assert args["task"] == ["pose_tracking_flat", "pose_tracking"] and args["worlds"] == [1024, 4096]
     _, args, _ = parse_arguments(["profile", "worlds=64"])
@@ -304,6 +306,8 @@ def test_the_benchmarks_parse_key_value_arguments_before_anything_is_built():
                           (["sim", "wolrds=2"], "did you mean 'worlds'"),
                           (["sim", "agent.algorithm.gamma=0.9"], "unknown argument 'agent.algorithm.gamma'"),
                           (["ppo", "agent.algorithm.gama=0.9"], "did you mean 'gamma'"),
+                          (["env", "task=pose_tracking", "env.scene.terrain.geometri=primitives"], "did you mean 'geometry'"),
+                          (["sim", "env.sim.decimation=2"], "unknown argument 'env.sim.decimation'"),
                           (["env", "task=nope"], "unknown task 'nope'"),
                           (["env", "backend=bullet"], "unknown physics backend 'bullet'"),
                           (["simm"], "did you mean 'sim'"),

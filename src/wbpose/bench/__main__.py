@@ -4,6 +4,7 @@
     python -m wbpose.bench env task=pose_tracking_flat worlds=4096 backend=mujoco
     python -m wbpose.bench ppo task=pose_tracking worlds=1024 iterations=2 device=cpu backend=mujoco
     python -m wbpose.bench ppo agent.algorithm.num_mini_batches=2      (a variant of the agent config)
+    python -m wbpose.bench env task=pose_tracking worlds=4096 env.scene.terrain.geometry=primitives
     python -m wbpose.bench all markdown=bench.md
     python -m wbpose.bench profile task=pose_tracking_flat worlds=4096 steps=30
 
@@ -30,6 +31,10 @@ one warm-up), total samples/s, and the GPU memory the process holds at its peak.
 each phase (actions, physics, state, commands, terminations, rewards, resets, events,
 observations) wrapped in a named range; prints the device time per phase and step and the
 costliest kernels. The captured graph replays the same kernels without the launch overhead.
+
+``env.<key>=<value>`` (env, ppo, profile): a variant of the task's env config, as train.py takes
+it (``env.scene.terrain.geometry=primitives``: the terrain built from boxes, slope frustums and
+smaller height fields instead of one height field); the tables name the variant.
 
 ``backend=mujoco`` (env, ppo, profile): the same with the physics stepped by C MuJoCo on the
 host's threads (``env.sim.backend=mujoco``, CPU only), the figures to size CPU training by; the
@@ -119,11 +124,14 @@ def _restore(sim, snap: dict[str, torch.Tensor]) -> None:
         sim.view(k).copy_(v)
 
 
-def _training_env(task, num_envs: int, device: str, backend: str = "warp"):
-    """The task's env with ``num_envs`` worlds on ``device``, in training mode (noise on)."""
+def _training_env(task, num_envs: int, device: str, backend: str = "warp", env_overrides: dict | None = None):
+    """The task's env with ``num_envs`` worlds on ``device``, in training mode (noise on);
+    ``env_overrides``: dotted keys of the env config (``scene.terrain.geometry``...)."""
+    from wbpose.config import apply_overrides
     from wbpose.envs import ManagerBasedRLEnv
 
     cfg = task.env_cfg()
+    apply_overrides({"env": cfg}, {f"env.{k}": v for k, v in (env_overrides or {}).items()})
     cfg.scene.num_envs = num_envs
     cfg.device = device
     cfg.sim.backend = backend
@@ -133,7 +141,7 @@ def _training_env(task, num_envs: int, device: str, backend: str = "warp"):
 
 
 def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk: int = 24,
-              backend: str = "warp") -> list[dict]:
+              backend: str = "warp", env_overrides: dict | None = None) -> list[dict]:
     """Env steps/s against physics-only steps/s measured on the same states.
 
     Physics cost depends on the state (contacts, constraint rows). So the steps are timed in
@@ -146,7 +154,7 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk:
     task = tasks.get(task_name)
     rows = []
     for n in worlds:
-        env = _training_env(task, n, device, backend)
+        env = _training_env(task, n, device, backend, env_overrides)
         sim, dev, am = env.sim, env.sim.device, env.action_manager
         gen = torch.Generator(device=env.device).manual_seed(0)
         actions = [2.0 * torch.rand(n, env.num_actions, device=env.device, generator=gen) - 1.0 for _ in range(8)]
@@ -191,6 +199,7 @@ def bench_env(task_name: str, worlds: list[int], steps: int, device: str, chunk:
             "ratio_standing": t_standing / t_env,
             "overhead_same": 1.0 - t_same / t_env,
             "unstable_worlds": int(env.unstable_count),
+            "env": _variant(env_overrides),
         })
         del env
     return rows
@@ -221,13 +230,13 @@ def _wrap_in_ranges(env) -> None:
 
 
 def bench_profile(task_name: str, num_envs: int, steps: int, device: str, top: int = 15,
-                  backend: str = "warp") -> str:
+                  backend: str = "warp", env_overrides: dict | None = None) -> str:
     """Device time per step of each phase of the eager env step, and the costliest kernels."""
     from torch.profiler import ProfilerActivity, profile
 
     from wbpose import tasks
 
-    env = _training_env(tasks.get(task_name), num_envs, device, backend)
+    env = _training_env(tasks.get(task_name), num_envs, device, backend, env_overrides)
     env._graph_wanted = False  # profile the eager step: the graph hides the phases
     _wrap_in_ranges(env)
     act = lambda: torch.rand(num_envs, env.num_actions, device=device) * 2 - 1  # noqa: E731
@@ -270,7 +279,20 @@ def format_env_table(rows: list[dict], markdown: bool = False) -> str:
              f"{100 * r['ratio_same']:.0f} %", f"{100 * r['overhead_same']:.0f} %",
              _si(r["physics_standing_steps_per_s"]), f"{100 * r['ratio_standing']:.0f} %",
              f"{r['unstable_worlds']}", r["device"]] for r in rows]
+    _name_variants(head, body, rows, "env")
     return _table(head, body, markdown)
+
+
+def _variant(overrides: dict | None) -> str:
+    return " ".join(f"{k}={v}" for k, v in (overrides or {}).items()) or "defaults"
+
+
+def _name_variants(head: list[str], body: list[list[str]], rows: list[dict], key: str) -> None:
+    """A column naming each row's config variant, where a row has one."""
+    if any(r.get(key, "defaults") != "defaults" for r in rows):
+        head.append(key)
+        for row, r in zip(body, rows):
+            row.append(r.get(key, "defaults"))
 
 
 class _NullWriter:
@@ -287,7 +309,8 @@ def _gpu_used_gib(device: str) -> float:
 
 
 def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
-              agent_overrides: dict | None = None, backend: str = "warp") -> list[dict]:
+              agent_overrides: dict | None = None, backend: str = "warp",
+              env_overrides: dict | None = None) -> list[dict]:
     """``agent_overrides``: dotted keys of the agent config (``algorithm.num_mini_batches``...)
     to time a variant of the task's PPO settings."""
     from rsl_rl.utils import check_nan
@@ -303,7 +326,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
         agent = task.agent_cfg()
         apply_overrides({"agent": agent}, {f"agent.{k.removeprefix('agent.')}": v
                                            for k, v in (agent_overrides or {}).items()})
-        env = _training_env(task, n, device, backend)
+        env = _training_env(task, n, device, backend, env_overrides)
         vec = RslRlVecEnv(env)
         runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))
         runner.logger.writer = _NullWriter()
@@ -338,7 +361,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
                      "samples_per_s": n * agent.num_steps_per_env / (c + l),
                      "gpu_used_gib": peak if dev.startswith("cuda") else None,
                      "steps_per_env": agent.num_steps_per_env,
-                     "agent": " ".join(f"{k}={v}" for k, v in (agent_overrides or {}).items()) or "defaults"})
+                     "agent": _variant(agent_overrides), "env": _variant(env_overrides)})
         del runner, vec, env
         if dev.startswith("cuda"):
             torch.cuda.empty_cache()
@@ -349,10 +372,8 @@ def format_ppo_table(rows: list[dict], markdown: bool = False) -> str:
     head = ["task", "worlds", "collection s/it", "learning s/it", "samples/s", "GPU memory used (GiB)", "device"]
     body = [[r["task"], f"{r['worlds']}", f"{r['collect_s']:.3f}", f"{r['learn_s']:.3f}", _si(r["samples_per_s"]),
              "-" if r["gpu_used_gib"] is None else f"{r['gpu_used_gib']:.1f}", r["device"]] for r in rows]
-    if any(r.get("agent", "defaults") != "defaults" for r in rows):  # a variant: say which
-        head.append("agent")
-        for row, r in zip(body, rows):
-            row.append(r.get("agent", "defaults"))
+    _name_variants(head, body, rows, "agent")
+    _name_variants(head, body, rows, "env")
     return _table(head, body, markdown)
 
 
@@ -422,8 +443,10 @@ def _names(key: str, value: Any, many: bool) -> list[str] | str:
 def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """(benchmark, its arguments, agent overrides) from ``<benchmark> key=value ...``: unknown
     keys, mistyped values, tasks, robot and the Markdown file are checked before anything is
-    built or timed. Agent overrides (``agent.<key>=``, ppo alone) come back without ``agent.``."""
+    built or timed. Agent overrides (``agent.<key>=``, ppo alone) come back without ``agent.``;
+    env overrides (``env.<key>=``, the benchmarks of a task) as ``args["env"]``, without ``env.``."""
     from wbpose.apps.common import check_robot, load_task
+    from wbpose.config import apply_overrides
 
     if not argv:
         raise ConfigError(f"name a benchmark: {', '.join(COMMANDS)} (python -m wbpose.bench <benchmark> key=value ...)")
@@ -432,10 +455,13 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
                           f"(benchmarks: {', '.join(COMMANDS)})")
     command, defaults = argv[0], COMMANDS[argv[0]]
     agent: dict[str, Any] = {}
+    env: dict[str, Any] = {}
     rest: dict[str, Any] = {}
     for key, value in parse_overrides(argv[1:]).items():
         if command == "ppo" and key.startswith("agent."):
             agent[key.removeprefix("agent.")] = value
+        elif "task" in defaults and key.startswith("env."):
+            env[key.removeprefix("env.")] = value
         else:
             rest[key] = value
     try:
@@ -451,10 +477,12 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
         args["task"] = BOTH_TASKS if args["task"] is None else _names("task", args["task"], "task" not in single)
         for name in [args["task"]] if isinstance(args["task"], str) else args["task"]:
             task = load_task(name)
-            if agent:  # the variant's keys and values, before any env is built
-                from wbpose.config import apply_overrides
-
+            # the variants' keys and values, before any env is built
+            if agent:
                 apply_overrides({"agent": task.agent_cfg()}, {f"agent.{k}": v for k, v in agent.items()})
+            if env:
+                apply_overrides({"env": task.env_cfg()}, {f"env.{k}": v for k, v in env.items()})
+        args["env"] = env
     if "robot" in args:
         check_robot(args["robot"], "robot")
     if args.get("backend", "warp") not in BACKENDS:
@@ -487,7 +515,8 @@ def main(argv: list[str]) -> int:
             sections += [("physics", format_table, sim_rows), ("env", format_env_table, env_rows)]
         tasks_ = args.get("task", BOTH_TASKS)
         iterations = args.get("iterations") or (5 if cuda else 1)
-        ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device, agent_overrides, backend)]
+        ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device, agent_overrides, backend,
+                                                          args.get("env"))]
         sections.append(("ppo", format_ppo_table, ppo_rows))
         for title, fmt, rows in sections:
             print(f"# {title}  (python -m wbpose.bench {command}, {_device_name(device, backend)})")
@@ -498,12 +527,13 @@ def main(argv: list[str]) -> int:
         return 0
     if command == "profile":
         print(bench_profile(args["task"], args["worlds"] or (4096 if cuda else 64), args["steps"] or (50 if cuda else 5),
-                            device, backend=backend))
+                            device, backend=backend, env_overrides=args["env"]))
         return 0
     if command == "env":
         worlds = args["worlds"] or ([1024, 4096] if cuda else [64])
         steps = args["steps"] or (200 if cuda else 20)
-        rows = [r for t in args["task"] for r in bench_env(t, worlds, steps, device, backend=backend)]
+        rows = [r for t in args["task"] for r in bench_env(t, worlds, steps, device, backend=backend,
+                                                           env_overrides=args["env"])]
         print(f"# python -m wbpose.bench env  ({steps} steps per row, random actions)")
         print(format_env_table(rows))
         if markdown:
