@@ -216,14 +216,16 @@ class TerrainGenerator:
         """sha256 of the cfg and ``CODE_VERSION``: equal keys mean equal terrains (for caching)."""
         cfg = dataclasses.asdict(self.cfg)
         if cfg["geometry"] == "heightfield":
-            # the fields that only the primitives read stay out: a height-field terrain keeps the
-            # key it had before they existed (and its cached reset states)
+            # fields only the primitives read: a height-field terrain's key (and so its cached
+            # reset states) does not depend on them
             del cfg["geometry"], cfg["primitive_types"]
         text = json.dumps({"cfg": cfg, "code": CODE_VERSION}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
 
     # ------------------------------------------------------------------ primitives
     def _primitives(self) -> Primitives:
+        """Boxes over the cells of ``primitive_types`` and the border, a frustum per sloped cell,
+        a height field per run of the other columns."""
         cfg, hs = self.cfg, self.horizontal_scale
         nx, ny = self.heights.shape
         boxed = [t in cfg.primitive_types for t in self.col_types]

@@ -14,6 +14,7 @@ import yaml
 
 from wbpose import tasks
 from wbpose.config import apply_overrides, flatten, resolve_callable, to_dict
+from wbpose.terrains import PRIMITIVE_TYPES
 
 FIXTURE = Path(__file__).parent / "fixtures" / "pose_tracking_env_cfg.json"
 RUN_PARAMS = Path(__file__).resolve().parents[1] / "policies" / "runs" / "pose_tracking" / "2026-12-15_17-02-29" / "params"
@@ -46,6 +47,10 @@ def test_the_resolved_env_config_is_the_one_before_the_generic_terms_moved(task)
     wbpose.envs.mdp, but its old name resolves to the very object the config holds."""
     before = flatten(json.loads(FIXTURE.read_text())[task])
     now = flatten(json.loads(json.dumps(to_dict(tasks.get(task).env_cfg()))))
+    # TerrainCfg's geometry fields, which the fixture does not hold: their defaults build the
+    # terrain as one height field, as the fixture's config did
+    assert now.pop("scene.terrain.geometry", "heightfield") == "heightfield"
+    assert now.pop("scene.terrain.primitive_types", None) in (None, list(PRIMITIVE_TYPES))
     assert list(now) == list(before)
     for key, value in before.items():
         if key.endswith(".func"):
