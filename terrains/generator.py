@@ -65,6 +65,14 @@ FRICTION = 1.0
 """Sliding friction of every terrain geom (the ground plane's)."""
 
 
+FRUSTUM_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7],
+                          *[[k, (k + 1) % 4, 4 + (k + 1) % 4] for k in range(4)],
+                          *[[k, 4 + (k + 1) % 4, 4 + k] for k in range(4)]])
+"""The triangles of a slope frustum (``pyramid_slope_frustum``'s vertices: the bottom square, then
+the top one, both counter-clockwise from above), normals outwards: written out, not a convex hull
+(which would need scipy)."""
+
+
 def _default_proportions() -> dict[str, float]:
     return {"flat": 0.1, "rough": 0.2, "obstacles": 0.2, "stairs_up": 0.2, "stairs_down": 0.2, "slope": 0.1}
 
@@ -372,7 +380,7 @@ class TerrainGenerator:
             parts.append(trimesh.creation.box(extents=[x1 - x0, y1 - y0, z1 - z0],
                                               transform=trimesh.transformations.translation_matrix(
                                                   [(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])))
-        parts += [trimesh.convex.convex_hull(v) for v in p.frustums]
+        parts += [trimesh.Trimesh(vertices=v, faces=FRUSTUM_FACES, process=False) for v in p.frustums]
         parts += [self._grid_mesh(slice(x0, x1 + 1), slice(y0, y1 + 1)) for x0, x1, y0, y1 in p.hfields]
         return trimesh.util.concatenate(parts)
 
