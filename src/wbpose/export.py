@@ -123,17 +123,17 @@ class OnnxPolicy:
         options.intra_op_num_threads = options.inter_op_num_threads = 1  # batch 1: as on the robot's computer
         options.log_severity_level = 3  # its warnings about unused initialisers are not the user's concern
         try:
-            self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+            self.runtime = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         except Exception as exc:
             reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ConfigError(f"{key}={path}: not an ONNX policy onnxruntime can run ({reason})") from None
-        self.input = self.session.get_inputs()[0].name
+        self.input = self.runtime.get_inputs()[0].name
 
     def __call__(self, obs):
         import numpy as np
         import torch
 
-        out = self.session.run(None, {self.input: np.ascontiguousarray(obs.detach().cpu().numpy(), dtype=np.float32)})
+        out = self.runtime.run(None, {self.input: np.ascontiguousarray(obs.detach().cpu().numpy(), dtype=np.float32)})
         return torch.from_numpy(out[0])
 
 
