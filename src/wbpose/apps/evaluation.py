@@ -17,6 +17,28 @@ import time
 from typing import Any
 
 
+class RolloutAids:
+    """What every rollout does beside its figures: the video's first ``video_steps`` frames, the
+    viewer's every frame (``capture``), and a progress line every ``progress_s`` seconds
+    (``report``; 0: none)."""
+
+    def __init__(self, recorder=None, video_steps: int = 0, viewer=None, progress_s: float = 0.0):
+        self.recorder, self.video_steps, self.viewer, self.progress_s = recorder, video_steps, viewer, progress_s
+        self.started = self.last_line = time.monotonic()
+
+    def capture(self, steps: int) -> None:
+        if self.recorder is not None and steps <= self.video_steps:
+            self.recorder.capture()
+        if self.viewer is not None:
+            self.viewer.capture()
+
+    def report(self, line) -> None:
+        """Print ``line()`` (called only when a line is due: it may read the device) if one is due."""
+        if self.progress_s and time.monotonic() - self.last_line >= self.progress_s:
+            self.last_line = time.monotonic()
+            print(f"  {self.last_line - self.started:.0f} s: {line()}", flush=True)
+
+
 def evaluation_of(env):
     """The primary command's evaluation object, or None when its term has none."""
     cmd = env.command_manager.primary
@@ -35,21 +57,15 @@ def term_rollout(env, act, evaluation, episodes: int, max_steps: int = 0, record
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
-    started = last_line = time.monotonic()
+    aids = RolloutAids(recorder, video_steps, viewer, progress_s)
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
-            if recorder is not None and steps <= video_steps:
-                recorder.capture()
-            if viewer is not None:
-                viewer.capture()
+            aids.capture(steps)
             active = finished < episodes
             evaluation.step(extras, active)
             finished += (dones & active).long()
-            if progress_s and time.monotonic() - last_line >= progress_s:
-                last_line = time.monotonic()
-                done = int(finished.clamp(max=episodes).sum())
-                print(f"  {last_line - started:.0f} s: step {steps} of at most {limit}, {done} of "
-                      f"{env.num_envs * episodes} episodes", flush=True)
+            aids.report(lambda: f"step {steps} of at most {limit}, {int(finished.clamp(max=episodes).sum())} of "
+                                f"{env.num_envs * episodes} episodes")
     return {"episodes": int(finished.clamp(max=episodes).sum()), "steps": steps, **evaluation.summary()}

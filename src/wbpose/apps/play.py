@@ -110,11 +110,11 @@ def shipped_policy() -> Path | None:
 def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0,
             max_commands: int = 0, viewer=None, progress_s: float = 0.0) -> dict[str, Any]:
     """Run until every world finished ``episodes`` episodes (with ``max_commands``: or completed
-    that many commands of its episode); gather per-command figures. ``recorder`` captures the
-    first ``video_steps`` steps, ``viewer`` every step; ``progress_s``: a progress line that often."""
-    import time
-
+    that many commands of its episode); gather per-command figures. ``recorder``, ``viewer`` and
+    ``progress_s``: ``wbpose.apps.evaluation.RolloutAids``."""
     import torch
+
+    from wbpose.apps.evaluation import RolloutAids
 
     env.set_training(False)
     cmd = env.command_manager.primary
@@ -143,7 +143,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
     steps = 0
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
-    started = last_line = time.monotonic()
+    aids = RolloutAids(recorder, video_steps, viewer, progress_s)
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
             # read before the step: a reset within it zeroes both; a command's place in its episode
@@ -155,10 +155,7 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             target_h, target_quat_h = cmd.targets_in_start_heading()
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
-            if recorder is not None and steps <= video_steps:
-                recorder.capture()
-            if viewer is not None:
-                viewer.capture()
+            aids.capture(steps)
             active = finished < episodes
             done_cmd = cmd.just_completed & active
             command_steps += 1.0
@@ -195,12 +192,9 @@ def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_st
             if max_commands:  # the world has played what it was to play
                 finished += (done_cmd & (place >= max_commands)).long()
             finished += (dones & active).long()
-            if progress_s and time.monotonic() - last_line >= progress_s:
-                last_line = time.monotonic()
-                done = int(finished.clamp(max=episodes).sum())
-                print(f"  {last_line - started:.0f} s: step {steps} of at most {limit}, {done} of "
-                      f"{env.num_envs * episodes} episodes, {len(records['pos_window'])} commands, "
-                      f"{len(falls['world'])} falls", flush=True)
+            aids.report(lambda: f"step {steps} of at most {limit}, {int(finished.clamp(max=episodes).sum())} of "
+                                f"{env.num_envs * episodes} episodes, {len(records['pos_window'])} commands, "
+                                f"{len(falls['world'])} falls")
     deg = 180.0 / math.pi
 
     def grouped(keys: list) -> dict[str, dict]:
