@@ -41,6 +41,10 @@ def test_training_writes_checkpoints_and_resolved_configs(trained):
     ckpt = torch.load(run_dir / "model_1.pt", weights_only=False)
     assert ckpt["iter"] == 1 and "env_state" in ckpt["infos"]
     assert not list(run_dir.glob(".model_*"))  # no temporary files left behind
+    record = json.loads((run_dir / "startup.json").read_text())  # where the wait before iteration 1 went
+    assert list(record["phases"]) == ["imports", "env build", "runner", "first rollout", "first update"]
+    assert all(v >= 0 for v in record["phases"].values())
+    assert record["seconds"] == pytest.approx(sum(record["phases"].values()), abs=0.1)
 
 
 def test_play_exports_and_the_torchscript_alone_reproduces_the_policy(trained):

@@ -7,6 +7,7 @@ and TensorBoard events. Exporting a run's policy (``exported/``) is ``wbpose.exp
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ from rsl_rl.runners import OnPolicyRunner
 from wbpose.config import to_dict
 from wbpose.errors import ConfigError
 from wbpose.export import load_policy_metadata, load_torchscript, quiet_torchscript_deprecation
-from wbpose.io import atomic_path, dump_yaml
+from wbpose.io import atomic_path, atomic_write_text, dump_yaml
 
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -31,6 +32,9 @@ class Runner(OnPolicyRunner):
         self.schedule = schedule
         self.train_time: list[dict] = []  # the loaded checkpoint's record, this process's segment appended on save
         self._first_iteration = self.current_learning_iteration
+        self.startup = None
+        """A ``wbpose.startup.StartupClock``: told when the first rollout and update end, then
+        printed and written to ``<log_dir>/startup.json`` (rank 0)."""
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         # Each iteration's schedule applies before its first action is drawn (so the rollout, the
@@ -49,8 +53,13 @@ class Runner(OnPolicyRunner):
             return act(obs)
 
         def counted_update():
+            first = self.updates_done == 0 and self.startup is not None
+            if first:
+                self.startup.mark("first rollout")
             losses = update()
             self.updates_done += 1
+            if first:
+                self._report_startup()
             due["schedule"] = scheduled
             self._warn_if_unstable()
             return losses
@@ -60,6 +69,15 @@ class Runner(OnPolicyRunner):
             return super().learn(num_learning_iterations, init_at_random_ep_len)
         finally:
             del self.alg.act, self.alg.update
+
+    def _report_startup(self) -> None:
+        self.startup.mark("first update")
+        record = self.startup.stop()
+        if getattr(self, "gpu_global_rank", 0) == 0:
+            print(self.startup.line(), flush=True)
+            log_dir = getattr(self.logger, "log_dir", None)
+            if log_dir:
+                atomic_write_text(Path(log_dir) / "startup.json", json.dumps(record, indent=1) + "\n")
 
     def _warn_if_unstable(self) -> None:
         """A loud line when most of the last iteration's steps reset their world as unstable

@@ -246,11 +246,16 @@ def main(argv: list[str]) -> int:
     from wbpose.envs.rsl_rl import RslRlVecEnv
     from wbpose.rl import Runner, dump_params
 
+    from wbpose.startup import StartupClock
+
+    clock = StartupClock()  # the line at the first iteration's end says where the wait went
     torch.manual_seed(agent_cfg.seed)
     env = make_env(env_cfg)
     env.set_training(True)
     vec = RslRlVecEnv(env)
+    clock.mark("env build")
     runner = Runner(vec, runner_cfg, log_dir=str(run_dir), device=str(env.device), schedule=agent_cfg.schedule)
+    runner.startup = clock
     if resume_from is not None:
         start = runner.load_checkpoint(resume_from)
         if lead:
@@ -313,6 +318,7 @@ def main(argv: list[str]) -> int:
                 {"action_std": args["action_std"], "from_iteration": runner.current_learning_iteration,
                  "was": old}], sort_keys=False))
     iterations = int(agent_cfg.max_iterations) - runner.current_learning_iteration  # the run's total
+    clock.mark("runner")
     with stop_on_signals(vec):
         try:
             # a resumed run too (as Isaac Lab's and legged_gym's train scripts do): its worlds all start

@@ -27,6 +27,7 @@ import hashlib
 import json
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -141,11 +142,15 @@ def load_or_settle(robot, terrain, mjm, device=None, solver: dict | None = None,
             return load(path)[0]
         except ValueError:
             pass  # a broken cache file is rebuilt
-    data = settle(robot, terrain, mjm, device=device, **params)
+    from wbpose.startup import timed
+
+    start = time.perf_counter()
+    with timed("initial states settled"):
+        data = settle(robot, terrain, mjm, device=device, **params)
     save(path, data, {"robot": robot.name, "terrain_key": terrain.key(), "params": params, "solver": solver or {},
                       "source": "settle"})
     valid = data["valid"]
-    print(f"initial states: settled {valid.size} robots, kept {int(valid.sum())} "
+    print(f"initial states: settled {valid.size} robots in {time.perf_counter() - start:.0f} s, kept {int(valid.sum())} "
           f"({100.0 * valid.mean():.0f} %), cached in {path}")
     return data
 
