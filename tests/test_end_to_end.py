@@ -367,6 +367,7 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     ("play.py", ["env.events.ee_mass.mode=foo"], "event 'ee_mass': mode 'foo' is not one of"),
     ("play.py", ["env.events.ee_mass.params.mass_range=[3,2]"], "mass_range must be [lo, hi] kg with lo <= hi"),
     ("train.py", ["task=pose_tracking_flat", "backend=jax"], "env.sim.backend: unknown physics backend 'jax'"),
+    ("train.py", ["task=pose_tracking_flat", "env.sim.broadphase=bvh"], "env.sim.broadphase: unknown broadphase 'bvh'"),
     ("play.py", ["env.sim.cone=cubic"], "env.sim: unknown friction cone 'cubic'; choose from pyramidal, elliptic"),
     ("play.py", ["suite=transition"], "unknown suite 'transition'; did you mean 'transitions'?"),
     ("play.py", ["suite=transitions", "num_envs=4"], "sets the worlds itself (suite_moves=<episodes per move>); drop "

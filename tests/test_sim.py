@@ -319,3 +319,31 @@ def test_the_arm_on_the_body_is_seen_per_world(make_sim, alma_model, backend):
     sim.reset(torch.ones(3, dtype=torch.bool))
     sim.step()
     assert not sim.arm_body_contact().any()
+
+
+def test_every_broadphase_finds_the_same_contacts(make_sim, alma_model):
+    """env.sim.broadphase changes how candidate pairs are searched, not which collide: the robot
+    with its forearm in the trunk (arm-body contacts beside the feet's) steps alike with each."""
+    import mujoco_warp as mjw
+
+    from wbpose.sim import BROADPHASES
+
+    finals = {}
+    for broadphase in BROADPHASES:
+        sim = make_sim(2, broadphase=broadphase)
+        if broadphase != "auto":
+            assert sim.model.opt.broadphase == mjw.BroadphaseType[broadphase.upper()]
+        qpos = sim.home_qpos_t.expand(2, -1).clone()
+        for joint, value in (("SH_FLE", 1.6), ("EL_FLE", 3.0)):
+            qpos[1, int(alma_model.jnt_qposadr[alma_model.joint(joint).id])] = value
+        sim.reset(torch.ones(2, dtype=torch.bool), qpos=qpos, ctrl=qpos[:, sim.joint_qpos_slice()])
+        for _ in range(5):
+            sim.step()
+        assert sim.arm_body_contact().tolist() == [False, True]
+        finals[broadphase] = (int(sim.data.nacon.numpy()[0]), sim.qpos.clone())
+    counts = {b: n for b, (n, _) in finals.items()}
+    assert len(set(counts.values())) == 1 and counts["auto"] > 8, counts  # feet and arm contacts in both worlds
+    for broadphase, (_, qpos) in finals.items():
+        torch.testing.assert_close(qpos, finals["auto"][1], atol=1e-4, rtol=0, msg=broadphase)
+    with pytest.raises(ValueError, match="unknown broadphase 'bvh'; choose from auto, nxn, sap_tile, sap_segmented"):
+        make_sim(1, broadphase="bvh")

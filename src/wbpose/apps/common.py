@@ -113,16 +113,19 @@ def note_cpu_fallback(env_cfg) -> None:
 
 
 def _check_sim(env_cfg) -> None:
-    """env.sim's settings the Simulation would refuse, as CLI errors: known contact options and
-    a known physics backend (the host one, mujoco, runs on the CPU, which it picks when no device
+    """env.sim's settings the Simulation would refuse, as CLI errors: known contact options, a
+    known broadphase and a known physics backend (the host one, mujoco, runs on the CPU, which it picks when no device
     is given)."""
-    from wbpose.sim import BACKENDS
+    from wbpose.sim import BACKENDS, BROADPHASES
     from wbpose.contacts import check_contact_options
 
     try:
         check_contact_options(env_cfg.sim.cone, env_cfg.sim.impratio)
     except ValueError as exc:
         raise ConfigError(f"env.sim: {exc}") from None
+    if env_cfg.sim.broadphase not in BROADPHASES:
+        raise ConfigError(f"env.sim.broadphase: unknown broadphase {env_cfg.sim.broadphase!r}; choose from "
+                          f"{', '.join(BROADPHASES)}")
     backend = env_cfg.sim.backend
     if backend not in BACKENDS:
         raise ConfigError(f"env.sim.backend: unknown physics backend {backend!r}; choose from {', '.join(BACKENDS)}")

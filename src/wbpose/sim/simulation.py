@@ -61,6 +61,7 @@ _DATA_VIEWS = (
 
 
 BACKENDS = ("warp", "mujoco")
+BROADPHASES = ("auto", "nxn", "sap_tile", "sap_segmented")
 
 
 @dataclasses.dataclass
@@ -98,6 +99,11 @@ class SimCfg:
     unstable(). No fall the terrains allow comes near it (a 2 m drop lands at 6.3 m/s; the
     shipped policy's training-like rollouts peak at 1.5 m/s), while training logged worlds whose
     EE stayed 100-450 m from its target for a whole command without passing max_speed."""
+    broadphase: str = "auto"
+    """mujoco_warp's broad phase, "auto" (its own choice: all pairs below 250 000 candidate
+    geom pairs, else sweep and prune), "nxn", "sap_tile" or "sap_segmented". The all-pairs test
+    costs per world the robot's geoms times the terrain's: on a terrain of thousands of boxes
+    (``env.scene.terrain.geometry=primitives``) it is the step's largest part (docs/benchmarks.md)."""
     backend: str = "warp"
     """Who steps the physics: "warp" (mujoco_warp, any device) or "mujoco" (C MuJoCo on the
     host threads, device cpu only: several times faster than mujoco_warp's kernels on CPU cores;
@@ -186,6 +192,8 @@ class Simulation:
             raise ValueError("num_worlds and decimation must be >= 1")
         if cfg.backend not in BACKENDS:
             raise ValueError(f"unknown physics backend {cfg.backend!r}; choose from {', '.join(BACKENDS)}")
+        if cfg.broadphase not in BROADPHASES:
+            raise ValueError(f"unknown broadphase {cfg.broadphase!r}; choose from {', '.join(BROADPHASES)}")
         self.robot = robot
         self.mjm = mjm
         apply_sim_options(mjm, cfg)
@@ -209,6 +217,8 @@ class Simulation:
             except ValueError as exc:
                 raise ValueError(f"per_world_fields: {exc}") from None
             self.model.opt.warn_overflow = 0  # reported per world by overflowed(), not printed
+            if cfg.broadphase != "auto":  # the candidate pairs are the same for each; only the search differs
+                self.model.opt.broadphase = mjw.BroadphaseType[cfg.broadphase.upper()]
             # every world starts at home through reset() below; capacity is checked per step
             self.data = mjw.make_data(mjm, nworld=n, nconmax=cfg.nconmax, njmax=cfg.njmax)
             self._reset_mask = wp.zeros(n, dtype=bool)
