@@ -24,7 +24,7 @@ start=-1
 echo "[$name] $task for ${seconds}s ${resume:-new run} $*"
 timeout --signal=TERM --kill-after=30 "$seconds" python train.py task="$task" log_root="$root" $resume \
   agent.save_interval=25 "$@" > "$out/train_full.log" 2>&1
-grep -E "Learning iteration|Steps per second|Mean reward|Mean kl loss|Mean episode length|error_window|terrain_levels|resuming|Error|Traceback" \
+grep -E "Learning iteration|Steps per second|Mean reward|Mean kl loss|Mean episode length|error_window|terrain_levels|resuming|^startup:|Error|Traceback" \
   "$out/train_full.log" > "$out/train.log"
 run=$(ls -d "$root/$task"/*/ | tail -n 1)
 mapfile -t ckpts < <(ls -v "$run"/model_*.pt)
@@ -37,3 +37,4 @@ fi
 cp "$run"/params/*.yaml "$out/run/"  # flat: a copy-back that keeps few files keeps shallow ones first
 echo "[$name] run $(basename "$run"): $(ls "$out/run" | tr '\n' ' ')"
 tail -n 40 "$out/train.log" | grep -E "Learning iteration|error_window|Mean reward" | tail -n 6 | sed "s/^/[$name] /"
+{ grep -m 1 "^startup:" "$out/train.log" || true; } | sed "s/^/[$name] /"  # where the wait before iteration 1 went
