@@ -59,6 +59,8 @@ fi
 # package the training imports
 [ -z "${NO_TESTS:-}" ] && gpu_tests "$OUT/tests.log" &
 left=$((deadline - SECONDS - 25 - ${EVAL_S:-0}))
+# both arms' checkpoints record that they shared the card (wbpose.rl.Runner._segment)
+[ -n "${B_ARGS:-}" ] && export WBPOSE_CONCURRENT_RUNS=2
 # shellcheck disable=SC2086  # B_ARGS is a list of key=value words
 [ -n "${B_ARGS:-}" ] && bash scripts/train_chunk.sh "$runs_b" "$task_b" "$left" $B_ARGS &
 bash scripts/train_chunk.sh "$runs_a" "$task_a" "$left" "$@"

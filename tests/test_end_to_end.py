@@ -188,10 +188,11 @@ def test_a_bad_schedule_is_refused_before_training(tmp_path, args, message):
     assert not (tmp_path / "logs").exists()
 
 
-def test_a_resumed_run_trains_with_its_recorded_config_and_appends_each_resumption(trained, tmp_path):
+def test_a_resumed_run_trains_with_its_recorded_config_and_appends_each_resumption(trained, tmp_path, monkeypatch):
     """resume=: the run's params/ are the config (here its save_interval of 1, which the task's
     default of 50 is not), the command line's keys go on top, the record stays byte for byte and
-    each resumption is appended to params/resumes.yaml; run_config=false takes the defaults."""
+    each resumption is appended to params/resumes.yaml; run_config=false takes the defaults. A
+    chunk that shared its card (WBPOSE_CONCURRENT_RUNS, an A/B) says so in its time record."""
     _, run_dir = trained
     copy = copy_first_checkpoint(run_dir, tmp_path)
     agent = yaml.safe_load((copy / "params" / "agent.yaml").read_text())
@@ -201,10 +202,13 @@ def test_a_resumed_run_trains_with_its_recorded_config_and_appends_each_resumpti
     run("train.py", "task=pose_tracking_flat", "max_iterations=4", "device=cpu", "log_root=logs", "resume=true",
         "env.rewards.keypoint_tracking.weight=2", cwd=tmp_path)  # num_envs=8 from the record
     assert sorted(p.name for p in copy.glob("model_*.pt")) == ["model_1.pt", "model_2.pt", "model_3.pt"]
-    assert torch.load(copy / "model_3.pt", weights_only=False)["infos"]["train_time"][-1]["num_envs"] == 8
+    segment = torch.load(copy / "model_3.pt", weights_only=False)["infos"]["train_time"][-1]
+    assert segment["num_envs"] == 8 and "concurrent_runs" not in segment
     assert {p.name: p.read_bytes() for p in (copy / "params").iterdir() if p.name in record} == record
+    monkeypatch.setenv("WBPOSE_CONCURRENT_RUNS", "2")
     run("train.py", "task=pose_tracking_flat", "num_envs=4", "max_iterations=6", "device=cpu", "log_root=logs",
         "resume=true", "run_config=false", cwd=tmp_path)  # the default save_interval: the last iteration alone
+    assert torch.load(copy / "model_5.pt", weights_only=False)["infos"]["train_time"][-1]["concurrent_runs"] == 2
     assert sorted(p.name for p in copy.glob("model_*.pt"))[-2:] == ["model_3.pt", "model_5.pt"]
     first, second = yaml.safe_load((copy / "params" / "resumes.yaml").read_text())
     assert first == {"from_iteration": 2, "checkpoint": "model_1.pt", "run_config": True, "overrides": {

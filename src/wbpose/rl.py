@@ -150,13 +150,20 @@ class Runner(OnPolicyRunner):
     def _segment(self) -> dict:
         """This process's share of the run: its device, its iterations and their seconds (the
         logger's sum of rollout and update times), so that a run resumed in chunks, on whatever
-        cards, says how long it trained where (``training_time``). A segment written elsewhere
-        may add ``concurrent_runs``: how many runs shared the card, each at that share of its rate."""
+        cards, says how long it trained where (``training_time``). With WBPOSE_CONCURRENT_RUNS=<n>
+        in the environment (n > 1: an A/B's arms sharing one card, as scripts/gpu_chunk.sh runs them)
+        the segment adds ``concurrent_runs``: each run then trained at about 1/n of its rate."""
+        import os
+
         device = str(self.device)
         name = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
-        return {"device": name, "num_envs": int(self.env.num_envs), "from_iteration": self._first_iteration,
-                "to_iteration": int(self.current_learning_iteration),
-                "seconds": round(float(getattr(self.logger, "tot_time", 0.0)), 1)}
+        segment = {"device": name, "num_envs": int(self.env.num_envs), "from_iteration": self._first_iteration,
+                   "to_iteration": int(self.current_learning_iteration),
+                   "seconds": round(float(getattr(self.logger, "tot_time", 0.0)), 1)}
+        shared = os.environ.get("WBPOSE_CONCURRENT_RUNS", "")
+        if shared.isdigit() and int(shared) > 1:
+            segment["concurrent_runs"] = int(shared)
+        return segment
 
 
 def training_time(checkpoint: dict) -> dict[str, float]:
