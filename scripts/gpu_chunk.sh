@@ -26,7 +26,10 @@
 #                     compiled nothing new)
 #   MID=1             each chunk also keeps its checkpoint nearest its middle
 #   EVAL_S=<seconds>  keep that much of the deadline for scripts/evaluate.sh on $RUNS_A's newest
-#                     checkpoint after the chunk (reports in $OUT/eval)
+#                     checkpoint after the chunk (reports in $OUT/eval), and with B_ARGS on $RUNS_B's
+#                     too, at the same time (reports in $OUT/eval_b): paired with
+#                     python -m wbpose.tools.compare once fetched
+#   EVAL_WHAT=<part>  what evaluate.sh runs (flat, transitions, ...; default all)
 # At the end $OUT is folded to at most $OUT_MAX_FILES files (scripts/device_env.sh's out_limit).
 . scripts/device_env.sh
 runs_a=${RUNS_A:-.runs/a}; runs_b=${RUNS_B:-.runs/b}
@@ -67,8 +70,14 @@ bash scripts/train_chunk.sh "$runs_a" "$task_a" "$left" "$@"
 wait
 if [ -n "${EVAL_S:-}" ]; then
   ck=$(ls -v "$runs_a/$task_a"/*/model_*.pt | tail -n 1)
-  timeout "$EVAL_S" bash scripts/evaluate.sh "$ck" "$OUT/eval" 4096 all | tee "$OUT/eval.txt"
-  echo "evaluated $ck at ${SECONDS}s"
+  if [ -n "${B_ARGS:-}" ]; then
+    ck_b=$(ls -v "$runs_b/$task_b"/*/model_*.pt | tail -n 1)
+    timeout "$EVAL_S" bash scripts/evaluate.sh "$ck_b" "$OUT/eval_b" 4096 "${EVAL_WHAT:-all}" > "$OUT/eval_b.txt" 2>&1 &
+  fi
+  timeout "$EVAL_S" bash scripts/evaluate.sh "$ck" "$OUT/eval" 4096 "${EVAL_WHAT:-all}" | tee "$OUT/eval.txt"
+  wait
+  [ -n "${B_ARGS:-}" ] && tail -n 20 "$OUT/eval_b.txt"
+  echo "evaluated $ck ${ck_b:-} at ${SECONDS}s"
 fi
 [ -z "${NO_CACHE:-}" ] && tar -C "$WARP_CACHE_DIR" -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
 out_limit
