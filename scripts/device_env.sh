@@ -30,7 +30,7 @@ out_limit() {
   local max=${OUT_MAX_FILES:-8}
   [ "$max" -eq 0 ] && return 0
   [ "$(find "$OUT" -type f | wc -l)" -le "$max" ] && return 0
-  (cd "$OUT" && find . -type f ! -name '*.pt' ! -name 'warp-cache.tar.xz' \
+  (cd "$OUT" && find . -type f ! -name '*.pt' ! -name 'warp-cache.tar.xz' ! -name 'caches.tar.xz' \
      ! -name logs.tar.gz -print0 | tar --null -czf logs.tar.gz --remove-files -T -)
 }
 

@@ -22,8 +22,11 @@
 #                     $KEPT_RUNS/* (default policies/runs/pose_tracking), so that the chunk resumes
 #                     it; with B_ARGS both arms start from the same checkpoint
 #   GPU_TESTS_K=<expr> only those GPU tests (pytest -k)
-#   NO_CACHE=1        leave the warp cache out of $OUT (a later command on the same host
-#                     compiled nothing new)
+#   CACHES=<archive>  the caches of an earlier host (python -m wbpose.tools.cache pack=...), unpacked
+#                     first (default .devkit/caches.tar.xz where it exists): the kernels need not
+#                     compile and the reset states need not settle again
+#   NO_CACHE=1        leave the caches out of $OUT (a later command on the same host compiled and
+#                     settled nothing new); else both go to $OUT/caches.tar.xz
 #   MID=1             each chunk also keeps its checkpoint nearest its middle
 #   EVAL_S=<seconds>  keep that much of the deadline for scripts/evaluate.sh on $RUNS_A's newest
 #                     checkpoint after the chunk (reports in $OUT/eval), and with B_ARGS on $RUNS_B's
@@ -43,6 +46,8 @@ for r in a ${B_ARGS:+b}; do
   fi
 done
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/gpu.txt"
+caches=${CACHES:-.devkit/caches.tar.xz}
+[ -f "$caches" ] && python -m wbpose.tools.cache unpack="$caches"
 deadline=${1:-560}; bench=${2:-bench}; shift $(($# < 2 ? $# : 2))
 if [ "$bench" = bench ]; then
   bash scripts/gpu_check.sh env
@@ -79,6 +84,6 @@ if [ -n "${EVAL_S:-}" ]; then
   [ -n "${B_ARGS:-}" ] && tail -n 20 "$OUT/eval_b.txt"
   echo "evaluated $ck ${ck_b:-} at ${SECONDS}s"
 fi
-[ -z "${NO_CACHE:-}" ] && tar -C "$WARP_CACHE_DIR" -cf - . | xz -3 -T8 > "$OUT/warp-cache.tar.xz"
+[ -z "${NO_CACHE:-}" ] && python -m wbpose.tools.cache pack="$OUT/caches.tar.xz"
 out_limit
 echo "done at ${SECONDS}s: $(cd "$OUT" && find . -type f | tr '\n' ' ')"

@@ -170,7 +170,8 @@ def main(argv: list[str]) -> int:
     args = resolve(parse_overrides(argv), EXTRA)
     import warp as wp
 
-    wp.config.quiet = True  # no banner before the answer
+    wp.config.quiet = True  # no banner before the answer (as wbpose.sim.warp_logging(False))
+    wp.config.log_level = getattr(wp, "LOG_WARNING", wp.config.log_level)
     given = [k for k in EXTRA if args[k]]
     if len(given) > 1:
         raise ConfigError(f"{' and '.join(given)}: pass one of pack=, unpack=, clear=")
