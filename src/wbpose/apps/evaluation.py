@@ -2,13 +2,16 @@
 
 A command term that defines ``evaluation()`` returns an object with
 - ``step(extras, active)``: called after every env step, with the step's extras (``terminated``,
-  ``time_outs``) and the worlds still playing (bool per world);
+  ``time_outs``) and the worlds still playing (bool per world); it may return a bool per world
+  of those that are done before their episodes end (None: none);
 - ``summary() -> dict``: the figures, JSON-ready (play.py writes them into its report, with
   ``episodes`` and ``steps`` added);
-- ``format(result) -> str``: the table play.py prints.
+- ``format(result) -> str``: the table play.py prints;
+- optionally ``before_step()`` (what it must read before the step changes it) and
+  ``progress() -> str`` (added to the progress line).
 
-play.py then runs ``term_rollout`` in place of its pose-tracking rollout (the pose task's command
-has no ``evaluation``, so its report stays as it is).
+play.py runs ``term_rollout`` with it in place of its pose-tracking evaluation
+(``wbpose.apps.play.PoseEvaluation``, which the pose task's command has no need to name).
 """
 
 from __future__ import annotations
@@ -58,14 +61,20 @@ def term_rollout(env, act, evaluation, episodes: int, max_steps: int = 0, record
     limit = max_steps or episodes * env.max_episode_length + 1
     obs = env.get_observations()
     aids = RolloutAids(recorder, video_steps, viewer, progress_s)
+    before = getattr(evaluation, "before_step", None)
+    progress = getattr(evaluation, "progress", None)
     with torch.inference_mode():
         while bool((finished < episodes).any()) and steps < limit:
+            if before is not None:
+                before()
             obs, _, dones, extras = env.step(act(obs))
             steps += 1
             aids.capture(steps)
             active = finished < episodes
-            evaluation.step(extras, active)
+            done_early = evaluation.step(extras, active)
+            if done_early is not None:
+                finished += done_early.long()
             finished += (dones & active).long()
             aids.report(lambda: f"step {steps} of at most {limit}, {int(finished.clamp(max=episodes).sum())} of "
-                                f"{env.num_envs * episodes} episodes")
+                                f"{env.num_envs * episodes} episodes" + (f", {progress()}" if progress else ""))
     return {"episodes": int(finished.clamp(max=episodes).sum()), "steps": steps, **evaluation.summary()}

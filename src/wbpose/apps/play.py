@@ -107,135 +107,145 @@ def shipped_policy() -> Path | None:
 
 
 
+class PoseEvaluation:
+    """The pose-tracking figures of an evaluation rollout (``wbpose.apps.evaluation.term_rollout``'s
+    protocol): each completed command's errors, where its target was, its terrain, its place in the
+    episode and the share of its steps with an arm link on the body; each fall with its cause.
+    With ``max_commands`` a world is done once it completed that many commands of its episode."""
+
+    def __init__(self, env, max_commands: int = 0):
+        import torch
+
+        self.env, self.cmd, self.max_commands = env, env.command_manager.primary, max_commands
+        self.records = {k: [] for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
+        self.terrain_of_world = [env.terrain_col_types[int(t)] for t in env.terrain_types.tolist()]
+        self.terrain_records: list[str] = []
+        # which command each record is: (world, its index in the world's stream of targets), so that
+        # two policies' reports pair command by command (python -m wbpose.tools.compare)
+        self.ids: dict[str, list[int]] = {"world": [], "command": [], "place": []}
+        self.targets: list[list[float]] = []
+        self.target_quats: list[list[float]] = []
+        # each fall: the world, the command it fell in (numbered as above) and its place in the episode,
+        # how long into that command, the failure term(s) that ended it, its terrain, and that command's
+        # target as per_command gives it
+        self.falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [],
+                                       "cause": [], "terrain": [], "target_heading_m": [],
+                                       "target_heading_quat": [], "arm_body_contact_share": []}
+        terms = env.termination_manager
+        self.failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
+        # control steps of each world's current command, and those of them with an arm link on the body
+        self.command_steps = torch.zeros(env.num_envs, device=env.device)
+        self.touching_steps = torch.zeros(env.num_envs, device=env.device)
+        self.contact: list[float] = []
+        env.sim.arm_body_contact()  # the mujoco backend records it from the next step on
+
+    def before_step(self) -> None:
+        # read before the step: a reset within it zeroes both; a command's place in its episode
+        # is one more than the commands the episode had completed before it
+        cmd = self.cmd
+        self.time_in_command = cmd.time_in_command.clone()
+        self.place = cmd.episode_commands.long() + 1
+        # each target where the sampler drew it: in the heading frame of the base at its episode's
+        # start (a completion resamples it and a reset moves that frame within the step)
+        self.target_h, self.target_quat_h = cmd.targets_in_start_heading()
+
+    def step(self, extras: dict, active):
+        import torch
+
+        env, cmd, falls, place = self.env, self.cmd, self.falls, self.place
+        done_cmd = cmd.just_completed & active
+        self.command_steps += 1.0
+        self.touching_steps += env.sim.arm_body_contact()
+        touching_share = self.touching_steps / self.command_steps
+        self.contact += touching_share[done_cmd].tolist()
+        for key in self.records:
+            self.records[key] += cmd.last[key][done_cmd].tolist()
+        worlds = done_cmd.nonzero().flatten()
+        self.terrain_records += [self.terrain_of_world[i] for i in worlds.tolist()]
+        self.ids["world"] += worlds.tolist()
+        self.ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
+        self.ids["place"] += place[worlds].tolist()
+        self.targets += self.target_h[worlds].tolist()
+        self.target_quats += self.target_quat_h[worlds].tolist()
+        fell = (extras["terminated"] & active).nonzero().flatten()
+        if len(fell):
+            terms = env.termination_manager
+            falls["world"] += fell.tolist()
+            falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
+            falls["place"] += place[fell].tolist()
+            falls["time_in_command_s"] += (self.time_in_command[fell] + env.step_dt).tolist()
+            # the terms that ended each episode (the manager's last_cause, set by the step's reset);
+            # none: the world diverged (SimCfg.max_speed, max_base_speed)
+            ended_by = torch.stack([terms.last_cause[n][fell] for n in self.failure_terms], dim=-1).tolist()
+            falls["cause"] += ["+".join(n for n, hit in zip(self.failure_terms, row) if hit) or "unstable"
+                               for row in ended_by]
+            falls["terrain"] += [self.terrain_of_world[i] for i in fell.tolist()]
+            falls["target_heading_m"] += self.target_h[fell].tolist()
+            falls["target_heading_quat"] += self.target_quat_h[fell].tolist()
+            falls["arm_body_contact_share"] += touching_share[fell].tolist()
+        new_command = cmd.just_completed | extras["terminated"] | extras["time_outs"]
+        self.command_steps.masked_fill_(new_command, 0.0)
+        self.touching_steps.masked_fill_(new_command, 0.0)
+        # the world has played what it was to play
+        return done_cmd & (place >= self.max_commands) if self.max_commands else None
+
+    def progress(self) -> str:
+        return f"{len(self.records['pos_window'])} commands, {len(self.falls['world'])} falls"
+
+    def summary(self) -> dict[str, Any]:
+        records, ids, contact = self.records, self.ids, self.contact
+        deg = 180.0 / math.pi
+
+        def grouped(keys: list) -> dict[str, dict]:
+            """The window errors summed up per value of ``keys`` (one per completed command)."""
+            out = {}
+            for key in sorted(set(keys)):
+                sel = [i for i, k in enumerate(keys) if k == key]
+                out[str(key)] = {
+                    "commands": len(sel),
+                    "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
+                    "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
+                }
+            return out
+
+        pos_window_cm = [100.0 * x for x in records["pos_window"]]
+        return {
+            "per_terrain": grouped(self.terrain_records),
+            # by place in the episode: the first command starts from the reset's q_def, the later ones
+            # from wherever the last target left the arm, and the two track differently
+            "per_place": grouped(ids["place"]),
+            "commands": len(records["pos_window"]),
+            "failures": len(self.falls["world"]),
+            "position_error_window_cm": percentiles(pos_window_cm),
+            "orientation_error_window_deg": percentiles([deg * x for x in records["rot_window"]]),
+            "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
+            "orientation_error_final_deg": percentiles([deg * x for x in records["rot_final"]]),
+            "position_tail": tail_shares(pos_window_cm),
+            # the share of control steps in which an arm link touches the trunk, a leg or the arm
+            "arm_body_contact": {"mean_share": float(sum(contact) / len(contact)) if contact else math.nan,
+                                 "commands_touching": int(sum(c > 0.0 for c in contact))},
+            "paper_flat_mean": PAPER_FLAT_MEAN,
+            "per_command": {"pos_window_cm": pos_window_cm,
+                            "rot_window_deg": [deg * x for x in records["rot_window"]],
+                            "arm_body_contact_share": contact,
+                            "terrain": self.terrain_records, **ids, "target_heading_m": self.targets,
+                            "target_heading_quat": self.target_quats},
+            "per_failure": self.falls,
+        }
+
+    def format(self, result: dict[str, Any]) -> str:
+        return format_report(result)
+
+
 def rollout(env, act, episodes: int, max_steps: int = 0, recorder=None, video_steps: int = 0,
             max_commands: int = 0, viewer=None, progress_s: float = 0.0) -> dict[str, Any]:
     """Run until every world finished ``episodes`` episodes (with ``max_commands``: or completed
-    that many commands of its episode); gather per-command figures. ``recorder``, ``viewer`` and
-    ``progress_s``: ``wbpose.apps.evaluation.RolloutAids``."""
-    import torch
+    that many commands of its episode); the pose-tracking figures (``PoseEvaluation``).
+    ``recorder``, ``viewer`` and ``progress_s``: ``wbpose.apps.evaluation.RolloutAids``."""
+    from wbpose.apps.evaluation import term_rollout
 
-    from wbpose.apps.evaluation import RolloutAids
-
-    env.set_training(False)
-    cmd = env.command_manager.primary
-    finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
-    records = {k: [] for k in ("pos_window", "rot_window", "pos_final", "rot_final")}
-    terrain_of_world = [env.terrain_col_types[int(t)] for t in env.terrain_types.tolist()]
-    terrain_records: list[str] = []
-    # which command each record is: (world, its index in the world's stream of targets), so that
-    # two policies' reports pair command by command (python -m wbpose.tools.compare)
-    ids: dict[str, list[int]] = {"world": [], "command": [], "place": []}
-    targets: list[list[float]] = []
-    target_quats: list[list[float]] = []
-    # each fall: the world, the command it fell in (numbered as above) and its place in the episode,
-    # how long into that command, the failure term(s) that ended it, its terrain, and that command's
-    # target as per_command gives it
-    falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [], "cause": [],
-                              "terrain": [], "target_heading_m": [], "target_heading_quat": []}
-    terms = env.termination_manager
-    failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
-    # control steps of each world's current command, and those of them with an arm link on the body
-    command_steps = torch.zeros(env.num_envs, device=env.device)
-    touching_steps = torch.zeros(env.num_envs, device=env.device)
-    contact: list[float] = []
-    env.sim.arm_body_contact()  # the mujoco backend records it from the next step on
-    falls["arm_body_contact_share"] = []
-    steps = 0
-    limit = max_steps or episodes * env.max_episode_length + 1
-    obs = env.get_observations()
-    aids = RolloutAids(recorder, video_steps, viewer, progress_s)
-    with torch.inference_mode():
-        while bool((finished < episodes).any()) and steps < limit:
-            # read before the step: a reset within it zeroes both; a command's place in its episode
-            # is one more than the commands the episode had completed before it
-            time_in_command = cmd.time_in_command.clone()
-            place = cmd.episode_commands.long() + 1
-            # each target where the sampler drew it: in the heading frame of the base at its episode's
-            # start (a completion resamples it and a reset moves that frame within the step)
-            target_h, target_quat_h = cmd.targets_in_start_heading()
-            obs, _, dones, extras = env.step(act(obs))
-            steps += 1
-            aids.capture(steps)
-            active = finished < episodes
-            done_cmd = cmd.just_completed & active
-            command_steps += 1.0
-            touching_steps += env.sim.arm_body_contact()
-            touching_share = touching_steps / command_steps
-            contact += touching_share[done_cmd].tolist()
-            for key in records:
-                records[key] += cmd.last[key][done_cmd].tolist()
-            worlds = done_cmd.nonzero().flatten()
-            terrain_records += [terrain_of_world[i] for i in worlds.tolist()]
-            ids["world"] += worlds.tolist()
-            ids["command"] += (cmd.command_index[worlds] - 1).tolist()  # a completion has resampled
-            ids["place"] += place[worlds].tolist()
-            targets += target_h[worlds].tolist()
-            target_quats += target_quat_h[worlds].tolist()
-            fell = (extras["terminated"] & active).nonzero().flatten()
-            if len(fell):
-                falls["world"] += fell.tolist()
-                falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
-                falls["place"] += place[fell].tolist()
-                falls["time_in_command_s"] += (time_in_command[fell] + env.step_dt).tolist()
-                # the terms that ended each episode (the manager's last_cause, set by the step's reset);
-                # none: the world diverged (SimCfg.max_speed, max_base_speed)
-                ended_by = torch.stack([terms.last_cause[n][fell] for n in failure_terms], dim=-1).tolist()
-                falls["cause"] += ["+".join(n for n, hit in zip(failure_terms, row) if hit) or "unstable"
-                                   for row in ended_by]
-                falls["terrain"] += [terrain_of_world[i] for i in fell.tolist()]
-                falls["target_heading_m"] += target_h[fell].tolist()
-                falls["target_heading_quat"] += target_quat_h[fell].tolist()
-                falls["arm_body_contact_share"] += touching_share[fell].tolist()
-            new_command = cmd.just_completed | dones
-            command_steps.masked_fill_(new_command, 0.0)
-            touching_steps.masked_fill_(new_command, 0.0)
-            if max_commands:  # the world has played what it was to play
-                finished += (done_cmd & (place >= max_commands)).long()
-            finished += (dones & active).long()
-            aids.report(lambda: f"step {steps} of at most {limit}, {int(finished.clamp(max=episodes).sum())} of "
-                                f"{env.num_envs * episodes} episodes, {len(records['pos_window'])} commands, "
-                                f"{len(falls['world'])} falls")
-    deg = 180.0 / math.pi
-
-    def grouped(keys: list) -> dict[str, dict]:
-        """The window errors summed up per value of ``keys`` (one per completed command)."""
-        out = {}
-        for key in sorted(set(keys)):
-            sel = [i for i, k in enumerate(keys) if k == key]
-            out[str(key)] = {
-                "commands": len(sel),
-                "position_error_window_cm": percentiles([100.0 * records["pos_window"][i] for i in sel]),
-                "orientation_error_window_deg": percentiles([deg * records["rot_window"][i] for i in sel]),
-            }
-        return out
-
-    per_terrain = grouped(terrain_records)
-    # by place in the episode: the first command starts from the reset's q_def, the later ones from
-    # wherever the last target left the arm, and the two track differently
-    per_place = grouped(ids["place"])
-    pos_window_cm = [100.0 * x for x in records["pos_window"]]
-    return {
-        "per_terrain": per_terrain,
-        "per_place": per_place,
-        "commands": len(records["pos_window"]),
-        "episodes": int(finished.clamp(max=episodes).sum()),
-        "failures": len(falls["world"]),
-        "position_error_window_cm": percentiles(pos_window_cm),
-        "orientation_error_window_deg": percentiles([deg * x for x in records["rot_window"]]),
-        "position_error_final_cm": percentiles([100.0 * x for x in records["pos_final"]]),
-        "orientation_error_final_deg": percentiles([deg * x for x in records["rot_final"]]),
-        "position_tail": tail_shares(pos_window_cm),
-        # the share of control steps in which an arm link touches the trunk, a leg or the arm
-        "arm_body_contact": {"mean_share": float(sum(contact) / len(contact)) if contact else math.nan,
-                             "commands_touching": int(sum(c > 0.0 for c in contact))},
-        "paper_flat_mean": PAPER_FLAT_MEAN,
-        "per_command": {"pos_window_cm": pos_window_cm,
-                        "rot_window_deg": [deg * x for x in records["rot_window"]],
-                        "arm_body_contact_share": contact,
-                        "terrain": terrain_records, **ids, "target_heading_m": targets,
-                        "target_heading_quat": target_quats},
-        "per_failure": falls,
-    }
+    return term_rollout(env, act, PoseEvaluation(env, max_commands), episodes, max_steps, recorder, video_steps,
+                        viewer=viewer, progress_s=progress_s)
 
 
 def format_report(result: dict[str, Any]) -> str:
@@ -559,13 +569,11 @@ def main(argv: list[str]) -> int:
         from wbpose.apps.media import Viewer
 
         viewer = Viewer(env)
+    if own is None:
+        own = PoseEvaluation(env, max_commands=2 if labels else 0)
     try:
-        if own is not None:
-            result = term_rollout(env, act, own, args["episodes"], args["max_steps"], recorder, args["video_steps"],
-                                  viewer=viewer, progress_s=args["progress_s"])
-        else:
-            result = rollout(env, act, args["episodes"], args["max_steps"], recorder, args["video_steps"],
-                             max_commands=2 if labels else 0, viewer=viewer, progress_s=args["progress_s"])
+        result = term_rollout(env, act, own, args["episodes"], args["max_steps"], recorder, args["video_steps"],
+                              viewer=viewer, progress_s=args["progress_s"])
     finally:
         if viewer is not None:
             viewer.close()
@@ -583,7 +591,7 @@ def main(argv: list[str]) -> int:
         print(f"command integrator: gain {i['gain']:g}/s from {i['start_s']:g} s into each command, keypoints "
               f"within {100 * i['max_error_m']:g} cm, offsets up to {100 * i['limit_m']:g} cm "
               f"(env.commands.<name>.params.integral_gain=0: the policy alone)")
-    print(own.format(result) if own is not None else format_report(result))
+    print(own.format(result))
     if labels:
         from wbpose.targets import format_per_move  # imports mujoco: not at module level (choose_gl_backend first)
 
