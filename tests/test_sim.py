@@ -253,7 +253,8 @@ def test_worlds_and_device_are_simulation_arguments_not_settings(alma, alma_mode
     names = [f.name for f in dataclasses.fields(SimCfg)]
     assert not {"num_worlds", "device", "per_world_fields"} & set(names)
     assert names == ["timestep", "decimation", "nconmax", "njmax", "iterations", "ls_iterations", "cone",
-                     "impratio", "max_speed", "max_base_speed", "backend", "threads", "cuda_graph", "graph_env_step"]
+                     "impratio", "max_speed", "max_base_speed", "broadphase", "backend", "threads", "cuda_graph",
+                     "graph_env_step"]
     assert type(EnvCfg().sim) is SimCfg
     sim = Simulation(copy.copy(alma_model), alma, SimCfg(decimation=2), num_worlds=3, device="cpu")
     assert (sim.num_worlds, sim.device, sim.step_dt) == (3, "cpu", pytest.approx(0.01))
