@@ -8,6 +8,7 @@ and TensorBoard events. Exporting a run's policy (``exported/``) is ``wbpose.exp
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -153,8 +154,6 @@ class Runner(OnPolicyRunner):
         cards, says how long it trained where (``training_time``). With WBPOSE_CONCURRENT_RUNS=<n>
         in the environment (n > 1: an A/B's arms sharing one card, as scripts/gpu_chunk.sh runs them)
         the segment adds ``concurrent_runs``: each run then trained at about 1/n of its rate."""
-        import os
-
         device = str(self.device)
         name = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
         segment = {"device": name, "num_envs": int(self.env.num_envs), "from_iteration": self._first_iteration,

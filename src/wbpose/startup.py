@@ -37,12 +37,14 @@ def process_age_s() -> float | None:
 
 @contextlib.contextmanager
 def timed(name: str):
-    """Adds the block's wall time to phase ``name``."""
-    start = time.perf_counter()
+    """Adds the block's wall time to phase ``name``; yields a dict whose ``"seconds"`` holds that
+    time once the block has ended (for the caller's own message)."""
+    start, took = time.perf_counter(), {"seconds": 0.0}
     try:
-        yield
+        yield took
     finally:
-        _PHASES[name] = _PHASES.get(name, 0.0) + time.perf_counter() - start
+        took["seconds"] = time.perf_counter() - start
+        _PHASES[name] = _PHASES.get(name, 0.0) + took["seconds"]
 
 
 def kernel_cache_dir() -> Path | None:

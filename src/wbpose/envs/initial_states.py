@@ -27,7 +27,6 @@ import hashlib
 import json
 import math
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -144,13 +143,12 @@ def load_or_settle(robot, terrain, mjm, device=None, solver: dict | None = None,
             pass  # a broken cache file is rebuilt
     from wbpose.startup import timed
 
-    start = time.perf_counter()
-    with timed("initial states settled"):
+    with timed("initial states settled") as took:
         data = settle(robot, terrain, mjm, device=device, **params)
     save(path, data, {"robot": robot.name, "terrain_key": terrain.key(), "params": params, "solver": solver or {},
                       "source": "settle"})
     valid = data["valid"]
-    print(f"initial states: settled {valid.size} robots in {time.perf_counter() - start:.0f} s, kept {int(valid.sum())} "
+    print(f"initial states: settled {valid.size} robots in {took['seconds']:.0f} s, kept {int(valid.sum())} "
           f"({100.0 * valid.mean():.0f} %), cached in {path}")
     return data
 
