@@ -32,7 +32,7 @@
 #                     checkpoint after the chunk (reports in $OUT/eval), and with B_ARGS on $RUNS_B's
 #                     too, at the same time (reports in $OUT/eval_b): paired with
 #                     python -m wbpose.tools.compare once fetched
-#   EVAL_WHAT=<part>  what evaluate.sh runs (flat, transitions, ...; default all)
+#   EVAL_WHAT=<parts> what evaluate.sh runs (flat, transitions, flat,transitions, ...; default all)
 # At the end $OUT is folded to at most $OUT_MAX_FILES files (scripts/device_env.sh's out_limit).
 . scripts/device_env.sh
 runs_a=${RUNS_A:-.runs/a}; runs_b=${RUNS_B:-.runs/b}
