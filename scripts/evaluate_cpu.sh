@@ -10,7 +10,7 @@
 #             or older than the checkpoint)
 #   sweep     the checkpoint with the EE mass fixed at 2.5 ... 4.5 kg, 64 worlds x 3 episodes
 #   terrains  the rough mix with every cell at level 5 and at level 9, 120 worlds x 2 episodes
-#   deploy    the exported file on C MuJoCo, 300 targets, seed 0 (deploy.py)
+#   deploy    the exported file on C MuJoCo, 900 targets, seed 0 (deploy.py)
 # Reports are <out>/<part>.json as `python -m wbpose.tools.ship eval=<out>` reads them (flat.json,
 # mass_<kg>.json, terrains_level<k>.json, deploy.json), seed_<n>.json and seeds_pooled.json (the
 # four seeds' commands together); one summary line per
@@ -87,7 +87,7 @@ EOF
     terrains) for l in 5 9; do play "terrains_level$l" checkpoint="$ck" num_envs=120 episodes=2 level=$l device=cpu; done ;;
     deploy)
       export_policy
-      python deploy.py policy="$policy" num_targets=300 seed=0 report="$out/deploy.json" > "$out/deploy.log" 2>&1 \
+      python deploy.py policy="$policy" num_targets=900 seed=0 report="$out/deploy.json" > "$out/deploy.log" 2>&1 \
         || { echo "deploy.py failed: see $out/deploy.log" >&2; exit 1; }
       summary deploy "$out/deploy.json" ;;
   esac
