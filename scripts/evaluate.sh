@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The evaluation of one checkpoint on a GPU host, every play.py run at once; outputs (one report
 # and one log per protocol) to <out dir>:
-#   bash scripts/evaluate.sh <checkpoint> <out dir> [<worlds, default 4096>] [flat|sweep|terrains|transitions|all (default)]
+#   bash scripts/evaluate.sh <checkpoint> <out dir> [<worlds, default 4096>] [flat|sweep|terrains|transitions|all (default), or several joined by commas]
 # flat: flat ground, EE payload U[0, 2] kg (one episode per world: 3 commands each); sweep: the same
 # with the payload fixed at 2.5 ... 4.5 kg (the paper's Table I); terrains: the rough mix, every
 # terrain type at the hardest level (9) and at the middle one (5); transitions: the transition
