@@ -263,3 +263,16 @@ def test_train_then_play_reports_velocity_errors(tmp_path):
     meta = json.loads((runs[0] / "exported" / "policy.json").read_text())  # the export path works for the task
     assert meta["task"] == "locomotion_flat" and meta["num_actions"] == 12 and meta["observation"]["dim"] == 60
     assert meta["command"]["lin_vel_x"] == [-1.0, 1.0] and len(meta["joint_names"]) == 12
+
+
+def test_the_walked_states_hint_names_a_key_the_pose_task_takes():
+    """The reset's one line names ``env.events.<reset term>.params.walked=false``: for the pose
+    task that key is a declared parameter, so the command line the line suggests is accepted,
+    and the settled states stay the default's fallback only while it is true."""
+    from wbpose.apps.common import build_configs
+    from wbpose.cli import parse_overrides
+
+    task = tasks.get("pose_tracking")
+    assert task.env_cfg().events["reset_robot"].params["walked"] is True
+    env_cfg = build_configs(task, parse_overrides(["env.events.reset_robot.params.walked=false"]), {})[0]
+    assert env_cfg.events["reset_robot"].params["walked"] is False

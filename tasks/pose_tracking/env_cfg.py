@@ -175,9 +175,11 @@ def termination_terms() -> dict[str, TerminationTermCfg]:
 
 def event_terms() -> dict[str, EventTermCfg]:
     return {
-        # reset states settled on every terrain cell (wbpose.envs.initial_states)
+        # reset states settled on every terrain cell (wbpose.envs.initial_states), or those a
+        # locomotion policy walked there where the cache holds them (walked=False: settled only)
         "reset_robot": EventTermCfg(mdp.ResetFromDataset, mode="reset", params={
-            "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0}),
+            "source": "settle", "path": "", "per_cell": 16, "duration_s": 2.0, "max_tilt_deg": 55.0,
+            "walked": True}),
         # a quarter of the training episodes start the arm in a stored workspace configuration, the
         # rest at q_def: from scratch, 1.26 cm lower flat mean error at 1700 iterations than with
         # every arm at q_def (docs/training.md)
