@@ -467,3 +467,45 @@ def test_a_checkpoint_inside_the_warm_up_resumes_inside_it():
     played.load(copy.deepcopy(saved), {"actor": True, "iteration": True}, True)  # play / export: no training state
     assert not played.actor_frozen
 
+
+
+@pytest.mark.parametrize("rnd", [False, True])
+def test_the_episode_logger_keeps_rsl_rls_episode_figures_reading_once_per_iteration(rnd, monkeypatch):
+    """wbpose.rl.EpisodeLogger against rsl_rl's Logger over the same steps: the same finished
+    episodes' rewards and lengths in the same order (the last 100 kept), the running sums alike,
+    and no host read until the iteration's log."""
+    from rsl_rl.utils.logger import Logger
+
+    from wbpose.rl import EpisodeLogger
+
+    cfg = {"algorithm": {"rnd_cfg": {"weight": 1.0} if rnd else None}, "num_steps_per_env": 24}
+    kwargs = dict(log_dir=None, cfg=cfg, env_cfg={}, num_envs=ENVS, is_distributed=False, gpu_world_size=1,
+                  gpu_global_rank=0, device="cpu")
+    ours, theirs = EpisodeLogger(**kwargs), Logger(**kwargs)
+    ours.writer = theirs.writer = object()  # logging on (rsl_rl skips the bookkeeping without a writer)
+    gen = torch.Generator().manual_seed(3)
+    reads = []
+    monkeypatch.setattr(torch.Tensor, "cpu", lambda self, _f=torch.Tensor.cpu: reads.append(1) or _f(self))
+    for it in range(3):
+        ours_reads = 0
+        for _ in range(24):
+            rewards = torch.randn(ENVS, generator=gen)
+            dones = (torch.rand(ENVS, generator=gen) < 0.08).float()
+            intrinsic = torch.rand(ENVS, generator=gen) if rnd else None
+            before = len(reads)
+            ours.process_env_step(rewards, dones, {}, intrinsic)
+            ours_reads += len(reads) - before
+            before = len(reads)
+            theirs.process_env_step(rewards, dones, {}, intrinsic)
+            assert len(reads) > before  # rsl_rl moves the finished episodes to the host every step
+        assert ours_reads == 0
+        ours.flush()
+        assert len(theirs.rewbuffer) > 0
+        assert list(ours.rewbuffer) == pytest.approx(list(theirs.rewbuffer))
+        assert list(ours.lenbuffer) == list(theirs.lenbuffer)
+        if rnd:
+            assert list(ours.erewbuffer) == pytest.approx(list(theirs.erewbuffer))
+            assert list(ours.irewbuffer) == pytest.approx(list(theirs.irewbuffer))
+        assert torch.allclose(ours.cur_reward_sum, theirs.cur_reward_sum)
+        assert torch.equal(ours.cur_episode_length, theirs.cur_episode_length)
+    assert len(theirs.rewbuffer) == 100  # the deque's bound reached: the kept episodes are the latest

@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.logger import Logger
 
 from wbpose.config import to_dict
 from wbpose.errors import ConfigError
@@ -24,12 +25,68 @@ from wbpose.io import atomic_path, atomic_write_text, dump_yaml
 _MODEL_RE = re.compile(r"model_(\d+)\.pt$")
 
 
+class EpisodeLogger(Logger):
+    """rsl_rl's Logger without its host reads in the rollout. rsl_rl's ``process_env_step`` moves
+    each step's finished episodes' reward sums and lengths to the host (``nonzero``, ``.cpu()``),
+    which stalls the host on the GPU 24 times an iteration, so that it cannot queue the next step
+    while the GPU runs this one. Here each step keeps those sums on the device, and ``log`` moves
+    the iteration's at once before rsl_rl's own ``log`` reads the buffers: the same episodes, in
+    the same order (step by step, world by world), the same figures."""
+
+    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
+        if self.writer is None:
+            return
+        if "episode" in extras:
+            self.ep_extras.append(extras["episode"])
+        elif "log" in extras:
+            self.ep_extras.append(extras["log"])
+        sums = [self.cur_reward_sum]
+        if intrinsic_rewards is not None:
+            self.cur_ereward_sum += rewards
+            self.cur_ireward_sum += intrinsic_rewards
+            self.cur_reward_sum += rewards + intrinsic_rewards
+            sums += [self.cur_ereward_sum, self.cur_ireward_sum]
+        else:
+            self.cur_reward_sum += rewards
+        self.cur_episode_length += 1
+        done = (dones > 0).reshape(-1)
+        pending = self.__dict__.setdefault("_pending", [])
+        pending.append((done, torch.stack([*sums, self.cur_episode_length])))
+        for buf in (*sums, self.cur_episode_length):
+            buf.masked_fill_(done, 0.0)
+
+    def flush(self) -> None:
+        """The finished episodes' figures since the last flush, into rsl_rl's buffers (one host read)."""
+        pending = self.__dict__.get("_pending")
+        if not pending:
+            return
+        done = torch.stack([d for d, _ in pending]).cpu()
+        values = torch.stack([v for _, v in pending]).cpu()  # (steps, figures, worlds)
+        pending.clear()
+        buffers = [self.rewbuffer]
+        if values.shape[1] == 4:
+            buffers += [self.erewbuffer, self.irewbuffer]
+        buffers.append(self.lenbuffer)
+        for t in range(done.shape[0]):
+            for buf, row in zip(buffers, values[t]):
+                buf.extend(row[done[t]].tolist())
+
+    def log(self, *args, **kwargs) -> None:
+        self.flush()
+        super().log(*args, **kwargs)
+
+
 class Runner(OnPolicyRunner):
-    """OnPolicyRunner whose checkpoints are atomic and carry the env's own state, and which
-    follows the agent's exploration schedule (``wbpose.agents.ScheduleCfg``) by iteration."""
+    """OnPolicyRunner whose checkpoints are atomic and carry the env's own state, which follows
+    the agent's exploration schedule (``wbpose.agents.ScheduleCfg``) by iteration, and whose
+    logger reads the finished episodes once per iteration (``EpisodeLogger``)."""
 
     def __init__(self, *args, schedule: Any = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        old = self.logger
+        self.logger = EpisodeLogger(log_dir=old.log_dir, cfg=old.cfg, env_cfg=old.env_cfg, num_envs=old.num_envs,
+                                    is_distributed=self.is_distributed, gpu_world_size=old.gpu_world_size,
+                                    gpu_global_rank=self.gpu_global_rank, device=old.device)
         self.schedule = schedule
         self.train_time: list[dict] = []  # the loaded checkpoint's record, this process's segment appended on save
         self._first_iteration = self.current_learning_iteration

@@ -351,6 +351,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
             alg.update()
             wp.synchronize_device(dev)
             t2 = time.perf_counter()
+            runner.logger.flush()  # the episodes' figures, moved to the host at the log as in training
             if dev.startswith("cuda"):
                 peak = max(peak, _gpu_used_gib(dev))
             if it > 0:
