@@ -509,3 +509,74 @@ def test_the_episode_logger_keeps_rsl_rls_episode_figures_reading_once_per_itera
         assert torch.allclose(ours.cur_reward_sum, theirs.cur_reward_sum)
         assert torch.equal(ours.cur_episode_length, theirs.cur_episode_length)
     assert len(theirs.rewbuffer) == 100  # the deque's bound reached: the kept episodes are the latest
+
+
+def test_the_finite_check_reads_once_per_iteration_and_names_the_culprit(monkeypatch):
+    """wbpose.rl.FiniteCheck in place of rsl_rl's per-step check_nan: no host read while the
+    rollout steps, one at the update, and a ValueError naming the group (or the rewards) that
+    held a NaN or Inf value at any step of the rollout."""
+    from wbpose.rl import FiniteCheck
+
+    check = FiniteCheck()
+    reads = []
+    monkeypatch.setattr(torch.Tensor, "cpu", lambda self, _f=torch.Tensor.cpu: reads.append(1) or _f(self))
+    monkeypatch.setattr(torch.Tensor, "item", lambda self, _f=torch.Tensor.item: reads.append(1) or _f(self))
+    obs = TensorDict({"policy": torch.randn(ENVS, OBS), "critic": torch.randn(ENVS, OBS)}, batch_size=[ENVS])
+    rewards, dones = torch.randn(ENVS), torch.zeros(ENVS)
+    for _ in range(5):
+        check.step(obs, rewards, dones)
+    assert reads == []
+    check.raise_if_not_finite()  # all finite
+    assert len(reads) == 1
+    bad = obs.clone()
+    bad["critic"][3, 2] = float("nan")
+    check.step(obs, rewards, dones)
+    check.step(bad, rewards, dones)  # one step of the rollout is enough
+    check.step(obs, rewards, dones)
+    with pytest.raises(ValueError, match="observation group 'critic'"):
+        check.raise_if_not_finite()
+    check.step(obs, torch.full((ENVS,), float("inf")), dones)
+    with pytest.raises(ValueError, match="the rewards"):
+        check.raise_if_not_finite()
+    check.raise_if_not_finite()  # nothing pending: no read, no error
+
+
+class _NanEnv:
+    """A VecEnv of random observations whose rewards turn NaN at step ``nan_at``."""
+
+    def __init__(self, nan_at: int):
+        self.num_envs, self.num_actions, self.max_episode_length, self.device = ENVS, ACT, 50, "cpu"
+        self.episode_length_buf = torch.zeros(ENVS, dtype=torch.long)
+        self.cfg, self.steps, self.nan_at = {}, 0, nan_at
+
+    def get_observations(self):
+        return TensorDict({"policy": torch.randn(ENVS, OBS), "critic": torch.randn(ENVS, OBS)}, batch_size=[ENVS])
+
+    def step(self, actions):
+        self.steps += 1
+        rewards = torch.full((ENVS,), float("nan")) if self.steps == self.nan_at else torch.randn(ENVS)
+        return self.get_observations(), rewards, torch.zeros(ENVS, dtype=torch.long), {"time_outs": torch.zeros(ENVS)}
+
+
+@pytest.mark.parametrize("nan_at", [None, 30])
+def test_the_runner_stops_before_learning_from_a_rollout_with_nan(nan_at):
+    """With check_for_nan (the default), a NaN reward anywhere in a rollout ends training with
+    rsl_rl's kind of error before that rollout's update; a finite run trains on."""
+    from wbpose.agents import AgentCfg
+    from wbpose.rl import Runner
+
+    agent = AgentCfg(num_steps_per_env=STEPS, max_iterations=6)
+    agent.obs_groups = {"actor": ["policy"], "critic": ["critic"]}
+    agent.algorithm.class_name = "PPO"
+    runner = Runner(_NanEnv(nan_at or 10**9), agent.to_rsl_rl(), log_dir=None, device="cpu")
+    updates = []
+    update = runner.alg.update
+    runner.alg.update = lambda: updates.append(1) or update()
+    if nan_at is None:
+        runner.learn(6)
+        assert len(updates) == 6
+    else:
+        with pytest.raises(ValueError, match="rewards .* NaN or Inf"):
+            runner.learn(6)
+        assert len(updates) == (nan_at - 1) // STEPS  # the rollouts before the one with the NaN
+    assert runner.cfg["check_for_nan"] is True  # restored after learning

@@ -76,6 +76,36 @@ class EpisodeLogger(Logger):
         super().log(*args, **kwargs)
 
 
+class FiniteCheck:
+    """rsl_rl's ``check_for_nan`` without its host reads in the rollout: rsl_rl's check reads the
+    device four times a step; this one keeps, per observation group and for the rewards and
+    dones, whether every value so far was finite, and ``raise_if_not_finite`` (before the update)
+    reads that once per iteration and raises ValueError naming the first culprit, so a rollout
+    with NaN or Inf values is never learned from."""
+
+    def __init__(self) -> None:
+        self.names: list[str] = []
+        self.finite: torch.Tensor | None = None
+
+    def step(self, obs, rewards: torch.Tensor, dones: torch.Tensor) -> None:
+        tensors = [*obs.values(), rewards, dones]
+        flags = torch.stack([torch.isfinite(t).all() for t in tensors])
+        if self.finite is None:
+            self.names, self.finite = [*obs.keys(), "rewards", "dones"], flags
+        else:
+            self.finite &= flags
+
+    def raise_if_not_finite(self) -> None:
+        if self.finite is None:
+            return
+        ok, self.finite = self.finite.cpu().tolist(), None
+        bad = [name for name, good in zip(self.names, ok) if not good]
+        if bad:
+            what = f"the observation group {bad[0]!r}" if bad[0] not in ("rewards", "dones") else f"the {bad[0]}"
+            raise ValueError(f"{what} returned by the environment in the last rollout contains NaN or Inf values; "
+                             f"this usually indicates a bug in the environment's step() or reset()")
+
+
 class Runner(OnPolicyRunner):
     """OnPolicyRunner whose checkpoints are atomic and carry the env's own state, which follows
     the agent's exploration schedule (``wbpose.agents.ScheduleCfg``) by iteration, and whose
@@ -97,8 +127,9 @@ class Runner(OnPolicyRunner):
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         # Each iteration's schedule applies before its first action is drawn (so the rollout, the
         # update and the log of that iteration all see it), whatever iteration a run resumes at.
-        act, update = self.alg.act, self.alg.update
+        act, update, process = self.alg.act, self.alg.update, self.alg.process_env_step
         start, self.updates_done = self.current_learning_iteration, 0
+        finite = FiniteCheck() if self.cfg.get("check_for_nan", True) else None
         scheduled = self.schedule is not None and self.schedule.start is not None
         due = {"schedule": scheduled}
         count = getattr(getattr(self.env, "env", None), "unstable_count", None)
@@ -110,7 +141,13 @@ class Runner(OnPolicyRunner):
                 due["schedule"] = False
             return act(obs)
 
+        def checked_process(obs, rewards, dones, extras):
+            finite.step(obs, rewards, dones)
+            return process(obs, rewards, dones, extras)
+
         def counted_update():
+            if finite is not None:
+                finite.raise_if_not_finite()
             first = self.updates_done == 0 and self.startup is not None
             if first:
                 self.startup.mark("first rollout")
@@ -123,10 +160,15 @@ class Runner(OnPolicyRunner):
             return losses
 
         self.alg.act, self.alg.update = scheduled_act, counted_update
+        if finite is not None:  # our check in place of rsl_rl's per-step one
+            self.alg.process_env_step, self.cfg["check_for_nan"] = checked_process, False
         try:
             return super().learn(num_learning_iterations, init_at_random_ep_len)
         finally:
             del self.alg.act, self.alg.update
+            if finite is not None:
+                del self.alg.process_env_step
+                self.cfg["check_for_nan"] = True
 
     def _report_startup(self) -> None:
         self.startup.mark("first update")

@@ -313,12 +313,10 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
               env_overrides: dict | None = None) -> list[dict]:
     """``agent_overrides``: dotted keys of the agent config (``algorithm.num_mini_batches``...)
     to time a variant of the task's PPO settings."""
-    from rsl_rl.utils import check_nan
-
     from wbpose import tasks
     from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
-    from wbpose.rl import Runner
+    from wbpose.rl import FiniteCheck, Runner
 
     task = tasks.get(task_name)
     rows = []
@@ -334,6 +332,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
         obs = vec.get_observations().to(str(env.device))
         alg.train_mode()
         collect, learn, peak = [], [], 0.0
+        finite = FiniteCheck() if agent.check_for_nan else None
         for it in range(iterations + 1):  # the first iteration warms up (and captures the step)
             wp.synchronize_device(dev)
             t0 = time.perf_counter()
@@ -341,13 +340,15 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
                 for _ in range(agent.num_steps_per_env):
                     actions = alg.act(obs)
                     obs, rewards, dones, extras = vec.step(actions)
-                    if agent.check_for_nan:  # as the runner does (4 host reads per step)
-                        check_nan(obs, rewards, dones)
+                    if finite is not None:  # as the runner checks: on the device, read at the update
+                        finite.step(obs, rewards, dones)
                     alg.process_env_step(obs, rewards, dones, extras)
                     runner.logger.process_env_step(rewards, dones, extras)
                 alg.compute_returns(obs)
             wp.synchronize_device(dev)
             t1 = time.perf_counter()
+            if finite is not None:
+                finite.raise_if_not_finite()
             alg.update()
             wp.synchronize_device(dev)
             t2 = time.perf_counter()
