@@ -156,3 +156,43 @@ def test_hard_command_replay_runs_inside_the_graph_and_follows_set_training():
     for _ in range(30):
         env.step(torch.zeros(64, 18, device="cuda"))
     assert int(cmd.replay_pushed) == stored and int(cmd.replayed) == replayed
+
+
+def test_a_training_rollout_step_reads_nothing_from_the_gpu():
+    """The runner's rollout, step by step as rsl_rl's loop runs it (action, env step, the NaN
+    check, the storage, the logger's bookkeeping), under torch's sync debug mode: any host read
+    inside it raises. The reads come once per iteration, at the update and the log."""
+    from wbpose import tasks
+    from wbpose.envs.rsl_rl import RslRlVecEnv
+    from wbpose.rl import FiniteCheck, Runner
+
+    env = make_env(True, n=256)
+    env.set_training(True)
+    vec = RslRlVecEnv(env)
+    agent = tasks.get("pose_tracking_flat").agent_cfg()
+    runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device="cuda")
+    runner.logger.writer = object()  # the logger's bookkeeping on, as in training
+    alg, finite = runner.alg, FiniteCheck()
+    obs = vec.get_observations().to("cuda")
+    alg.train_mode()
+
+    def step(obs):
+        actions = alg.act(obs)
+        obs, rewards, dones, extras = vec.step(actions)
+        finite.step(obs, rewards, dones)
+        alg.process_env_step(obs, rewards, dones, extras)
+        runner.logger.process_env_step(rewards, dones, extras)
+        return obs
+
+    with torch.inference_mode():
+        for _ in range(3):  # the first step captures the env's graph
+            obs = step(obs)
+        torch.cuda.synchronize()
+        torch.cuda.set_sync_debug_mode("error")
+        try:
+            for _ in range(5):
+                obs = step(obs)
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
+    finite.raise_if_not_finite()
+    runner.logger.flush()
