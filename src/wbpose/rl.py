@@ -33,6 +33,11 @@ class EpisodeLogger(Logger):
     the iteration's at once before rsl_rl's own ``log`` reads the buffers: the same episodes, in
     the same order (step by step, world by world), the same figures."""
 
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._pending: list[tuple[torch.Tensor, torch.Tensor]] = []
+        """Per step since the last flush: the finished worlds and their figures."""
+
     def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
         if self.writer is None:
             return
@@ -50,14 +55,13 @@ class EpisodeLogger(Logger):
             self.cur_reward_sum += rewards
         self.cur_episode_length += 1
         done = (dones > 0).reshape(-1)
-        pending = self.__dict__.setdefault("_pending", [])
-        pending.append((done, torch.stack([*sums, self.cur_episode_length])))
+        self._pending.append((done, torch.stack([*sums, self.cur_episode_length])))
         for buf in (*sums, self.cur_episode_length):
             buf.masked_fill_(done, 0.0)
 
     def flush(self) -> None:
         """The finished episodes' figures since the last flush, into rsl_rl's buffers (one host read)."""
-        pending = self.__dict__.get("_pending")
+        pending = self._pending
         if not pending:
             return
         done = torch.stack([d for d, _ in pending]).cpu()
@@ -160,7 +164,7 @@ class Runner(OnPolicyRunner):
             return losses
 
         self.alg.act, self.alg.update = scheduled_act, counted_update
-        if finite is not None:  # our check in place of rsl_rl's per-step one
+        if finite is not None:  # our check in place of rsl_rl's per-step one (params/agent.yaml keeps the setting)
             self.alg.process_env_step, self.cfg["check_for_nan"] = checked_process, False
         try:
             return super().learn(num_learning_iterations, init_at_random_ep_len)
