@@ -164,7 +164,7 @@ def test_a_training_rollout_step_reads_nothing_from_the_gpu():
     inside it raises. The reads come once per iteration, at the update and the log."""
     from wbpose import tasks
     from wbpose.envs.rsl_rl import RslRlVecEnv
-    from wbpose.rl import FiniteCheck, Runner
+    from wbpose.rl import FiniteCheck, Runner, rollout_step
 
     env = make_env(True, n=256)
     env.set_training(True)
@@ -176,22 +176,14 @@ def test_a_training_rollout_step_reads_nothing_from_the_gpu():
     obs = vec.get_observations().to("cuda")
     alg.train_mode()
 
-    def step(obs):
-        actions = alg.act(obs)
-        obs, rewards, dones, extras = vec.step(actions)
-        finite.step(obs, rewards, dones)
-        alg.process_env_step(obs, rewards, dones, extras)
-        runner.logger.process_env_step(rewards, dones, extras)
-        return obs
-
     with torch.inference_mode():
         for _ in range(3):  # the first step captures the env's graph
-            obs = step(obs)
+            obs = rollout_step(runner, obs, finite)
         torch.cuda.synchronize()
         torch.cuda.set_sync_debug_mode("error")
         try:
             for _ in range(5):
-                obs = step(obs)
+                obs = rollout_step(runner, obs, finite)
         finally:
             torch.cuda.set_sync_debug_mode("default")
     finite.raise_if_not_finite()

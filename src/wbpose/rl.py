@@ -110,6 +110,20 @@ class FiniteCheck:
                              f"this usually indicates a bug in the environment's step() or reset()")
 
 
+def rollout_step(runner: "Runner", obs, finite: FiniteCheck | None = None):
+    """One step of the runner's rollout as its ``learn`` runs it: the action, the env step, the
+    NaN check (``finite``, none: off), the storage and the logger's bookkeeping. For timing and
+    probing the rollout outside ``learn`` (``bench ppo``, the GPU tests); returns the next
+    observations."""
+    actions = runner.alg.act(obs)
+    obs, rewards, dones, extras = runner.env.step(actions)
+    if finite is not None:
+        finite.step(obs, rewards, dones)
+    runner.alg.process_env_step(obs, rewards, dones, extras)
+    runner.logger.process_env_step(rewards, dones, extras)
+    return obs
+
+
 class Runner(OnPolicyRunner):
     """OnPolicyRunner whose checkpoints are atomic and carry the env's own state, which follows
     the agent's exploration schedule (``wbpose.agents.ScheduleCfg``) by iteration, and whose

@@ -316,7 +316,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
     from wbpose import tasks
     from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
-    from wbpose.rl import FiniteCheck, Runner
+    from wbpose.rl import FiniteCheck, Runner, rollout_step
 
     task = tasks.get(task_name)
     rows = []
@@ -338,12 +338,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
             t0 = time.perf_counter()
             with torch.inference_mode():
                 for _ in range(agent.num_steps_per_env):
-                    actions = alg.act(obs)
-                    obs, rewards, dones, extras = vec.step(actions)
-                    if finite is not None:  # as the runner checks: on the device, read at the update
-                        finite.step(obs, rewards, dones)
-                    alg.process_env_step(obs, rewards, dones, extras)
-                    runner.logger.process_env_step(rewards, dones, extras)
+                    obs = rollout_step(runner, obs, finite)
                 alg.compute_returns(obs)
             wp.synchronize_device(dev)
             t1 = time.perf_counter()
