@@ -291,7 +291,8 @@ def test_the_benchmarks_parse_key_value_arguments_before_anything_is_built():
                                             "backend=mujoco", "agent.algorithm.num_mini_batches=2"])
     assert command == "ppo" and agent == {"algorithm.num_mini_batches": 2}
     assert args == {"task": ["pose_tracking"], "worlds": [1024], "iterations": 2, "device": "cpu", "markdown": "",
-                    "backend": "mujoco", "env": {}}
+                    "backend": "mujoco", "bookkeeping": "device", "env": {}}
+    assert parse_arguments(["ppo", "bookkeeping=rsl_rl"])[1]["bookkeeping"] == "rsl_rl"
     _, args, _ = parse_arguments(["env", "task=pose_tracking", "env.scene.terrain.geometry=primitives"])
     assert args["env"] == {"scene.terrain.geometry": "primitives"}
     _, args, _ = parse_arguments(["env", "worlds=[1024, 4096]"])
@@ -310,6 +311,8 @@ def test_the_benchmarks_parse_key_value_arguments_before_anything_is_built():
                           (["sim", "env.sim.decimation=2"], "unknown argument 'env.sim.decimation'"),
                           (["env", "task=nope"], "unknown task 'nope'"),
                           (["env", "backend=bullet"], "unknown physics backend 'bullet'"),
+                          (["ppo", "bookkeeping=host"], "bookkeeping: expected one of device, rsl_rl"),
+                          (["env", "bookkeeping=rsl_rl"], "unknown argument 'bookkeeping'"),
                           (["simm"], "did you mean 'sim'"),
                           ([], "name a benchmark")):
         with pytest.raises(ConfigError, match=message):

@@ -106,6 +106,9 @@ def test_the_benchmarks_run_and_print_their_tables(tmp_path):
                      "device=cpu", "agent.algorithm.num_mini_batches=2", f"markdown={md}", cwd=tmp_path)
     assert "samples/s" in out.stdout and "| pose_tracking_flat | 4 |" in md.read_text()
     assert "algorithm.num_mini_batches=2" in out.stdout  # the override is applied and named
+    out = run_script("-m", "wbpose.bench", "ppo", "task=pose_tracking_flat", "worlds=4", "iterations=1",
+                     "device=cpu", "bookkeeping=rsl_rl", cwd=tmp_path)
+    assert "samples/s" in out.stdout and "rsl_rl" in out.stdout  # rsl_rl's logger and NaN check, named
     out = run_script("-m", "wbpose.bench", "ppo", "device=cpu", "agent.algorithm.num_mini_batch=2",
                      cwd=tmp_path, check=False)
     assert out.returncode == 2 and "did you mean 'num_mini_batches'" in out.stderr

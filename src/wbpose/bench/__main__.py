@@ -24,6 +24,8 @@ model and substeps, measured in one process, and their ratio.
 ``ppo``: PPO iterations of a task (rsl_rl, the task's agent config, or a variant of it with
 ``agent.<key>=<value>`` keys): collection and learning time per iteration (``iterations``, after
 one warm-up), total samples/s, and the GPU memory the process holds at its peak.
+``bookkeeping=rsl_rl`` times the rollout with rsl_rl's own episode logger and NaN check, which
+read the host at every step, in place of the runner's (``device``: read once an iteration).
 
 ``all``: sim, env and ppo in one run, every table in one ``markdown`` file.
 
@@ -287,12 +289,13 @@ def _variant(overrides: dict | None) -> str:
     return " ".join(f"{k}={v}" for k, v in (overrides or {}).items()) or "defaults"
 
 
-def _name_variants(head: list[str], body: list[list[str]], rows: list[dict], key: str) -> None:
+def _name_variants(head: list[str], body: list[list[str]], rows: list[dict], key: str,
+                   default: str = "defaults") -> None:
     """A column naming each row's config variant, where a row has one."""
-    if any(r.get(key, "defaults") != "defaults" for r in rows):
+    if any(r.get(key, default) != default for r in rows):
         head.append(key)
         for row, r in zip(body, rows):
-            row.append(r.get(key, "defaults"))
+            row.append(r.get(key, default))
 
 
 class _NullWriter:
@@ -308,14 +311,34 @@ def _gpu_used_gib(device: str) -> float:
     return (total - free) / 2**30
 
 
+class _HostCheck:
+    """rsl_rl's NaN check as its runner calls it: four host reads a step."""
+
+    def step(self, obs, rewards, dones) -> None:
+        from rsl_rl.utils import check_nan
+
+        check_nan(obs, rewards, dones)
+
+    def raise_if_not_finite(self) -> None:
+        pass
+
+
+BOOKKEEPING = ("device", "rsl_rl")
+
+
 def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
               agent_overrides: dict | None = None, backend: str = "warp",
-              env_overrides: dict | None = None) -> list[dict]:
+              env_overrides: dict | None = None, bookkeeping: str = "device") -> list[dict]:
     """``agent_overrides``: dotted keys of the agent config (``algorithm.num_mini_batches``...)
-    to time a variant of the task's PPO settings."""
+    to time a variant of the task's PPO settings. ``bookkeeping``: ``device``, the rollout as
+    ``wbpose.rl.Runner`` runs it (the episode log and the NaN check kept on the device, read once
+    an iteration); ``rsl_rl``, with rsl_rl's own Logger and ``check_nan``, which read the host at
+    every step: the cost of those reads."""
     from wbpose import tasks
     from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
+    from rsl_rl.utils.logger import Logger
+
     from wbpose.rl import FiniteCheck, Runner, rollout_step
 
     task = tasks.get(task_name)
@@ -327,12 +350,17 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
         env = _training_env(task, n, device, backend, env_overrides)
         vec = RslRlVecEnv(env)
         runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))
+        if bookkeeping == "rsl_rl":
+            log = runner.logger
+            runner.logger = Logger(log_dir=None, cfg=log.cfg, env_cfg=log.env_cfg, num_envs=log.num_envs,
+                                   is_distributed=runner.is_distributed, gpu_world_size=log.gpu_world_size,
+                                   gpu_global_rank=runner.gpu_global_rank, device=log.device)
         runner.logger.writer = _NullWriter()
         alg, dev = runner.alg, env.sim.device
         obs = vec.get_observations().to(str(env.device))
         alg.train_mode()
         collect, learn, peak = [], [], 0.0
-        finite = FiniteCheck() if agent.check_for_nan else None
+        finite = (FiniteCheck() if bookkeeping == "device" else _HostCheck()) if agent.check_for_nan else None
         for it in range(iterations + 1):  # the first iteration warms up (and captures the step)
             wp.synchronize_device(dev)
             t0 = time.perf_counter()
@@ -347,7 +375,8 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
             alg.update()
             wp.synchronize_device(dev)
             t2 = time.perf_counter()
-            runner.logger.flush()  # the episodes' figures, moved to the host at the log as in training
+            if bookkeeping == "device":
+                runner.logger.flush()  # the episodes' figures, moved to the host at the log as in training
             if dev.startswith("cuda"):
                 peak = max(peak, _gpu_used_gib(dev))
             if it > 0:
@@ -358,7 +387,8 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
                      "samples_per_s": n * agent.num_steps_per_env / (c + l),
                      "gpu_used_gib": peak if dev.startswith("cuda") else None,
                      "steps_per_env": agent.num_steps_per_env,
-                     "agent": _variant(agent_overrides), "env": _variant(env_overrides)})
+                     "agent": _variant(agent_overrides), "env": _variant(env_overrides),
+                     "bookkeeping": bookkeeping})
         del runner, vec, env
         if dev.startswith("cuda"):
             torch.cuda.empty_cache()
@@ -371,6 +401,7 @@ def format_ppo_table(rows: list[dict], markdown: bool = False) -> str:
              "-" if r["gpu_used_gib"] is None else f"{r['gpu_used_gib']:.1f}", r["device"]] for r in rows]
     _name_variants(head, body, rows, "agent")
     _name_variants(head, body, rows, "env")
+    _name_variants(head, body, rows, "bookkeeping", default="device")
     return _table(head, body, markdown)
 
 
@@ -409,7 +440,8 @@ BOTH_TASKS = ["pose_tracking_flat", "pose_tracking"]
 COMMANDS: dict[str, dict[str, Any]] = {
     "sim": {"worlds": None, "steps": None, "device": "", "decimation": 4, "robot": "alma", "markdown": ""},
     "env": {"task": None, "worlds": None, "steps": None, "device": "", "markdown": "", "backend": "warp"},
-    "ppo": {"task": None, "worlds": None, "iterations": None, "device": "", "markdown": "", "backend": "warp"},
+    "ppo": {"task": None, "worlds": None, "iterations": None, "device": "", "markdown": "", "backend": "warp",
+            "bookkeeping": "device"},
     "all": {"worlds": None, "device": "", "markdown": ""},
     "profile": {"task": "pose_tracking_flat", "worlds": None, "steps": None, "device": "", "backend": "warp"},
 }
@@ -484,6 +516,8 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
         check_robot(args["robot"], "robot")
     if args.get("backend", "warp") not in BACKENDS:
         raise ConfigError(f"backend: unknown physics backend {args['backend']!r}; choose from {', '.join(BACKENDS)}")
+    if args.get("bookkeeping", "device") not in BOOKKEEPING:
+        raise ConfigError(f"bookkeeping: expected one of {', '.join(BOOKKEEPING)}, got {args['bookkeeping']!r}")
     if args.get("markdown"):
         check_output_path(args["markdown"], "markdown")
     return command, args, agent
@@ -513,7 +547,7 @@ def main(argv: list[str]) -> int:
         tasks_ = args.get("task", BOTH_TASKS)
         iterations = args.get("iterations") or (5 if cuda else 1)
         ppo_rows = [r for t in tasks_ for r in bench_ppo(t, worlds, iterations, device, agent_overrides, backend,
-                                                          args.get("env"))]
+                                                          args.get("env"), args.get("bookkeeping", "device"))]
         sections.append(("ppo", format_ppo_table, ppo_rows))
         for title, fmt, rows in sections:
             print(f"# {title}  (python -m wbpose.bench {command}, {_device_name(device, backend)})")
