@@ -128,7 +128,7 @@ class AgentCfg:
             if floor is not None and std is None:
                 raise ConfigError(f"agent.{key}.min_std={floor}: agent.{key} has no action std (init_std is null)")
             if std is not None:
-                model["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": std}
+                model["distribution_cfg"] = {"class_name": "wbpose.ppo:GaussianDistribution", "init_std": std}
                 if floor is not None:
                     model["distribution_cfg"]["std_range"] = [float(floor), 1e6]
         return cfg

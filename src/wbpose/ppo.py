@@ -44,7 +44,18 @@ from itertools import chain
 
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.modules.distribution import GaussianDistribution as _RslRlGaussian
 from tensordict import TensorDict
+
+
+class GaussianDistribution(_RslRlGaussian):
+    """rsl_rl's Gaussian action distribution, sampled as mean + std * N(0, 1). torch.normal with a
+    tensor std checks on the host that no std is negative, a read of the GPU at every action
+    drawn in the rollout; the std here is clamped into ``std_range`` (positive) already."""
+
+    def sample(self) -> torch.Tensor:
+        d = self._distribution
+        return torch.addcmul(d.loc, d.scale, torch.randn_like(d.loc))
 
 
 class SyncFreePPO(PPO):
