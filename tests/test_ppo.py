@@ -580,3 +580,27 @@ def test_the_runner_stops_before_learning_from_a_rollout_with_nan(nan_at):
             runner.learn(6)
         assert len(updates) == (nan_at - 1) // STEPS  # the rollouts before the one with the NaN
     assert runner.cfg["check_for_nan"] is True  # restored after learning
+
+
+def test_the_task_actors_draw_their_actions_as_rsl_rls_gaussian_would():
+    """The agent config's actors use wbpose.ppo.GaussianDistribution (mean + std * N(0, 1), no
+    host read): the same distribution as rsl_rl's draw by torch.normal, the same parameters."""
+    from rsl_rl.modules.distribution import GaussianDistribution as RslRlGaussian
+
+    from wbpose import tasks
+    from wbpose.ppo import GaussianDistribution
+
+    cfg = tasks.get("pose_tracking").agent_cfg().to_rsl_rl()
+    assert cfg["actor"]["distribution_cfg"]["class_name"] == "wbpose.ppo:GaussianDistribution"
+    ours, theirs = GaussianDistribution(3, init_std=0.4), RslRlGaussian(3, init_std=0.4)
+    assert ours.state_dict().keys() == theirs.state_dict().keys()  # checkpoints load either way
+    mean = torch.tensor([[0.5, -1.0, 2.0]]).expand(200_000, 3)
+    torch.manual_seed(1)
+    ours.update(mean)
+    theirs.update(mean)
+    a, b = ours.sample(), theirs.sample()
+    assert a.shape == b.shape == (200_000, 3)
+    for x in (a, b):
+        assert torch.allclose(x.mean(0), mean[0], atol=0.005)
+        assert torch.allclose(x.std(0), torch.full((3,), 0.4), atol=0.005)
+    assert torch.allclose(ours.log_prob(a), theirs.log_prob(a))
