@@ -334,11 +334,11 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
     ``wbpose.rl.Runner`` runs it (the episode log and the NaN check kept on the device, read once
     an iteration); ``rsl_rl``, with rsl_rl's own Logger and ``check_nan``, which read the host at
     every step: the cost of those reads."""
+    from rsl_rl.utils.logger import Logger
+
     from wbpose import tasks
     from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
-    from rsl_rl.utils.logger import Logger
-
     from wbpose.rl import FiniteCheck, Runner, rollout_step
 
     task = tasks.get(task_name)
