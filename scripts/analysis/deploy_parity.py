@@ -18,6 +18,8 @@ from collections import defaultdict
 
 import numpy as np
 
+from wbpose.tools.compare import paired_figures
+
 
 def complete_episodes(per: dict, per_episode: int) -> list[list[int]]:
     """Indices into ``per_command`` of each complete episode, its commands in order."""
@@ -68,13 +70,13 @@ def main(argv: list[str]) -> int:
         return 2
     fallen = np.array(dep["fallen"], bool)
     ok = np.isfinite(b) & ~fallen
-    d = b[ok] - a[ok]
-    half = 1.96 * d.std(ddof=1) / np.sqrt(len(d))
+    f = paired_figures(a[ok].tolist(), b[ok].tolist())
+    lo, hi = f["mean_difference_95"]
     print(f"{len(a)} targets, {int(fallen.sum())} fallen on C MuJoCo")
-    print(f"window position error: play.py {a[ok].mean():.2f} / {np.median(a[ok]):.2f} cm, "
-          f"deploy.py {b[ok].mean():.2f} / {np.median(b[ok]):.2f} cm (mean / median)")
-    print(f"deploy - play {d.mean():+.2f} cm [{d.mean() - half:+.2f}, {d.mean() + half:+.2f}], "
-          f"{100 * (d < 0).mean():.1f} % of the targets better on C MuJoCo, "
+    print(f"window position error: play.py {f['mean_a']:.2f} / {f['median_a']:.2f} cm, "
+          f"deploy.py {f['mean_b']:.2f} / {f['median_b']:.2f} cm (mean / median)")
+    print(f"deploy - play {f['mean_difference']:+.2f} cm [{lo:+.2f}, {hi:+.2f}], "
+          f"{100 * f['share_b_better']:.1f} % of the targets better on C MuJoCo, "
           f"log errors correlate at {np.corrcoef(np.log(a[ok]), np.log(b[ok]))[0, 1]:.2f}")
     print(f"over 20 cm: play.py {int((a > 20).sum())}, deploy.py {int((b[ok] > 20).sum())}, "
           f"both {int(((a > 20) & (b > 20)).sum())}")

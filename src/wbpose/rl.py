@@ -124,6 +124,15 @@ def rollout_step(runner: "Runner", obs, finite: FiniteCheck | None = None):
     return obs
 
 
+def replace_logger(runner: OnPolicyRunner, cls: type[Logger]) -> None:
+    """The runner's logger rebuilt as ``cls`` (rsl_rl's Logger or a subclass), with the same
+    settings, before any step has been logged."""
+    old = runner.logger
+    runner.logger = cls(log_dir=old.log_dir, cfg=old.cfg, env_cfg=old.env_cfg, num_envs=old.num_envs,
+                        is_distributed=runner.is_distributed, gpu_world_size=old.gpu_world_size,
+                        gpu_global_rank=runner.gpu_global_rank, device=old.device)
+
+
 class Runner(OnPolicyRunner):
     """OnPolicyRunner whose checkpoints are atomic and carry the env's own state, which follows
     the agent's exploration schedule (``wbpose.agents.ScheduleCfg``) by iteration, and whose
@@ -131,10 +140,7 @@ class Runner(OnPolicyRunner):
 
     def __init__(self, *args, schedule: Any = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        old = self.logger
-        self.logger = EpisodeLogger(log_dir=old.log_dir, cfg=old.cfg, env_cfg=old.env_cfg, num_envs=old.num_envs,
-                                    is_distributed=self.is_distributed, gpu_world_size=old.gpu_world_size,
-                                    gpu_global_rank=self.gpu_global_rank, device=old.device)
+        replace_logger(self, EpisodeLogger)
         self.schedule = schedule
         self.train_time: list[dict] = []  # the loaded checkpoint's record, this process's segment appended on save
         self._first_iteration = self.current_learning_iteration

@@ -339,7 +339,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
     from wbpose import tasks
     from wbpose.config import apply_overrides
     from wbpose.envs.rsl_rl import RslRlVecEnv
-    from wbpose.rl import FiniteCheck, Runner, rollout_step
+    from wbpose.rl import FiniteCheck, Runner, replace_logger, rollout_step
 
     task = tasks.get(task_name)
     rows = []
@@ -351,10 +351,7 @@ def bench_ppo(task_name: str, worlds: list[int], iterations: int, device: str,
         vec = RslRlVecEnv(env)
         runner = Runner(vec, agent.to_rsl_rl(), log_dir=None, device=str(env.device))
         if bookkeeping == "rsl_rl":
-            log = runner.logger
-            runner.logger = Logger(log_dir=None, cfg=log.cfg, env_cfg=log.env_cfg, num_envs=log.num_envs,
-                                   is_distributed=runner.is_distributed, gpu_world_size=log.gpu_world_size,
-                                   gpu_global_rank=runner.gpu_global_rank, device=log.device)
+            replace_logger(runner, Logger)
         runner.logger.writer = _NullWriter()
         alg, dev = runner.alg, env.sim.device
         obs = vec.get_observations().to(str(env.device))
