@@ -348,3 +348,60 @@ def test_every_broadphase_finds_the_same_contacts(make_sim, alma_model):
         torch.testing.assert_close(qpos, finals["auto"][1], atol=1e-4, rtol=0, msg=broadphase)
     with pytest.raises(ValueError, match="unknown broadphase 'bvh'; choose from auto, nxn, sap_tile, sap_segmented"):
         make_sim(1, broadphase="bvh")
+
+
+@wp.kernel
+def _add_one(a: wp.array(dtype=float)):
+    a[wp.tid()] += 1.0
+
+
+@wp.kernel
+def _double(a: wp.array(dtype=float)):
+    a[wp.tid()] *= 2.0
+
+
+def test_a_dry_run_records_every_launch_and_changes_no_array():
+    from wbpose.sim.precompile import launched_modules
+
+    a = wp.array([1.0, 2.0], dtype=float, device="cpu")
+    b = wp.zeros(2, dtype=float, device="cpu")
+    flag = wp.array([1], dtype=int, device="cpu")  # a real capture_while would loop until it is 0
+
+    def fn():
+        wp.launch(_add_one, dim=2, inputs=[a])
+        b.zero_()
+        a.fill_(7.0)
+        wp.copy(b, a)
+        wp.capture_while(flag, while_body=lambda: wp.launch(_double, dim=2, inputs=[a]))
+        wp.capture_if(flag, on_true=lambda: wp.launch_tiled(_add_one, dim=[2], inputs=[a], block_dim=1))
+
+    found = launched_modules(fn)
+    assert {(m.name, bd) for m, bd in found} == {(_add_one.module.name, None), (_add_one.module.name, 1)}
+    assert _double.module is _add_one.module  # one Python module, one Warp module
+    np.testing.assert_array_equal(a.numpy(), [1.0, 2.0])
+    np.testing.assert_array_equal(b.numpy(), [0.0, 0.0])
+    wp.launch(_add_one, dim=2, inputs=[a])  # the real launches are back after the dry run
+    np.testing.assert_array_equal(a.numpy(), [2.0, 3.0])
+
+
+def test_the_physics_step_precompiles_its_modules_without_touching_the_state(make_sim):
+    from wbpose.sim.precompile import launched_modules
+
+    sim = make_sim(num_worlds=2, compile_threads=1)
+    sim.ctrl[:, 13] += 0.5
+    sim.step()
+    arrays = {k: v for k, v in vars(sim.data).items() if isinstance(v, wp.array)}
+    before = {k: v.numpy().copy() for k, v in arrays.items()}
+    names = {m.name for m, _ in launched_modules(sim._step_fn)}
+    assert "wbpose.sim.simulation" in names  # the DC-motor limits
+    assert any(n.startswith("mujoco_warp") for n in names) and len(names) > 30
+    for k, v in arrays.items():
+        np.testing.assert_array_equal(v.numpy(), before[k], err_msg=k)
+    # the step goes the same with the modules compiled side by side first as without
+    a, b = make_sim(num_worlds=2, compile_threads=1), make_sim(num_worlds=2, compile_threads=2)
+    for sim in (a, b):
+        sim.ctrl[:, 13] += 0.5
+        for _ in range(5):
+            sim.step()
+    assert torch.equal(a.qpos, b.qpos) and torch.equal(a.qvel, b.qvel)
+    assert "step" in b._precompiled

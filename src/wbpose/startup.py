@@ -5,8 +5,9 @@ Warp compiles the kernel modules that mujoco_warp and wbpose launch (once per Wa
 kernel source, kept in Warp's kernel cache), the reset states of every terrain cell settle (once
 per robot, terrain and settings, kept in wbpose's cache, ``wbpose.envs.initial_states``), and the
 env step and the PPO update are captured as CUDA graphs. Most of mujoco_warp's modules are made
-by its step functions for the model at hand, so they cannot be compiled ahead of the first step
-in this process; ``python -m wbpose.tools.cache`` copies both caches to another host instead.
+by its step functions for the model at hand; ``wbpose.sim.precompile`` finds them by a dry run
+of the step and compiles them side by side on the host's cores before it runs, and
+``python -m wbpose.tools.cache`` copies both caches to another host.
 
 ``StartupClock`` times named phases, counts the kernel modules compiled against those loaded
 from the cache, and gives one line and a JSON record of them (train.py prints the line when its

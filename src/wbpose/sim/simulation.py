@@ -25,6 +25,7 @@ from wbpose.config import NON_NEGATIVE, at_least, bounded, positive
 from wbpose.contacts import apply_contact_options
 from wbpose.robot import RobotCfg
 from wbpose.sim.model import CONTACT_GROUPS, contact_layout, home_state
+from wbpose.sim.precompile import precompile
 
 
 def warp_logging(verbose: bool) -> None:
@@ -110,6 +111,10 @@ class SimCfg:
     wbpose.sim.host). The state lives in mujoco_warp's Data either way."""
     threads: int = bounded(0, NON_NEGATIVE)
     """Host threads of the mujoco backend; 0: one per CPU core this process may use."""
+    compile_threads: int = bounded(0, NON_NEGATIVE)
+    """Threads that compile the Warp kernel modules of a step before its first launch
+    (wbpose.sim.precompile); 0: one per CPU core this process may use, 1: none, each module
+    compiled at its first launch, one after another (Warp's own way)."""
     cuda_graph: bool = True
     """Capture the physics step in a CUDA graph (on CUDA devices; nothing to capture on the CPU)."""
     graph_env_step: bool = True
@@ -238,6 +243,7 @@ class Simulation:
         self._home_ctrl_t = torch.as_tensor(self.home_ctrl, dtype=torch.float32, device=self.torch_device)
         self._layout = contact_layout(mjm, robot)
         self._graphs: dict[str, object] = {}
+        self._precompiled: set[str] = set()
         self._in_outer_capture = False
 
         self.ee_body_id = mjm.body(robot.ee_body).id
@@ -336,6 +342,10 @@ class Simulation:
     def _launch(self, key: str, fn) -> None:
         """Run ``fn`` (Warp launches only) on the device: plainly, or as a cached CUDA graph."""
         with wp.ScopedDevice(self.device):
+            if key not in self._precompiled and not self._in_outer_capture:
+                # the modules of this function's launches, compiled side by side before it runs
+                self._precompiled.add(key)
+                precompile(fn, self.device, self.cfg.compile_threads or None)
             if not self.use_graph or self._in_outer_capture:
                 fn()  # plain launches; inside an outer capture they are recorded into it
                 return
