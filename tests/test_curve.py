@@ -48,5 +48,9 @@ def test_reports_of_other_protocols_or_without_a_checkpoint_are_refused(tmp_path
     a.write_text(json.dumps(data))
     with pytest.raises(ConfigError, match="not a checkpoint file"):
         curve.curve_rows([a])
+    (tmp_path / "run" / "model_800.pt").unlink()  # a checkpoint not kept: its minutes must be given
+    with pytest.raises(ConfigError, match="is not here; give its training minutes \\(gpu_minutes=800@<minutes>\\)"):
+        curve.curve_rows([b])
+    assert curve.curve_rows([b], {800: 12.5})[0]["minutes"] == {"given": 12.5}
     with pytest.raises(ConfigError, match="gpu_minutes: write"):
         curve.main([f"reports={b}", "gpu_minutes=800"])

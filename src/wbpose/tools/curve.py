@@ -5,7 +5,8 @@
     out=<curve.png>              the plot (needs matplotlib; none without it)
     json=<curve.json>            the table as JSON
     gpu_minutes=<i>@<m>[,...]    minutes of training at iteration i, for checkpoints that do not
-                                 record their own training time (wbpose.rl.training_time)
+                                 record their own training time (wbpose.rl.training_time) or
+                                 are no longer kept
 
 Prints, per checkpoint by iteration: the training minutes behind it (per device, from the
 checkpoint's own record), the mean and median window errors, and the shares of commands more
@@ -64,12 +65,19 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
         first = first or (path, report)
         checkpoint = Path(report["policy"])
         iteration = checkpoint_iteration(checkpoint)
-        if iteration is None or not checkpoint.is_file():
-            raise ConfigError(f"{path}: its policy {checkpoint} is not a checkpoint file here (model_<it>.pt)")
-        seconds = training_time(torch.load(checkpoint, map_location="cpu", weights_only=False))
-        minutes = {device: s / 60 for device, s in seconds.items()}
-        if not minutes and minutes_given and iteration in minutes_given:
-            minutes = {"given": minutes_given[iteration]}
+        if iteration is None:
+            raise ConfigError(f"{path}: its policy {checkpoint} is not a checkpoint file (model_<it>.pt)")
+        given = (minutes_given or {}).get(iteration)
+        if checkpoint.is_file():
+            seconds = training_time(torch.load(checkpoint, map_location="cpu", weights_only=False))
+            minutes = {device: s / 60 for device, s in seconds.items()}
+        elif given is None:  # a run keeps only its newest checkpoint: the minutes of an older one are given
+            raise ConfigError(f"{path}: its checkpoint {checkpoint} is not here; give its training minutes "
+                              f"(gpu_minutes={iteration}@<minutes>)")
+        else:
+            minutes = {}
+        if not minutes and given is not None:
+            minutes = {"given": given}
         rows.append({"iteration": iteration, "checkpoint": str(checkpoint), "minutes": minutes,
                      "commands": report["commands"], "failures": report["failures"],
                      "position_cm": {k: report["position_error_window_cm"][k] for k in ("mean", "median")},

@@ -10,3 +10,21 @@
     task: pose_tracking
     agent.save_interval: 25
   run_config: true
+- from_iteration: 2459
+  checkpoint: model_2458.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
+- from_iteration: 3214
+  checkpoint: model_3213.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
+- from_iteration: 4699
+  checkpoint: model_4698.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
