@@ -52,6 +52,7 @@ def test_the_resolved_env_config_is_the_one_before_the_generic_terms_moved(task)
     assert now.pop("scene.terrain.geometry", "heightfield") == "heightfield"
     assert now.pop("scene.terrain.primitive_types", None) in (None, list(PRIMITIVE_TYPES))
     assert now.pop("sim.broadphase") == "auto"  # mujoco_warp's own choice, as the fixture's config had
+    assert now.pop("sim.compile_threads") == 0  # how the kernels compile, not what they compute
     assert now.pop("events.reset_robot.params.walked", True) is True  # ResetFromDataset's default, now declared
     assert list(now) == list(before)
     for key, value in before.items():

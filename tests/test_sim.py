@@ -360,6 +360,11 @@ def _double(a: wp.array(dtype=float)):
     a[wp.tid()] *= 2.0
 
 
+@wp.kernel(module="unique")
+def _empty(a: wp.array(dtype=float)):
+    a[0] = 0.0
+
+
 def test_a_dry_run_records_every_launch_and_changes_no_array():
     from wbpose.sim.precompile import launched_modules
 
@@ -369,6 +374,7 @@ def test_a_dry_run_records_every_launch_and_changes_no_array():
 
     def fn():
         wp.launch(_add_one, dim=2, inputs=[a])
+        wp.launch(_empty, dim=(2, 0), inputs=[a])  # no thread: Warp loads nothing for it
         b.zero_()
         a.fill_(7.0)
         wp.copy(b, a)

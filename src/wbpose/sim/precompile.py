@@ -35,17 +35,21 @@ def _recording(found: dict):
     """Within the block Warp launches are recorded in ``found`` ({(id(module), block_dim):
     (module, block_dim)}) and not run; copies and fills do nothing."""
 
-    def record(kernel, block_dim) -> None:
+    def record(kernel, dim, block_dim) -> None:
         module = getattr(kernel, "module", None)
-        if module is not None:
+        # an empty launch (mujoco_warp's kernels for features the model lacks run on 0 threads)
+        # loads nothing: Warp skips it
+        empty = dim is not None and any(int(n) == 0 for n in (dim if isinstance(dim, (list, tuple)) else [dim]))
+        if module is not None and not empty:
             found.setdefault((id(module), block_dim), (module, block_dim))
 
-    def launch(kernel, *args, block_dim=None, **kwargs):
-        record(kernel, block_dim)
+    def launch(kernel, dim=None, *args, block_dim=None, **kwargs):
+        record(kernel, dim, block_dim)
 
     def launch_tiled(*args, **kwargs):
         kernel = args[0] if args else kwargs.get("kernel")
-        record(kernel, kwargs.get("block_dim"))
+        dim = args[1] if len(args) > 1 else kwargs.get("dim")
+        record(kernel, dim, kwargs.get("block_dim"))
 
     def enter(body, kwargs) -> None:
         if callable(body):  # a body given as an already captured graph launches nothing new
