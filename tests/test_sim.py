@@ -411,3 +411,19 @@ def test_the_physics_step_precompiles_its_modules_without_touching_the_state(mak
             sim.step()
     assert torch.equal(a.qpos, b.qpos) and torch.equal(a.qvel, b.qvel)
     assert "step" in b._precompiled
+
+
+def test_a_function_the_dry_run_cannot_walk_is_left_to_compile_at_its_launches():
+    from wbpose.sim.precompile import precompile
+
+    a = wp.zeros(2, dtype=float, device="cpu")
+
+    def reads_the_device():  # a host read of a launch's result: nothing to read in a dry run
+        wp.launch(_add_one, dim=2, inputs=[a])
+        if a.numpy()[0] != 1.0:
+            raise RuntimeError("the launch did not run")
+
+    with pytest.warns(RuntimeWarning, match="not precompiled \\(RuntimeError: the launch did not run\\)"):
+        assert precompile(reads_the_device, "cpu", workers=2) == 0
+    reads_the_device()  # the real launches are back
+    assert precompile(reads_the_device, "cpu", workers=1) == 0  # one thread: nothing to do side by side

@@ -10,13 +10,15 @@ entered once, and copies and fills are skipped, so no array is written. ``compil
 then hands them to Warp's parallel loader (``wp.force_load(..., max_workers=n)``), whose
 compiler calls run outside the GIL. A module compiled this way is the one the launch would
 have compiled, in Warp's kernel cache as usual; whatever a dry run misses is compiled at its
-first launch as before, so the result of a step never depends on this.
+first launch as before, and a function whose dry run fails (one that reads a launch's result on
+the host) warns and compiles that way too, so the result of a step never depends on this.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from collections.abc import Callable
 
 import warp as wp
@@ -104,5 +106,11 @@ def precompile(fn: Callable[[], object], device: str, workers: int | None = None
     workers = default_workers() if workers is None else workers
     if workers <= 1:
         return 0
-    with wp.ScopedDevice(device):
-        return compile_modules(launched_modules(fn), device, workers)
+    try:
+        with wp.ScopedDevice(device):
+            modules = launched_modules(fn)
+    except Exception as exc:  # noqa: BLE001 - a function the dry run cannot walk still runs, compiling as it goes
+        warnings.warn(f"kernel modules not precompiled ({type(exc).__name__}: {exc}); Warp compiles them at "
+                      "their first launch", RuntimeWarning, stacklevel=2)
+        return 0
+    return compile_modules(modules, device, workers)
