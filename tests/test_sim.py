@@ -253,8 +253,8 @@ def test_worlds_and_device_are_simulation_arguments_not_settings(alma, alma_mode
     names = [f.name for f in dataclasses.fields(SimCfg)]
     assert not {"num_worlds", "device", "per_world_fields"} & set(names)
     assert names == ["timestep", "decimation", "nconmax", "njmax", "iterations", "ls_iterations", "cone",
-                     "impratio", "max_speed", "max_base_speed", "broadphase", "backend", "threads", "cuda_graph",
-                     "graph_env_step"]
+                     "impratio", "max_speed", "max_base_speed", "broadphase", "backend", "threads", "compile_threads",
+                     "cuda_graph", "graph_env_step"]
     assert type(EnvCfg().sim) is SimCfg
     sim = Simulation(copy.copy(alma_model), alma, SimCfg(decimation=2), num_worlds=3, device="cpu")
     assert (sim.num_worlds, sim.device, sim.step_dt) == (3, "cpu", pytest.approx(0.01))
@@ -365,12 +365,31 @@ def _empty(a: wp.array(dtype=float)):
     a[0] = 0.0
 
 
+def _warp_arrays(obj, prefix="", seen=None) -> dict:
+    """Every Warp array reachable through the attributes of ``obj`` (mujoco_warp's Data nests
+    its contacts and constraints in structs), by dotted name."""
+    seen = set() if seen is None else seen
+    found = {}
+    for name, value in vars(obj).items():
+        if isinstance(value, wp.array):
+            found[prefix + name] = value
+        elif hasattr(value, "__dict__") and id(value) not in seen and not callable(value):
+            seen.add(id(value))
+            found.update(_warp_arrays(value, f"{prefix}{name}.", seen))
+    return found
+
+
 def test_a_dry_run_records_every_launch_and_changes_no_array():
-    from wbpose.sim.precompile import launched_modules
+    from wbpose.sim import precompile
 
     a = wp.array([1.0, 2.0], dtype=float, device="cpu")
     b = wp.zeros(2, dtype=float, device="cpu")
+    total = wp.zeros(2, dtype=float, device="cpu")
     flag = wp.array([1], dtype=int, device="cpu")  # a real capture_while would loop until it is 0
+    originals = {name: getattr(wp, name) for name in ("launch", "launch_tiled", "capture_while", "capture_if",
+                                                      "capture_launch", "copy", "get_suggested_block_size")}
+    originals.update({f"array.{n}": getattr(wp.array, n) for n in ("zero_", "fill_", "assign")})
+    originals.update({f"utils.{n}": getattr(wp.utils, n) for n in ("array_scan", "radix_sort_pairs")})
 
     def fn():
         wp.launch(_add_one, dim=2, inputs=[a])
@@ -378,39 +397,55 @@ def test_a_dry_run_records_every_launch_and_changes_no_array():
         b.zero_()
         a.fill_(7.0)
         wp.copy(b, a)
+        wp.utils.array_scan(a, total, True)
         wp.capture_while(flag, while_body=lambda: wp.launch(_double, dim=2, inputs=[a]))
-        wp.capture_if(flag, on_true=lambda: wp.launch_tiled(_add_one, dim=[2], inputs=[a], block_dim=1))
+        size, _ = wp.get_suggested_block_size(_double)
+        wp.capture_if(flag, on_true=lambda: wp.launch_tiled(_add_one, dim=[2], inputs=[a], block_dim=size // 2))
 
-    found = launched_modules(fn)
-    assert {(m.name, bd) for m, bd in found} == {(_add_one.module.name, None), (_add_one.module.name, 1)}
+    found = precompile.launched_modules(fn)
+    # the plain launches at Warp's default block size, the tiled one at the size it asked for
+    assert {(m.name, bd) for m, bd in found} == {(_add_one.module.name, 256), (_add_one.module.name, 128)}
     assert _double.module is _add_one.module  # one Python module, one Warp module
     np.testing.assert_array_equal(a.numpy(), [1.0, 2.0])
     np.testing.assert_array_equal(b.numpy(), [0.0, 0.0])
+    np.testing.assert_array_equal(total.numpy(), [0.0, 0.0])
+    now = {name: getattr(wp, name) for name in originals if "." not in name}
+    now.update({f"array.{n}": getattr(wp.array, n) for n in ("zero_", "fill_", "assign")})
+    now.update({f"utils.{n}": getattr(wp.utils, n) for n in ("array_scan", "radix_sort_pairs")})
+    assert all(now[k] is v for k, v in originals.items())  # every patch undone
     wp.launch(_add_one, dim=2, inputs=[a])  # the real launches are back after the dry run
     np.testing.assert_array_equal(a.numpy(), [2.0, 3.0])
 
 
-def test_the_physics_step_precompiles_its_modules_without_touching_the_state(make_sim):
-    from wbpose.sim.precompile import launched_modules
+@pytest.mark.parametrize("broadphase", ["nxn", "sap_segmented"])
+def test_the_physics_step_precompiles_its_modules_without_touching_the_state(make_sim, broadphase):
+    import warnings
 
-    sim = make_sim(num_worlds=2, compile_threads=1)
+    from wbpose.sim.precompile import launched_modules, precompile
+
+    sim = make_sim(num_worlds=2, compile_threads=1, broadphase=broadphase)
     sim.ctrl[:, 13] += 0.5
     sim.step()
-    arrays = {k: v for k, v in vars(sim.data).items() if isinstance(v, wp.array)}
+    arrays = _warp_arrays(sim.data)
+    assert any("." in k for k in arrays)  # the nested structs are looked into
     before = {k: v.numpy().copy() for k, v in arrays.items()}
-    names = {m.name for m, _ in launched_modules(sim._step_fn)}
+    found = launched_modules(sim._step_fn)
+    names = {m.name for m, _ in found}
     assert "wbpose.sim.simulation" in names  # the DC-motor limits
-    assert any(n.startswith("mujoco_warp") for n in names) and len(names) > 30
+    assert any(n.startswith("mujoco_warp") for n in names)
     for k, v in arrays.items():
         np.testing.assert_array_equal(v.numpy(), before[k], err_msg=k)
     # the step goes the same with the modules compiled side by side first as without
-    a, b = make_sim(num_worlds=2, compile_threads=1), make_sim(num_worlds=2, compile_threads=2)
-    for sim in (a, b):
-        sim.ctrl[:, 13] += 0.5
-        for _ in range(5):
-            sim.step()
+    a, b = make_sim(num_worlds=2, compile_threads=1, broadphase=broadphase), make_sim(
+        num_worlds=2, compile_threads=2, broadphase=broadphase)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a dry run that failed would only warn
+        assert precompile(b._step_fn, "cpu", workers=2) == len(found)  # (module, block size) pairs
+        for sim in (a, b):
+            sim.ctrl[:, 13] += 0.5
+            for _ in range(5):
+                sim.step()
     assert torch.equal(a.qpos, b.qpos) and torch.equal(a.qvel, b.qvel)
-    assert "step" in b._precompiled
 
 
 def test_a_function_the_dry_run_cannot_walk_is_left_to_compile_at_its_launches():

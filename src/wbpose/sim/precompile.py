@@ -6,7 +6,10 @@ fresh host the first physics step of a model waits for some sixty modules compil
 (most of a cold start, ``wbpose.startup``). The modules a function needs are known only by
 running its Python, so ``launched_modules(fn)`` runs it with every Warp launch recorded instead
 of executed: the bodies of conditional graph nodes (``capture_while``, ``capture_if``) are
-entered once, and copies and fills are skipped, so no array is written. ``compile_modules``
+entered once, and copies, fills, graph launches and ``wp.utils``' native scans and sorts are
+skipped, so no array is written. The occupancy query (``wp.get_suggested_block_size``), which
+loads its kernel's module to answer, is answered with the default size on a first pass; on
+CUDA a second pass asks it for real, once those modules are in. ``compile_modules``
 then hands them to Warp's parallel loader (``wp.force_load(..., max_workers=n)``), whose
 compiler calls run outside the GIL. A module compiled this way is the one the launch would
 have compiled, in Warp's kernel cache as usual; whatever a dry run misses is compiled at its
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import warnings
 from collections.abc import Callable
 
@@ -32,10 +36,27 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+_LOCK = threading.Lock()
+"""Dry runs patch Warp for the whole process: one at a time (any other thread's Warp work during
+one would be dropped too; wbpose's own host threads step C MuJoCo, not Warp)."""
+
+_DEFAULT_BLOCK_DIM = 256
+"""What a CUDA launch without a block size runs with (Warp's default; the CPU resolves any
+block size to its own when loading)."""
+
+_NATIVE_WRITERS = ("array_scan", "radix_sort_pairs", "segmented_sort_pairs", "runlength_encode", "array_sum",
+                   "array_inner")
+"""wp.utils functions that write arrays in native code, not through a kernel launch (mujoco_warp's
+sweep-and-prune broad phase and sparse sort use them): skipped, as their inputs are not computed
+in a dry run."""
+
+
 @contextlib.contextmanager
-def _recording(found: dict):
+def _recording(found: dict, query_sizes: bool):
     """Within the block Warp launches are recorded in ``found`` ({(id(module), block_dim):
-    (module, block_dim)}) and not run; copies and fills do nothing."""
+    (module, block_dim)}) and not run; copies, fills, native array writers and graph launches do
+    nothing. With ``query_sizes`` the occupancy query (``wp.get_suggested_block_size``, which
+    loads its kernel's module) records that module and answers the default block size."""
 
     def record(kernel, dim, block_dim) -> None:
         module = getattr(kernel, "module", None)
@@ -43,6 +64,7 @@ def _recording(found: dict):
         # loads nothing: Warp skips it
         empty = dim is not None and any(int(n) == 0 for n in (dim if isinstance(dim, (list, tuple)) else [dim]))
         if module is not None and not empty:
+            block_dim = block_dim if block_dim and block_dim > 0 else _DEFAULT_BLOCK_DIM
             found.setdefault((id(module), block_dim), (module, block_dim))
 
     def launch(kernel, dim=None, *args, block_dim=None, **kwargs):
@@ -52,6 +74,10 @@ def _recording(found: dict):
         kernel = args[0] if args else kwargs.get("kernel")
         dim = args[1] if len(args) > 1 else kwargs.get("dim")
         record(kernel, dim, kwargs.get("block_dim"))
+
+    def suggested_block_size(kernel, device=None):
+        record(kernel, None, None)
+        return _DEFAULT_BLOCK_DIM, 1
 
     def enter(body, kwargs) -> None:
         if callable(body):  # a body given as an already captured graph launches nothing new
@@ -68,30 +94,37 @@ def _recording(found: dict):
         return None
 
     patches = [(wp, "launch", launch), (wp, "launch_tiled", launch_tiled), (wp, "capture_while", capture_while),
-               (wp, "capture_if", capture_if), (wp, "copy", nothing)]
-    patches += [(wp.array, name, nothing) for name in ("zero_", "fill_", "assign") if hasattr(wp.array, name)]
+               (wp, "capture_if", capture_if), (wp, "capture_launch", nothing), (wp, "copy", nothing)]
+    patches += [(wp.array, name, nothing) for name in ("zero_", "fill_", "assign")]
+    patches += [(wp.utils, name, nothing) for name in _NATIVE_WRITERS]
+    if query_sizes:
+        patches.append((wp, "get_suggested_block_size", suggested_block_size))
+    patches = [(owner, name, new) for owner, name, new in patches if hasattr(owner, name)]
     saved = [(owner, name, getattr(owner, name)) for owner, name, _ in patches]
-    try:
-        for owner, name, new in patches:
-            setattr(owner, name, new)
-        yield found
-    finally:
-        for owner, name, old in saved:
-            setattr(owner, name, old)
+    with _LOCK:
+        try:
+            for owner, name, new in patches:
+                setattr(owner, name, new)
+            yield found
+        finally:
+            for owner, name, old in saved:
+                setattr(owner, name, old)
 
 
-def launched_modules(fn: Callable[[], object]) -> list[tuple[object, int | None]]:
-    """(module, block_dim) of every Warp launch ``fn`` makes, found by running it dry."""
+def launched_modules(fn: Callable[[], object], query_sizes: bool = True) -> list[tuple[object, int]]:
+    """(module, block_dim) of every Warp launch ``fn`` makes, found by running it dry. A launch
+    whose block size comes from the occupancy query records the default size when
+    ``query_sizes`` (the query's module is what must load first), its own size otherwise."""
     found: dict = {}
-    with _recording(found):
+    with _recording(found, query_sizes):
         fn()
     return list(found.values())
 
 
-def compile_modules(modules: list[tuple[object, int | None]], device: str, workers: int) -> int:
+def compile_modules(modules: list[tuple[object, int]], device: str, workers: int) -> int:
     """Load (compiling what the kernel cache lacks) ``modules`` on ``device`` with ``workers``
     threads; returns how many were given."""
-    by_block: dict[int | None, list] = {}
+    by_block: dict[int, list] = {}
     for module, block_dim in modules:
         by_block.setdefault(block_dim, []).append(module)
     for block_dim, group in by_block.items():
@@ -106,11 +139,18 @@ def precompile(fn: Callable[[], object], device: str, workers: int | None = None
     workers = default_workers() if workers is None else workers
     if workers <= 1:
         return 0
-    try:
-        with wp.ScopedDevice(device):
-            modules = launched_modules(fn)
-    except Exception as exc:  # noqa: BLE001 - a function the dry run cannot walk still runs, compiling as it goes
-        warnings.warn(f"kernel modules not precompiled ({type(exc).__name__}: {exc}); Warp compiles them at "
-                      "their first launch", RuntimeWarning, stacklevel=2)
-        return 0
-    return compile_modules(modules, device, workers)
+    done: set = set()
+    # On CUDA a second pass with the occupancy query answered for real (its modules are loaded by
+    # then) finds the block sizes the launches that ask for one will use; the CPU answers (1, 1).
+    for query_sizes in (True, False) if device.startswith("cuda") else (True,):
+        try:
+            with wp.ScopedDevice(device):
+                modules = launched_modules(fn, query_sizes)
+        except Exception as exc:  # noqa: BLE001 - a function the dry run cannot walk still runs, compiling as it goes
+            warnings.warn(f"kernel modules not precompiled ({type(exc).__name__}: {exc}); Warp compiles them at "
+                          "their first launch", RuntimeWarning, stacklevel=2)
+            return len(done)
+        new = [(m, b) for m, b in modules if (id(m), b) not in done]
+        done.update((id(m), b) for m, b in new)
+        compile_modules(new, device, workers)
+    return len(done)

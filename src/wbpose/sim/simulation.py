@@ -343,7 +343,8 @@ class Simulation:
         """Run ``fn`` (Warp launches only) on the device: plainly, or as a cached CUDA graph."""
         with wp.ScopedDevice(self.device):
             if key not in self._precompiled and not self._in_outer_capture:
-                # the modules of this function's launches, compiled side by side before it runs
+                # a first step would otherwise compile its ~60 modules one at a time, each at
+                # its first launch: found by a dry run, they compile side by side first
                 self._precompiled.add(key)
                 precompile(fn, self.device, self.cfg.compile_threads or None)
             if not self.use_graph or self._in_outer_capture:

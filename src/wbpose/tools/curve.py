@@ -42,8 +42,8 @@ def _minutes_given(text: str) -> dict[int, float]:
 
 def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = None) -> list[dict[str, Any]]:
     """One row per report, by iteration: the checkpoint's iteration and training time, the
-    report's errors and tail shares. ConfigError for reports of different protocols or without
-    the checkpoint they played."""
+    report's errors and tail shares. ConfigError for reports of different protocols, of a policy
+    that is not a checkpoint, or of a checkpoint no longer here whose minutes are not given."""
     import torch
 
     from wbpose.rl import checkpoint_iteration, training_time
@@ -71,7 +71,7 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
         if checkpoint.is_file():
             seconds = training_time(torch.load(checkpoint, map_location="cpu", weights_only=False))
             minutes = {device: s / 60 for device, s in seconds.items()}
-        elif given is None:  # a run keeps only its newest checkpoint: the minutes of an older one are given
+        elif given is None:  # a checkpoint moved or pruned since its evaluation: its minutes must be given
             raise ConfigError(f"{path}: its checkpoint {checkpoint} is not here; give its training minutes "
                               f"(gpu_minutes={iteration}@<minutes>)")
         else:
