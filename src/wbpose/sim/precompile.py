@@ -27,6 +27,8 @@ from collections.abc import Callable
 
 import warp as wp
 
+from wbpose.startup import timed
+
 
 def default_workers() -> int:
     """One compile thread per CPU core this process may use."""
@@ -140,17 +142,20 @@ def precompile(fn: Callable[[], object], device: str, workers: int | None = None
     if workers <= 1:
         return 0
     done: set = set()
-    # On CUDA a second pass with the occupancy query answered for real (its modules are loaded by
-    # then) finds the block sizes the launches that ask for one will use; the CPU answers (1, 1).
-    for query_sizes in (True, False) if device.startswith("cuda") else (True,):
-        try:
-            with wp.ScopedDevice(device):
-                modules = launched_modules(fn, query_sizes)
-        except Exception as exc:  # noqa: BLE001 - a function the dry run cannot walk still runs, compiling as it goes
-            warnings.warn(f"kernel modules not precompiled ({type(exc).__name__}: {exc}); Warp compiles them at "
-                          "their first launch", RuntimeWarning, stacklevel=2)
-            return len(done)
-        new = [(m, b) for m, b in modules if (id(m), b) not in done]
-        done.update((id(m), b) for m, b in new)
-        compile_modules(new, device, workers)
+    # the start-up line's own figure: where a settle or a first rollout waited for compiling
+    with timed("kernels precompiled"):
+        # On CUDA a second pass with the occupancy query answered for real (its modules are
+        # loaded by then) finds the block sizes the launches that ask for one will use; the CPU
+        # answers (1, 1).
+        for query_sizes in (True, False) if device.startswith("cuda") else (True,):
+            try:
+                with wp.ScopedDevice(device):
+                    modules = launched_modules(fn, query_sizes)
+            except Exception as exc:  # noqa: BLE001 - a function the dry run cannot walk still runs, compiling as it goes
+                warnings.warn(f"kernel modules not precompiled ({type(exc).__name__}: {exc}); Warp compiles them "
+                              "at their first launch", RuntimeWarning, stacklevel=2)
+                return len(done)
+            new = [(m, b) for m, b in modules if (id(m), b) not in done]
+            done.update((id(m), b) for m, b in new)
+            compile_modules(new, device, workers)
     return len(done)
