@@ -448,7 +448,7 @@ def test_the_physics_step_precompiles_its_modules_without_touching_the_state(mak
     assert torch.equal(a.qpos, b.qpos) and torch.equal(a.qvel, b.qvel)
 
 
-def test_a_function_the_dry_run_cannot_walk_is_left_to_compile_at_its_launches():
+def test_a_function_the_dry_run_cannot_walk_is_left_to_compile_at_its_launches(monkeypatch):
     from wbpose.sim.precompile import precompile
 
     a = wp.zeros(2, dtype=float, device="cpu")
@@ -462,3 +462,10 @@ def test_a_function_the_dry_run_cannot_walk_is_left_to_compile_at_its_launches()
         assert precompile(reads_the_device, "cpu", workers=2) == 0
     reads_the_device()  # the real launches are back
     assert precompile(reads_the_device, "cpu", workers=1) == 0  # one thread: nothing to do side by side
+
+    def load_fails(**kwargs):
+        raise RuntimeError("no compiler")
+
+    monkeypatch.setattr(wp, "force_load", load_fails)
+    with pytest.warns(RuntimeWarning, match="not precompiled \\(RuntimeError: no compiler\\)"):
+        assert precompile(lambda: wp.launch(_add_one, dim=2, inputs=[a]), "cpu", workers=2) == 0

@@ -13,8 +13,9 @@ CUDA a second pass asks it for real, once those modules are in. ``compile_module
 then hands them to Warp's parallel loader (``wp.force_load(..., max_workers=n)``), whose
 compiler calls run outside the GIL. A module compiled this way is the one the launch would
 have compiled, in Warp's kernel cache as usual; whatever a dry run misses is compiled at its
-first launch as before, and a function whose dry run fails (one that reads a launch's result on
-the host) warns and compiles that way too, so the result of a step never depends on this.
+first launch as before, and a function whose dry run or parallel load fails (one that reads a
+launch's result on the host) warns and compiles that way too, so the result of a step never
+depends on this.
 """
 
 from __future__ import annotations
@@ -148,14 +149,16 @@ def precompile(fn: Callable[[], object], device: str, workers: int | None = None
         # loaded by then) finds the block sizes the launches that ask for one will use; the CPU
         # answers (1, 1).
         for query_sizes in (True, False) if device.startswith("cuda") else (True,):
+            # a function the dry run cannot walk, or a parallel load that fails, still runs: its
+            # modules then compile at their first launches, where a real error shows as it would
             try:
                 with wp.ScopedDevice(device):
                     modules = launched_modules(fn, query_sizes)
-            except Exception as exc:  # noqa: BLE001 - a function the dry run cannot walk still runs, compiling as it goes
+                new = [(m, b) for m, b in modules if (id(m), b) not in done]
+                compile_modules(new, device, workers)
+            except Exception as exc:  # noqa: BLE001
                 warnings.warn(f"kernel modules not precompiled ({type(exc).__name__}: {exc}); Warp compiles them "
                               "at their first launch", RuntimeWarning, stacklevel=2)
                 return len(done)
-            new = [(m, b) for m, b in modules if (id(m), b) not in done]
             done.update((id(m), b) for m, b in new)
-            compile_modules(new, device, workers)
     return len(done)
