@@ -41,7 +41,7 @@ than ``far_cm`` off (window position error, as deploy.py reports it):
 ``all`` runs every stage but ``trace``. Outputs go to ``out=`` (run_s<seed>.json, rerun_s<seed>.json,
 ik_s<seed>.json, prims.json, geoms.json, summary.json).
 
-    python scripts/analysis/diagnose_tail.py all [seeds=[0,1]] [num=600] [out=/tmp/diag]
+    python scripts/analysis/diagnose_tail.py all [seeds=[0,1]] [num=600] [out=/tmp/diag] [policy=<exported policy.pt>]
     python scripts/analysis/diagnose_tail.py run seed=0 num=600 [far_cm=5] [out=/tmp/diag]
     python scripts/analysis/diagnose_tail.py rerun seed=0 [out=/tmp/diag]
     python scripts/analysis/diagnose_tail.py ik seed=0 [payload=0] [controls=30] [out=/tmp/diag]
@@ -1148,8 +1148,8 @@ def stage_summary(seeds: list[int], out: Path) -> dict:
 # ----------------------------------------------------------------------------- main
 STAGES = ("run", "rerun", "ik", "prims", "geoms", "trace", "summary", "all")
 DEFAULTS = {"index": 0, "variants": list(VARIANTS), "seed": 0, "seeds": [], "num": 600, "far_cm": 5.0,
-            "payload": 0.0, "controls": 30, "out": "/tmp/diag"}
-"""index: trace's command (its index in run_s<seed>.json); variants: the models geoms runs the stuck
+            "payload": 0.0, "controls": 30, "out": "/tmp/diag", "policy": str(POLICY)}
+"""policy: the exported policy (policy.pt with its policy.json) every stage runs; index: trace's command (its index in run_s<seed>.json); variants: the models geoms runs the stuck
 commands on; seeds: several seeds at once (else seed); num: targets per seed; payload: EE payload (kg)
 for the IK's torque check; controls: reached commands the IK solves as a control of the solver."""
 
@@ -1166,24 +1166,27 @@ def main(argv: list[str]) -> int:
     unknown = sorted(set(a["variants"]) - set(VARIANTS))
     if unknown:
         raise ConfigError(f"variants: unknown {unknown}; choose from {', '.join(VARIANTS)}")
+    policy = Path(a["policy"])
+    if not policy.is_file():
+        raise ConfigError(f"policy: no file {policy}")
     out = Path(a["out"])
     out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in a["seeds"]] or [a["seed"]]
     if stage in ("run", "all"):
         for s in seeds:
-            stage_run(s, a["num"], a["far_cm"], out)
+            stage_run(s, a["num"], a["far_cm"], out, policy)
     if stage in ("rerun", "all"):
         for s in seeds:
-            stage_rerun(s, out)
+            stage_rerun(s, out, policy)
     if stage in ("ik", "all"):
         for s in seeds:
-            stage_ik(s, out, a["payload"], a["controls"])
+            stage_ik(s, out, a["payload"], a["controls"], policy)
     if stage in ("prims", "all"):
         stage_prims(seeds, out)
     if stage == "trace":
-        stage_trace(a["seed"], a["index"], out)
+        stage_trace(a["seed"], a["index"], out, policy=policy)
     if stage in ("geoms", "all"):
-        stage_geoms(seeds, out, a["variants"])
+        stage_geoms(seeds, out, a["variants"], policy)
     if stage in ("summary", "all"):
         stage_summary(seeds, out)
     return 0
