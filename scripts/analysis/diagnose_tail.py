@@ -1149,9 +1149,10 @@ def stage_summary(seeds: list[int], out: Path) -> dict:
 STAGES = ("run", "rerun", "ik", "prims", "geoms", "trace", "summary", "all")
 DEFAULTS = {"index": 0, "variants": list(VARIANTS), "seed": 0, "seeds": [], "num": 600, "far_cm": 5.0,
             "payload": 0.0, "controls": 30, "out": "/tmp/diag", "policy": str(POLICY)}
-"""policy: the exported policy (policy.pt with its policy.json) every stage runs; index: trace's command (its index in run_s<seed>.json); variants: the models geoms runs the stuck
-commands on; seeds: several seeds at once (else seed); num: targets per seed; payload: EE payload (kg)
-for the IK's torque check; controls: reached commands the IK solves as a control of the solver."""
+"""policy: the exported policy (policy.pt, its policy.json beside it) the stages run; index: trace's
+command (its index in run_s<seed>.json); variants: the models geoms runs the stuck commands on;
+seeds: several seeds at once (else seed); num: targets per seed; payload: EE payload (kg) for the
+IK's torque check; controls: reached commands the IK solves as a control of the solver."""
 
 
 def main(argv: list[str]) -> int:

@@ -67,15 +67,13 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
         iteration = checkpoint_iteration(checkpoint)
         if iteration is None:
             raise ConfigError(f"{path}: its policy {checkpoint} is not a checkpoint file (model_<it>.pt)")
-        given = (minutes_given or {}).get(iteration)
+        given, minutes = (minutes_given or {}).get(iteration), {}
         if checkpoint.is_file():
             seconds = training_time(torch.load(checkpoint, map_location="cpu", weights_only=False))
             minutes = {device: s / 60 for device, s in seconds.items()}
         elif given is None:  # a checkpoint moved or pruned since its evaluation: its minutes must be given
             raise ConfigError(f"{path}: its checkpoint {checkpoint} is not here; give its training minutes "
                               f"(gpu_minutes={iteration}@<minutes>)")
-        else:
-            minutes = {}
         if not minutes and given is not None:
             minutes = {"given": given}
         rows.append({"iteration": iteration, "checkpoint": str(checkpoint), "minutes": minutes,
