@@ -54,3 +54,39 @@ def test_reports_of_other_protocols_or_without_a_checkpoint_are_refused(tmp_path
     assert curve.curve_rows([b], {800: 12.5})[0]["minutes"] == {"given": 12.5}
     with pytest.raises(ConfigError, match="gpu_minutes: write"):
         curve.main([f"reports={b}", "gpu_minutes=800"])
+
+
+def test_a_curve_extends_its_earlier_table(tmp_path):
+    early, late = report(tmp_path, 250, 30.0, 0.9), report(tmp_path, 800, 9.0, 0.5, minutes=10)
+    assert curve.main([f"reports={early}", "gpu_minutes=250@3.5", f"json={tmp_path / 'c.json'}"]) == 0
+    (tmp_path / "run" / "model_250.pt").unlink()  # the early report and its checkpoint gone; its row kept
+    early.unlink()
+    assert curve.main([f"table={tmp_path / 'c.json'}", f"reports={late}", f"json={tmp_path / 'd.json'}"]) == 0
+    rows = json.loads((tmp_path / "d.json").read_text())
+    assert [(r["iteration"], r["position_cm"]["mean"]) for r in rows] == [(250, 30.0), (800, 9.0)]
+    assert rows[0]["minutes"] == {"given": 3.5} and rows[0]["protocol"]["terrain"] == "flat"
+    # a report replaces the table's row of its iteration
+    again = report(tmp_path, 800, 7.0, 0.4, minutes=11)
+    joined = curve.join_table(rows, curve.curve_rows([again]))
+    assert [(r["iteration"], r["position_cm"]["mean"]) for r in joined] == [(250, 30.0), (800, 7.0)]
+
+
+def test_a_table_of_another_protocol_or_not_a_curve_is_refused(tmp_path):
+    flat = curve.curve_rows([report(tmp_path, 250, 30.0, 0.9, minutes=3)])
+    stairs = curve.curve_rows([report(tmp_path, 800, 9.0, 0.5, minutes=10, terrain="stairs_up")])
+    with pytest.raises(ConfigError, match="iteration 250 is of another protocol than the reports \\(terrain\\)"):
+        curve.join_table(flat, stairs)
+    with pytest.raises(ConfigError, match="records no protocol"):
+        curve.join_table([{k: v for k, v in flat[0].items() if k != "protocol"}], stairs)
+    with pytest.raises(ConfigError, match="different protocols \\(terrain\\)"):
+        curve.join_table(flat + stairs, [])
+    with pytest.raises(ConfigError, match="not a learning curve's table"):
+        curve.join_table({"iteration": 1}, [])
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ConfigError, match="cannot read table"):
+        curve.main([f"table={tmp_path / 'bad.json'}"])
+    (tmp_path / "empty.json").write_text("[]")
+    with pytest.raises(ConfigError, match="an empty table, and no reports"):
+        curve.main([f"table={tmp_path / 'empty.json'}"])
+    with pytest.raises(ConfigError, match="or table=<curve.json> is required"):
+        curve.main([])

@@ -2,6 +2,9 @@
 
     reports=<report.json>[,...]  play.py reports of checkpoints of one run, on one protocol (e.g. the
                                  flat one of docs/training.md); each names the checkpoint it played
+    table=<curve.json>           the rows of an earlier call's json=, joined with the reports' (a
+                                 report replaces the row of its iteration): a curve extended
+                                 without keeping every report
     out=<curve.png>              the plot (needs matplotlib; none without it)
     json=<curve.json>            the table as JSON
     gpu_minutes=<i>@<m>[,...]    minutes of training at iteration i, for checkpoints that do not
@@ -26,7 +29,7 @@ from wbpose.errors import ConfigError
 from wbpose.extras import require
 from wbpose.io import atomic_path, atomic_write_text, check_output_path
 
-EXTRA = {"reports": "", "out": "", "json": "", "gpu_minutes": ""}
+EXTRA = {"reports": "", "table": "", "out": "", "json": "", "gpu_minutes": ""}
 
 
 def _minutes_given(text: str) -> dict[int, float]:
@@ -40,6 +43,44 @@ def _minutes_given(text: str) -> dict[int, float]:
     return given
 
 
+def protocol_of(report: dict[str, Any]) -> dict[str, Any]:
+    """What a report's errors depend on besides the policy (compare.py's protocol and conditions,
+    and the integrator), as a curve's row records it."""
+    from wbpose.tools.compare import CONDITIONS, PROTOCOL
+
+    return {k: report.get(k) for k in (*PROTOCOL, *CONDITIONS, "integrator") if k in report}
+
+
+def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    from wbpose.tools.compare import protocol_differences
+
+    return [*protocol_differences(a, b), *(["integrator"] if a.get("integrator") != b.get("integrator") else [])]
+
+
+def join_table(table: list[dict[str, Any]], rows: list[dict[str, Any]], source: str = "table") -> list[dict[str, Any]]:
+    """An earlier curve's rows (``json=``) with new ones, by iteration, a new row replacing the
+    table's at its iteration. ConfigError for a table that is not a curve's or whose rows are of
+    another protocol than the new ones."""
+    if not isinstance(table, list) or not all(isinstance(r, dict) and "iteration" in r for r in table):
+        raise ConfigError(f"{source} is not a learning curve's table (python -m wbpose.tools.curve json=)")
+    for r in table:
+        if "protocol" not in r:
+            raise ConfigError(f"{source}: the row of iteration {r['iteration']} records no protocol")
+        for new in rows[:1]:
+            if diff := _differences(r["protocol"], new["protocol"]):
+                raise ConfigError(f"{source}: iteration {r['iteration']} is of another protocol than the "
+                                  f"reports ({', '.join(diff)})")
+    if table:
+        first = table[0]["protocol"]
+        for r in table[1:]:
+            if diff := _differences(first, r["protocol"]):
+                raise ConfigError(f"{source}: iterations {table[0]['iteration']} and {r['iteration']} are of "
+                                  f"different protocols ({', '.join(diff)})")
+    merged = {r["iteration"]: r for r in table}
+    merged.update({r["iteration"]: r for r in rows})
+    return [merged[i] for i in sorted(merged)]
+
+
 def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = None) -> list[dict[str, Any]]:
     """One row per report, by iteration: the checkpoint's iteration and training time, the
     report's errors and tail shares. ConfigError for reports of different protocols, of a policy
@@ -47,7 +88,6 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
     import torch
 
     from wbpose.rl import checkpoint_iteration, training_time
-    from wbpose.tools.compare import protocol_differences
 
     rows, first = [], None
     for path in reports:
@@ -58,9 +98,7 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
         if not isinstance(report, dict) or "position_tail" not in report or "policy" not in report:
             raise ConfigError(f"{path} is not a play.py report with tail shares")
         if first is not None:  # a curve's points differ in the checkpoint alone, the integrator included
-            diff = list(protocol_differences(first[1], report))
-            diff += ["integrator"] if first[1].get("integrator") != report.get("integrator") else []
-            if diff:
+            if diff := _differences(first[1], report):
                 raise ConfigError(f"{path} and {first[0]} are different protocols ({', '.join(diff)})")
         first = first or (path, report)
         checkpoint = Path(report["policy"])
@@ -77,6 +115,7 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
         if not minutes and given is not None:
             minutes = {"given": given}
         rows.append({"iteration": iteration, "checkpoint": str(checkpoint), "minutes": minutes,
+                     "protocol": protocol_of(report),
                      "commands": report["commands"], "failures": report["failures"],
                      "position_cm": {k: report["position_error_window_cm"][k] for k in ("mean", "median")},
                      "orientation_deg": {k: report["orientation_error_window_deg"][k] for k in ("mean", "median")},
@@ -136,14 +175,25 @@ def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
 def main(argv: list[str]) -> int:
     args = resolve(parse_overrides(argv), EXTRA)
     reports = [Path(s) for s in str(args["reports"]).split(",") if s.strip()]
-    if not reports:
-        raise ConfigError("reports=<report.json>[,...] is required (play.py reports of one run's checkpoints)")
+    if not reports and not args["table"]:
+        raise ConfigError("reports=<report.json>[,...] or table=<curve.json> is required (play.py reports of one "
+                          "run's checkpoints, or an earlier curve's table)")
+    table = None
+    if args["table"]:
+        try:
+            table = json.loads(Path(args["table"]).read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"cannot read table {args['table']}: {exc}") from None
     for key, suffix in (("out", ".png"), ("json", ".json")):
         if args[key]:
             check_output_path(Path(args[key]), key, (suffix,))
     if args["out"]:
         require("matplotlib", "out=<png>")  # before json= is written
     rows = curve_rows(reports, _minutes_given(str(args["gpu_minutes"])))
+    if table is not None:
+        rows = join_table(table, rows, str(args["table"]))
+    if not rows:
+        raise ConfigError(f"{args['table']}: an empty table, and no reports")
     print(format_rows(rows))
     if args["json"]:
         atomic_write_text(Path(args["json"]), json.dumps(rows, indent=1))
