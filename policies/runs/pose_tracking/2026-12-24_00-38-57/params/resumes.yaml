@@ -28,3 +28,21 @@
     task: pose_tracking
     agent.save_interval: 25
   run_config: true
+- from_iteration: 5924
+  checkpoint: model_5923.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
+- from_iteration: 7148
+  checkpoint: model_7147.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
+- from_iteration: 8656
+  checkpoint: model_8655.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
