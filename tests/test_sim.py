@@ -448,6 +448,36 @@ def test_the_physics_step_precompiles_its_modules_without_touching_the_state(mak
     assert torch.equal(a.qpos, b.qpos) and torch.equal(a.qvel, b.qvel)
 
 
+def test_modules_of_different_block_sizes_compile_side_by_side(monkeypatch):
+    import threading
+
+    from wbpose.sim import precompile
+
+    class Module:
+        def __init__(self, name):
+            self.name = name
+
+    big, other = Module("convex"), Module("narrowphase")
+    # both first loads must be under way at once to pass the barrier: loading a group of one
+    # block size after another would leave each waiting alone until the timeout
+    barrier, calls, lock = threading.Barrier(2, timeout=10), [], threading.Lock()
+
+    def force_load(device, modules, block_dim, max_workers):
+        (module,) = modules
+        with lock:
+            calls.append((module.name, block_dim, threading.get_ident(), max_workers))
+            first = sum(c[0] == module.name for c in calls) == 1
+        if first:
+            barrier.wait()
+
+    monkeypatch.setattr(wp, "force_load", force_load)
+    assert precompile.compile_modules([(big, 64), (other, 256), (big, 256)], "cpu", workers=2) == 3
+    assert sorted(c[:2] for c in calls) == [("convex", 64), ("convex", 256), ("narrowphase", 256)]
+    # a module's sizes one after another in one thread, each load serial within itself
+    assert len({c[2] for c in calls if c[0] == "convex"}) == 1 and {c[3] for c in calls} == {0}
+    assert [c[1] for c in calls if c[0] == "convex"] == [64, 256]
+
+
 def test_a_function_the_dry_run_cannot_walk_is_left_to_compile_at_its_launches(monkeypatch):
     from wbpose.sim.precompile import precompile
 

@@ -10,8 +10,8 @@ entered once, and copies, fills, graph launches and ``wp.utils``' native scans a
 skipped, so no array is written. The occupancy query (``wp.get_suggested_block_size``), which
 loads its kernel's module to answer, is answered with the default size on a first pass; on
 CUDA a second pass asks it for real, once those modules are in. ``compile_modules``
-then hands them to Warp's parallel loader (``wp.force_load(..., max_workers=n)``), whose
-compiler calls run outside the GIL. A module compiled this way is the one the launch would
+then loads them on a pool of threads (``wp.force_load`` a module each), whose compiler calls
+run outside the GIL. A module compiled this way is the one the launch would
 have compiled, in Warp's kernel cache as usual; whatever a dry run misses is compiled at its
 first launch as before, and a function whose dry run or parallel load fails (one that reads a
 launch's result on the host) warns and compiles that way too, so the result of a step never
@@ -126,12 +126,26 @@ def launched_modules(fn: Callable[[], object], query_sizes: bool = True) -> list
 
 def compile_modules(modules: list[tuple[object, int]], device: str, workers: int) -> int:
     """Load (compiling what the kernel cache lacks) ``modules`` on ``device`` with ``workers``
-    threads; returns how many were given."""
-    by_block: dict[int, list] = {}
+    threads; returns how many were given.
+
+    One pool for every block size: ``wp.force_load`` takes one block size a call, and calls made
+    one after another, a group per size, wait for each group's largest module. For the ALMA
+    model the two convex-collision modules, the largest, run at 64 threads a block, the
+    primitive narrow phase at 256 and the solver at 32. A module's block sizes load in one task,
+    one after another, so that no module is compiled by two threads at once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    sizes: dict[int, tuple[object, list[int]]] = {}
     for module, block_dim in modules:
-        by_block.setdefault(block_dim, []).append(module)
-    for block_dim, group in by_block.items():
-        wp.force_load(device=device, modules=group, block_dim=block_dim, max_workers=workers)
+        sizes.setdefault(id(module), (module, []))[1].append(block_dim)
+
+    def load(module, block_dims: list[int]) -> None:
+        for block_dim in block_dims:
+            wp.force_load(device=device, modules=[module], block_dim=block_dim, max_workers=0)
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        for task in [pool.submit(load, m, dims) for m, dims in sizes.values()]:
+            task.result()
     return len(modules)
 
 
