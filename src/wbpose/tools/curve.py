@@ -163,7 +163,11 @@ def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
         top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, known_it, known_min),
                                                    lambda m: np.interp(m, known_min, known_it)))
         top.set_xlabel("training minutes", fontsize=8)
-        top.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
+        # ticks within the known minutes only: beyond them the interpolation is flat and every
+        # further tick would sit on the last point
+        lo, hi = float(known_min.min()), float(known_min.max())
+        ticks = [t for t in matplotlib.ticker.MaxNLocator(5).tick_values(lo, hi) if lo <= t <= hi]
+        top.xaxis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     with atomic_path(path) as tmp:
