@@ -54,6 +54,9 @@ def test_the_resolved_env_config_is_the_one_before_the_generic_terms_moved(task)
     assert now.pop("sim.broadphase") == "auto"  # mujoco_warp's own choice, as the fixture's config had
     assert now.pop("sim.compile_threads") == 0  # how the kernels compile, not what they compute
     assert now.pop("events.reset_robot.params.walked", True) is True  # ResetFromDataset's default, now declared
+    # a reward term added since, off (weight 0: never evaluated, so the rewards are the fixture's)
+    added = {k: now.pop(k) for k in [k for k in now if k.startswith("rewards.arm_body_contact.")]}
+    assert added.pop("rewards.arm_body_contact.weight") == 0.0 and added
     assert list(now) == list(before)
     for key, value in before.items():
         if key.endswith(".func"):

@@ -468,6 +468,25 @@ def test_feet_contact_pays_only_with_all_feet_down_and_max_force_caps_each_foot(
     assert torch.allclose(capped, torch.tensor([656.0, 0.0, 477.0 + 999.0]))
 
 
+def test_arm_body_contact_costs_only_the_world_whose_arm_is_on_its_body(make_sim, alma_model):
+    from types import SimpleNamespace
+
+    from wbpose import tasks
+    from wbpose.envs.mdp.rewards import arm_body_contact
+
+    # off in the task (weight 0: never evaluated), on by its weight key
+    assert tasks.get("pose_tracking").env_cfg().rewards["arm_body_contact"].weight == 0.0
+    sim = make_sim(3)
+    env = SimpleNamespace(sim=sim)
+    qpos = sim.home_qpos_t.expand(3, -1).clone()
+    for joint, value in (("SH_FLE", 1.6), ("EL_FLE", 3.0)):  # world 2's forearm folded into the trunk
+        qpos[2, int(alma_model.jnt_qposadr[alma_model.joint(joint).id])] = value
+    sim.reset(torch.ones(3, dtype=torch.bool), qpos=qpos, ctrl=qpos[:, sim.joint_qpos_slice()])
+    sim.step()
+    value = arm_body_contact(env)
+    assert value.dtype == torch.float32 and value.tolist() == [0.0, 0.0, 1.0]
+
+
 def test_the_logged_medians_ignore_a_far_off_world_that_moves_the_means(pose_env):
     cmd = pose_env.command("ee_pose")
     saved = (cmd._last.clone(), cmd.has_completed.clone())

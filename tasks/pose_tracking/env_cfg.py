@@ -152,6 +152,9 @@ def reward_terms() -> dict[str, RewardTermCfg]:
         # not in the paper, off (weight 0: never evaluated): a penalty on base and knee contact,
         # x dt like the rest, e.g. env.rewards.termination.weight=-500 costs 10 at the fall
         "termination": RewardTermCfg(mdp.terminated, weight=0.0),
+        # not in the paper, off: a cost per second the arm touches the trunk, a leg or itself (the
+        # arm jammed on the body carries a fifth of the far commands' error, docs/training.md)
+        "arm_body_contact": RewardTermCfg(mdp.arm_body_contact, weight=0.0),
     }
 
 

@@ -15,8 +15,8 @@ from wbpose.config import COUNT, FINITE, POSITIVE
 from wbpose.managers.base import masked_assign
 
 __all__ = [
-    "JointAccStepL2", "action_rate_l2", "feet_contact_force", "initial_leg_joints", "joint_acc_l2",
-    "joint_torque_l2", "target_beyond_limits_l1", "terminated",
+    "JointAccStepL2", "action_rate_l2", "arm_body_contact", "feet_contact_force", "initial_leg_joints",
+    "joint_acc_l2", "joint_torque_l2", "target_beyond_limits_l1", "terminated",
 ]
 
 
@@ -92,3 +92,11 @@ def terminated(env) -> torch.Tensor:
     time-out), else 0: with a negative weight, a penalty on falling (Isaac Lab's
     ``is_terminated``). The env computes terminations before rewards, so this is the step's."""
     return env.termination_manager.terminated.float()
+
+
+def arm_body_contact(env) -> torch.Tensor:
+    """1 while an arm geom touches the trunk, a leg or another arm link (in the step's last
+    substep; the ground counts for neither), else 0: with a negative weight, a cost on the arm
+    jammed on the body or pushing through it (``Simulation.arm_body_contact``, read from the
+    contact arrays on the device; on the mujoco backend from the step after its first call)."""
+    return env.sim.arm_body_contact().float()
