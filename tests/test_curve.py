@@ -78,7 +78,7 @@ def test_a_table_of_another_protocol_or_not_a_curve_is_refused(tmp_path):
         curve.join_table(flat, stairs)
     with pytest.raises(ConfigError, match="records no protocol"):
         curve.join_table([{k: v for k, v in flat[0].items() if k != "protocol"}], stairs)
-    with pytest.raises(ConfigError, match="different protocols \\(terrain\\)"):
+    with pytest.raises(ConfigError, match="iteration 250 is of another protocol than iteration 800 \\(terrain\\)"):
         curve.join_table(flat + stairs, [])
     with pytest.raises(ConfigError, match="not a learning curve's table"):
         curve.join_table({"iteration": 1}, [])
@@ -90,3 +90,14 @@ def test_a_table_of_another_protocol_or_not_a_curve_is_refused(tmp_path):
         curve.main([f"table={tmp_path / 'empty.json'}"])
     with pytest.raises(ConfigError, match="or table=<curve.json> is required"):
         curve.main([])
+
+
+def test_every_pair_of_table_rows_is_compared(tmp_path):
+    """A condition counts only where both rows record it: a row without the payload range
+    matches both of two rows that differ in it, which must still be refused."""
+    (row,) = curve.curve_rows([report(tmp_path, 250, 30.0, 0.9, minutes=3)])
+    bare = dict(row, protocol={k: v for k, v in row["protocol"].items() if k != "mass_range"})
+    heavy = dict(row, iteration=800, protocol=dict(row["protocol"], mass_range=[3, 3]))
+    assert curve.join_table([bare, row], [])  # no disagreement: joined
+    with pytest.raises(ConfigError, match="iteration 250 is of another protocol than iteration 800 \\(mass_range\\)"):
+        curve.join_table([bare, row, heavy], [])

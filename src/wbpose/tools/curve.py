@@ -59,23 +59,22 @@ def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
 
 def join_table(table: list[dict[str, Any]], rows: list[dict[str, Any]], source: str = "table") -> list[dict[str, Any]]:
     """An earlier curve's rows (``json=``) with new ones, by iteration, a new row replacing the
-    table's at its iteration. ConfigError for a table that is not a curve's or whose rows are of
-    another protocol than the new ones."""
+    table's at its iteration. ConfigError for a table that is not a curve's, or whose rows are of
+    another protocol than each other's or the new ones'. (Which run a row is of is not checked: a
+    checkpoint is often evaluated from a copy in another folder.)"""
     if not isinstance(table, list) or not all(isinstance(r, dict) and "iteration" in r for r in table):
         raise ConfigError(f"{source} is not a learning curve's table (python -m wbpose.tools.curve json=)")
     for r in table:
-        if "protocol" not in r:
+        if not isinstance(r.get("protocol"), dict):
             raise ConfigError(f"{source}: the row of iteration {r['iteration']} records no protocol")
-        for new in rows[:1]:
-            if diff := _differences(r["protocol"], new["protocol"]):
-                raise ConfigError(f"{source}: iteration {r['iteration']} is of another protocol than the "
-                                  f"reports ({', '.join(diff)})")
-    if table:
-        first = table[0]["protocol"]
-        for r in table[1:]:
-            if diff := _differences(first, r["protocol"]):
-                raise ConfigError(f"{source}: iterations {table[0]['iteration']} and {r['iteration']} are of "
-                                  f"different protocols ({', '.join(diff)})")
+    # every pair: a condition is compared only where both rows record it, so one row against the
+    # rest would not do
+    for k, a in enumerate(table):
+        for b in table[k + 1:] + rows:
+            if diff := _differences(a["protocol"], b["protocol"]):
+                other = "the reports" if b in rows else f"iteration {b['iteration']}"
+                raise ConfigError(f"{source}: iteration {a['iteration']} is of another protocol than {other} "
+                                  f"({', '.join(diff)})")
     merged = {r["iteration"]: r for r in table}
     merged.update({r["iteration"]: r for r in rows})
     return [merged[i] for i in sorted(merged)]
@@ -166,7 +165,8 @@ def plot_rows(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
         # ticks within the known minutes only: beyond them the interpolation is flat and every
         # further tick would sit on the last point
         lo, hi = float(known_min.min()), float(known_min.max())
-        ticks = [t for t in matplotlib.ticker.MaxNLocator(5).tick_values(lo, hi) if lo <= t <= hi]
+        eps = 1e-9 * max(1.0, hi - lo)
+        ticks = [t for t in matplotlib.ticker.MaxNLocator(5).tick_values(lo, hi) if lo - eps <= t <= hi + eps]
         top.xaxis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
