@@ -7,9 +7,10 @@ import warp as wp
 pytestmark = pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graphs need a GPU (run on the device machine)")
 
 
-def make_env(graph: bool, n: int = 64, curriculum: dict | None = None, command: dict | None = None):
+def make_env(graph: bool, n: int = 64, curriculum: dict | None = None, command: dict | None = None,
+             weights: dict | None = None):
     """pose_tracking_flat on the GPU without random physics; ``curriculum`` adds terms, ``command``
-    sets the ee_pose command's params."""
+    sets the ee_pose command's params, ``weights`` reward weights."""
     from wbpose import tasks
     from wbpose.envs import ManagerBasedRLEnv
 
@@ -21,6 +22,8 @@ def make_env(graph: bool, n: int = 64, curriculum: dict | None = None, command: 
         cfg.events[name] = None
     cfg.curriculum.update(curriculum or {})
     cfg.commands["ee_pose"].params.update(command or {})
+    for name, weight in (weights or {}).items():
+        cfg.rewards[name].weight = weight
     env = ManagerBasedRLEnv(cfg)
     env.set_training(False)
     return env
@@ -109,6 +112,24 @@ def test_a_reward_weight_ramp_advances_inside_the_graph():
     expected = 0.2 + 0.8 * ((steps - 4) / 8).clamp(0, 1)
     assert seen[-1] != 0.0
     torch.testing.assert_close(torch.tensor(seen, dtype=torch.float64) / seen[-1], expected, rtol=1e-5, atol=1e-6)
+
+
+def test_the_arm_body_contact_cost_inside_the_graph_is_the_eager_reading():
+    """With its weight on, the term runs in the captured step: each step's value is what reading
+    the contacts after the step gives, and the worlds whose forearm is folded into the trunk pay."""
+    env = make_env(True, n=8, weights={"arm_body_contact": -5.0})
+    action = torch.zeros(8, 18, device="cuda")
+    action[::2, 13], action[::2, 14] = 4.6, 3.2  # SH_FLE and EL_FLE targets 1.6 and 3.0 rad
+    paid = torch.zeros(8, device="cuda")
+    for _ in range(60):
+        _, _, dones, _ = env.step(action)
+        value = env.reward_manager.step_values["arm_body_contact"]
+        expect = -5.0 * env.step_dt * env.sim.arm_body_contact().float()
+        kept = ~dones.bool()  # a reset world's contacts are the next step's to read
+        torch.testing.assert_close(value[kept], expect[kept])
+        paid += value < 0
+    assert env._graph is not None
+    assert bool((paid[::2] > 20).all()) and not bool(paid[1::2].any())
 
 
 def test_reward_peaks_are_taken_inside_the_graph_and_restart_at_each_log():
