@@ -457,15 +457,17 @@ class Simulation:
             else:  # views of the contact arrays, made once: a reward may read them inside a captured step
                 c = self.data.contact
                 self._contact_views = (wp.to_torch(c.geom), wp.to_torch(c.worldid), wp.to_torch(self.data.nacon))
+                self._contact_slots = torch.arange(c.geom.shape[0], device=self.torch_device)
+                self._arm_body_touching = torch.zeros(self.num_worlds, dtype=torch.uint8, device=self.torch_device)
         if self._host is not None:
             self._arm_body_out.copy_(torch.from_numpy(self._host.watched))
             return self._arm_body_out
         geom, world, nacon = self._contact_views
         geom = geom.long()  # -1 for a flex: no geom of the robot
         world = world.long().clamp(0, self.num_worlds - 1)
-        listed = torch.arange(geom.shape[0], device=geom.device) < nacon.long()
+        listed = self._contact_slots < nacon.long()
         hit = listed & (geom >= 0).all(1) & self._arm_body_pairs[geom[:, 0].clamp(min=0), geom[:, 1].clamp(min=0)]
-        touching = torch.zeros(self.num_worlds, dtype=torch.uint8, device=geom.device)
+        touching = self._arm_body_touching.zero_()
         touching.scatter_reduce_(0, world, hit.to(torch.uint8), reduce="amax")
         return torch.ne(touching, 0, out=self._arm_body_out)
 
