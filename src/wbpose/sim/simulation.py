@@ -136,7 +136,8 @@ class SimCfg:
         self.num_worlds, self.device, self.per_world_fields = num_worlds, device, tuple(per_world_fields)
 
 
-@wp.kernel
+# nothing differentiates through the physics here: no adjoint to generate and compile
+@wp.kernel(enable_backward=False)
 def _dc_motor_forcerange(
     qvel: wp.array2d(dtype=float),
     actuator: wp.array(dtype=int),
