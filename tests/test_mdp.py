@@ -115,3 +115,89 @@ def test_the_flat_variant_survives_dataclasses_replace_and_leaves_its_original_a
     dataclasses.replace(rough, seed=1)
     PoseTrackingFlatEnvCfg(scene=rough.scene, events=rough.events)  # the rough task's own objects
     assert rough.scene.terrain is not None and rough.events["reset_robot"].func.__name__ == "ResetFromDataset"
+
+
+def _robot_env(num_worlds: int = 3):
+    """An env of nothing but ALMA's config and a state the test writes: enough for terms that read
+    only joint quantities, with no simulation."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from wbpose.robots import get
+
+    robot = get("alma")
+    n = robot.num_joints
+    lower = torch.linspace(-1.0, -0.5, n)
+    upper = torch.linspace(1.0, 3.5, n)
+    state = SimpleNamespace(joint_vel=torch.zeros(num_worlds, n), joint_pos=torch.zeros(num_worlds, n),
+                            joint_lower=lower, joint_upper=upper)
+    return SimpleNamespace(robot=robot, device="cpu", state=state)
+
+
+def test_joint_vel_l2_sums_only_the_joints_it_names():
+    import torch
+
+    from wbpose.envs.mdp import JointVelL2
+
+    env = _robot_env()
+    arm = env.robot.arm_joint_names
+    env.state.joint_vel[0, 0] = 10.0  # a leg joint
+    env.state.joint_vel[1, env.robot.joint_names.index(arm[1])] = 3.0
+    env.state.joint_vel[2, -1] = -2.0
+    assert JointVelL2(env, joints=arm)(env).tolist() == [0.0, 9.0, 4.0]
+    assert JointVelL2(env)(env).tolist() == [100.0, 9.0, 4.0]
+    assert torch.equal(JointVelL2(env, joints=tuple(env.robot.joint_names))(env), JointVelL2(env)(env))
+
+
+def test_joint_pos_limits_costs_the_distance_past_the_soft_range_and_nothing_inside_it():
+    import pytest
+
+    from wbpose.envs.mdp import JointPosLimits
+
+    env = _robot_env()
+    names = env.robot.joint_names
+    j = names.index("WRIST_1")
+    lo, hi = env.state.joint_lower[j].item(), env.state.joint_upper[j].item()
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    env.state.joint_pos[:, j] = mid  # world 0 at the middle
+    env.state.joint_pos[1, j] = hi  # on its upper stop: past the 0.9 soft range by 0.1 x half
+    env.state.joint_pos[2, j] = mid - 0.85 * half  # inside the soft range
+    env.state.joint_pos[2, 0] = 50.0  # a leg joint far out: not one of the named
+    term = JointPosLimits(env, joints=("WRIST_1",))
+    assert term(env).tolist() == pytest.approx([0.0, 0.1 * half, 0.0])
+    assert JointPosLimits(env, joints=("WRIST_1",), soft_ratio=1.0)(env).tolist() == pytest.approx([0.0, 0.0, 0.0])
+    everyone = JointPosLimits(env)(env)
+    assert everyone[2].item() > 40.0 and everyone[1].item() == pytest.approx(term(env)[1].item())
+
+
+def test_a_joint_term_refuses_an_unknown_joint_with_the_closest_name():
+    import pytest
+
+    from wbpose.envs.mdp import JointVelL2
+    from wbpose.managers.base import Term, TermConfigError
+    from wbpose.managers.terms import RewardTermCfg
+
+    env = _robot_env()
+    with pytest.raises(TermConfigError, match=r"term 'arm_speed' \(JointVelL2\): joints: unknown joint 'WRIST1'.*WRIST_1"):
+        Term("arm_speed", RewardTermCfg(JointVelL2, params={"joints": ("SH_ROT", "WRIST1")}), env)
+
+
+def test_the_joint_terms_join_a_task_from_the_command_line():
+    import pytest
+
+    from wbpose.cli import parse_overrides
+    from wbpose.config import ConfigError, apply_overrides, check_bounds
+    from wbpose.envs.mdp import JointPosLimits
+
+    cfg = tasks.get("pose_tracking").env_cfg()
+    added = ["+env.rewards.wrist_stops.func=wbpose.envs.mdp:JointPosLimits", "+env.rewards.wrist_stops.weight=-2.0"]
+    apply_overrides({"env": cfg}, parse_overrides([*added, "+env.rewards.wrist_stops.params.joints=[WRIST_1,FA_ROT]",
+                                                   "+env.rewards.wrist_stops.params.soft_ratio=0.8"]))
+    term = cfg.rewards["wrist_stops"]
+    assert term.func is JointPosLimits and term.weight == -2.0
+    assert tuple(term.params["joints"]) == ("WRIST_1", "FA_ROT") and term.params["soft_ratio"] == 0.8
+    bad = tasks.get("pose_tracking").env_cfg()
+    apply_overrides({"env": bad}, parse_overrides([*added, "+env.rewards.wrist_stops.params.soft_ratio=1.5"]))
+    with pytest.raises(ConfigError, match=r"rewards\.wrist_stops\.params\.soft_ratio=1\.5: must be in \(0, 1\]"):
+        check_bounds(bad)

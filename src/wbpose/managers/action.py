@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.errors import closest
-from wbpose.managers.base import TermConfigError, masked_assign
+from wbpose.managers.base import TermConfigError, joint_indices, masked_assign
 from wbpose.managers.terms import JointPositionActionCfg
 
 
@@ -25,12 +24,7 @@ class ActionManager:
         self.term_slices: dict[str, slice] = {}
         start = 0
         for name, term in cfg.items():
-            joints = term.joint_names or robot.joint_names
-            unknown = [j for j in joints if j not in robot.joint_names]
-            if unknown:
-                raise TermConfigError(f"action term {name!r}: unknown joint {unknown[0]!r}"
-                                      f"{closest(unknown[0], robot.joint_names)} (joints: {', '.join(robot.joint_names)})")
-            idx = [robot.joint_names.index(j) for j in joints]
+            idx = joint_indices(robot, term.joint_names, f"action term {name!r}")
             cols += idx
             scale += [term.scale] * len(idx)
             offset += [robot.default_joint_pos[i] if term.use_default_offset else 0.0 for i in idx]

@@ -2,17 +2,29 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
 
-from wbpose.errors import ConfigError
+from wbpose.errors import ConfigError, closest
 from wbpose.managers.terms import TermCfg
 
 
 class TermConfigError(ConfigError):
     """A term refused its configuration (the message names the term)."""
+
+
+def joint_indices(robot: Any, names: Sequence[str], owner: str) -> list[int]:
+    """The positions of ``names`` in the robot's joint order (all joints when empty); an unknown
+    name is refused with the closest valid one, ``owner`` saying whose list it was."""
+    if not names:
+        return list(range(len(robot.joint_names)))
+    unknown = [j for j in names if j not in robot.joint_names]
+    if unknown:
+        raise TermConfigError(f"{owner}: unknown joint {unknown[0]!r}{closest(unknown[0], robot.joint_names)} "
+                              f"(joints: {', '.join(robot.joint_names)})")
+    return [robot.joint_names.index(j) for j in names]
 
 
 def refusal_text(exc: Exception) -> str:

@@ -11,12 +11,12 @@ from typing import Annotated
 
 import torch
 
-from wbpose.config import COUNT, FINITE, POSITIVE
-from wbpose.managers.base import masked_assign
+from wbpose.config import COUNT, FINITE, POSITIVE, Bound
+from wbpose.managers.base import joint_indices, masked_assign
 
 __all__ = [
-    "JointAccStepL2", "action_rate_l2", "arm_body_contact", "feet_contact_force", "initial_leg_joints",
-    "joint_acc_l2", "joint_torque_l2", "target_beyond_limits_l1", "terminated",
+    "JointAccStepL2", "JointPosLimits", "JointVelL2", "action_rate_l2", "arm_body_contact", "feet_contact_force",
+    "initial_leg_joints", "joint_acc_l2", "joint_torque_l2", "target_beyond_limits_l1", "terminated",
 ]
 
 
@@ -73,6 +73,40 @@ class JointAccStepL2:
     def reset(self, mask: torch.Tensor) -> None:
         # the reward manager resets after the simulation took the reset state
         masked_assign(self._prev, mask, self._env.state.joint_vel)
+
+
+class JointVelL2:
+    """||qdot||^2 over ``joints`` (names; empty: every joint), e.g. the arm's alone: a cost on
+    fast swings (Isaac Lab's joint_vel_l2 with a joint selection)."""
+
+    def __init__(self, env, joints: tuple[str, ...] = ()):
+        ids = joint_indices(env.robot, joints, "joints")
+        # None keeps the whole row: no gather when every joint counts
+        self._ids = None if len(ids) == env.robot.num_joints else torch.tensor(ids, device=env.device)
+
+    def __call__(self, env) -> torch.Tensor:
+        vel = env.state.joint_vel if self._ids is None else env.state.joint_vel[:, self._ids]
+        return vel.square().sum(-1)
+
+
+_SOFT_RATIO = Bound(low=0, low_open=True, high=1)
+
+
+class JointPosLimits:
+    """How far the ``joints`` (names; empty: every joint) are outside the middle ``soft_ratio``
+    of their ranges, in rad, summed (Isaac Lab's joint_pos_limits on soft limits): with a
+    negative weight, a cost that grows as a joint nears its stop, before it sits on it."""
+
+    def __init__(self, env, joints: tuple[str, ...] = (),
+                 soft_ratio: Annotated[float, _SOFT_RATIO] = 0.9):
+        ids = torch.tensor(joint_indices(env.robot, joints, "joints"), device=env.device)
+        lower, upper = env.state.joint_lower[ids], env.state.joint_upper[ids]
+        mid, half = (upper + lower) / 2, (upper - lower) / 2 * soft_ratio
+        self._ids, self._lower, self._upper = ids, mid - half, mid + half
+
+    def __call__(self, env) -> torch.Tensor:
+        q = env.state.joint_pos[:, self._ids]
+        return ((q - self._upper).clamp(min=0.0) + (self._lower - q).clamp(min=0.0)).sum(-1)
 
 
 def action_rate_l2(env) -> torch.Tensor:
