@@ -21,9 +21,11 @@ def test_the_clock_counts_only_the_modules_compiled_after_its_start(cache):
     clock = startup.StartupClock()
     (cache / "new_module_a_1111111").mkdir()
     (cache / "new_module_b_2222222").mkdir()
+    (cache / "new_module_b_3333333").mkdir()  # module b again, for another block size: one module
+    (cache / "wp_unhashed").mkdir()  # Warp's strip_hash option: no hash in the name
     (cache / "a_stray_file").write_text("")  # a file is no module
     record = clock.stop()
-    assert record["kernel_modules"]["compiled"] == 2
+    assert record["kernel_modules"]["compiled"] == 3
     assert record["kernel_modules"]["cache"] == str(cache)
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import time
 from pathlib import Path
 
@@ -63,6 +64,15 @@ def _cache_entries(folder: Path | None) -> set[str]:
     return {p.name for p in folder.iterdir() if p.is_dir()}
 
 
+def _module_names(entries: set[str]) -> set[str]:
+    """Warp names a cache entry ``wp_<module>_<hash>``, and a module built for two block sizes (or
+    two devices) has an entry for each: its name alone counts it once, as the loaded count does."""
+    return {_HASHED.sub("", e) for e in entries}
+
+
+_HASHED = re.compile(r"_[0-9a-f]{7}$")  # a module with Warp's strip_hash option has no hash to drop
+
+
 def loaded_module_count() -> int | None:
     """Warp modules loaded on some device in this process (None where Warp does not say)."""
     try:
@@ -95,7 +105,8 @@ class StartupClock:
 
     def stop(self) -> dict:
         """The record: seconds since the process started, per phase (marked, then timed), and
-        the kernel modules compiled (new in the cache) and loaded; the first call's, kept."""
+        the kernel modules compiled (new in the cache, each module once) and loaded; the first
+        call's, kept."""
         if self.record is not None:
             return self.record
         total = time.perf_counter() - self._t0
@@ -104,7 +115,7 @@ class StartupClock:
             phases[name] = round(at - last, 2)
             last = at
         loaded = loaded_module_count()
-        compiled = len(_cache_entries(self.cache) - self._entries)
+        compiled = len(_module_names(_cache_entries(self.cache) - self._entries))
         self.record = {
             "seconds": round(self.before_s + total, 2),
             "phases": phases,
