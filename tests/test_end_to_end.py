@@ -569,6 +569,57 @@ def test_ship_writes_the_policy_with_its_evaluation(trained, tmp_path):
             main([f"policy={pt}", *args])
 
 
+def test_a_new_export_of_a_shipped_network_keeps_its_evaluation_and_nothing_else(trained, tmp_path):
+    """evaluation_from=: the earlier ship's evaluation and training record go with a new export of
+    the same checkpoint, the .onnx along; another network or another contract value is refused."""
+    import shutil
+
+    from wbpose.errors import ConfigError
+    from wbpose.export import quiet_torchscript_deprecation
+    from wbpose.io import file_sha256
+    from wbpose.tools.ship import main as ship
+
+    work, run_dir = trained
+    evals = tmp_path / "eval"
+    evals.mkdir()
+    run("play.py", f"checkpoint={run_dir}", "num_envs=2", "max_steps=205", "export=true", "device=cpu",
+        f"report={evals / 'flat.json'}", cwd=work)
+    first, again = tmp_path / "first", tmp_path / "again"
+    run("-m", "wbpose.tools.ship", f"exported={run_dir / 'exported'}", f"eval={evals}", f"out={first}",
+        "iterations=2", "card=CPU", cwd=work)
+    assert (first / "pose_tracking_alma.onnx").read_bytes() == (run_dir / "exported" / "policy.onnx").read_bytes()
+    earlier = json.loads((first / "pose_tracking_alma.json").read_text())
+    out = run("-m", "wbpose.tools.ship", f"exported={run_dir / 'exported'}",
+              f"evaluation_from={first / 'pose_tracking_alma.json'}", f"out={again}", cwd=work)
+    meta = json.loads((again / "pose_tracking_alma.json").read_text())
+    assert meta["evaluation"] == earlier["evaluation"] and meta["training"] == earlier["training"]
+    assert meta["policy_sha256"] == file_sha256(again / "pose_tracking_alma.pt")
+    assert "| flat, EE mass U[0, 2] kg | " in out.stdout
+
+    changed = tmp_path / "changed"  # the earlier file said another action scale
+    shutil.copytree(first, changed)
+    (changed / "pose_tracking_alma.json").write_text(json.dumps({**earlier, "action_scale": [9.0] * 18}))
+    other = tmp_path / "other"  # another network, its pair consistent
+    shutil.copytree(first, other)
+    with quiet_torchscript_deprecation():
+        net = torch.jit.load(str(other / "pose_tracking_alma.pt"))
+    weight = next(k for k in net.state_dict() if k.startswith("mlp.") and k.endswith("weight"))
+    with torch.no_grad():
+        net.state_dict()[weight].add_(0.1)
+    net.save(str(other / "pose_tracking_alma.pt"))
+    (other / "pose_tracking_alma.json").write_text(json.dumps({**earlier, "policy_sha256": file_sha256(
+        other / "pose_tracking_alma.pt")}))
+    for folder, message in ((changed, r"action_scale\[0\]: the new export states it otherwise"),
+                            (other, "computes other actions")):
+        with pytest.raises(ConfigError, match=message):
+            ship([f"exported={run_dir / 'exported'}", f"evaluation_from={folder / 'pose_tracking_alma.json'}",
+                  f"out={tmp_path / 'refused'}"])
+    with pytest.raises(ConfigError, match="or evaluation_from="):
+        ship([f"exported={run_dir / 'exported'}", f"evaluation_from={first / 'pose_tracking_alma.json'}",
+              f"eval={evals}", f"out={tmp_path / 'refused'}"])
+    assert not (tmp_path / "refused").exists()
+
+
 @pytest.mark.slow
 def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_path):
     """init_policy=: the actor (weights and normaliser) of the TorchScript file, the critic alone

@@ -8,12 +8,18 @@
                                 off, when the others ran with it
     name=pose_tracking_alma     out=policies   plot=true (histograms of flat.json, needs matplotlib)
     iterations=<N> gpu_minutes=<M> card=<GPU name> recipe=<one line: task, overrides, chunks>
+    evaluation_from=<policies/<name>.json>
+                                in place of eval=: the evaluation and training record of an earlier
+                                ship of the same network, for a new export of its checkpoint (a newer
+                                contract). Refused unless the two TorchScript files compute the same
+                                actions and every field the earlier file states is the same in the
+                                new export.
 
-Writes ``<out>/<name>.pt`` (the TorchScript, unchanged) and ``<out>/<name>.json``: the export's
-metadata plus ``evaluation`` (flat ground with the EE mass in [0, 2] kg, the added-mass sweep,
-each terrain type and all types per level, deploy.py on C MuJoCo; mean / median / p90 of the
-window errors, commands, failures) and
-``training``. Both files are written atomically; play.py with no arguments then evaluates it.
+Writes ``<out>/<name>.pt`` (the TorchScript, unchanged), ``<out>/<name>.onnx`` (the export's ONNX
+file, where it wrote one) and ``<out>/<name>.json``: the export's metadata plus ``evaluation``
+(flat ground with the EE mass in [0, 2] kg, the added-mass sweep, each terrain type and all types
+per level, deploy.py on C MuJoCo; mean / median / p90 of the window errors, commands, failures) and
+``training``. Every file is written atomically; play.py with no arguments then evaluates it.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ from wbpose.export import load_policy_metadata, quiet_torchscript_deprecation
 from wbpose.io import atomic_write_bytes, atomic_write_text, check_output_path, file_sha256
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
-         "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": ""}
+         "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": "", "evaluation_from": ""}
 FIGURES = ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
            "orientation_error_final_deg")
 
@@ -169,13 +175,21 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f"exported=<folder with policy.pt and policy.json> is required (play.py export=true "
                           f"writes <run>/exported); got {exported}")
     meta = load_policy_metadata(policy, required=True)
-    if not args["eval"]:
-        raise ConfigError("eval=<folder of play.py reports> is required (scripts/evaluate.sh writes one)")
+    earlier = str(args["evaluation_from"])
+    if bool(args["eval"]) == bool(earlier):
+        raise ConfigError("give eval=<folder of play.py reports> (scripts/evaluate.sh writes one) or "
+                          "evaluation_from=<an earlier ship's .json of the same network>, one of the two")
+    if earlier and args["plot"]:
+        raise ConfigError("plot=true draws the eval folder's flat.json; evaluation_from= has none (the earlier "
+                          "histograms stay)")
     _check_torchscript(policy)
     # everything is read and checked before the first file in out/ is replaced
-    meta["evaluation"] = collect_evaluation(Path(str(args["eval"])))
-    meta["training"] = {"iterations": int(args["iterations"]), "gpu_minutes": float(args["gpu_minutes"]),
-                        "card": str(args["card"]), "recipe": str(args["recipe"])}
+    if earlier:
+        meta["evaluation"], meta["training"] = carried_record(Path(earlier), policy, meta)
+    else:
+        meta["evaluation"] = collect_evaluation(Path(str(args["eval"])))
+        meta["training"] = {"iterations": int(args["iterations"]), "gpu_minutes": float(args["gpu_minutes"]),
+                            "card": str(args["card"]), "recipe": str(args["recipe"])}
     table = markdown_table(meta["evaluation"])
     flat = Path(str(args["eval"])) / "flat.json"
     histograms = None
@@ -189,12 +203,18 @@ def main(argv: list[str]) -> int:
             raise ConfigError(f"plot=true: {flat} has no per_command errors (play.py writes them)")
     out = Path(str(args["out"]))
     name = str(args["name"])
-    for suffix in (".pt", ".json", "_errors.png"):
+    onnx = exported / "policy.onnx"
+    for suffix in (".pt", ".json", ".onnx", "_errors.png"):
         check_output_path(out / f"{name}{suffix}")
     meta["policy_sha256"] = file_sha256(policy)
     atomic_write_bytes(out / f"{name}.pt", policy.read_bytes())
+    written = [out / f"{name}.pt"]
+    if onnx.is_file():
+        atomic_write_bytes(out / f"{name}.onnx", onnx.read_bytes())
+        written.append(out / f"{name}.onnx")
+    # the .json last: it names the .pt by its sha256, so a ship stopped before it leaves the pair refused
     atomic_write_text(out / f"{name}.json", json.dumps(meta, indent=2) + "\n")
-    print(f"shipped {out / (name + '.pt')} and {out / (name + '.json')}")
+    print(f"shipped {', '.join(str(p) for p in written)} and {out / (name + '.json')}")
     print(table)
     if histograms is not None:
         from wbpose.apps.media import save_histograms
@@ -202,6 +222,67 @@ def main(argv: list[str]) -> int:
         png = save_histograms(histograms, histograms["per_command"], out / f"{name}_errors.png")
         print(f"histograms written to {png}")
     return 0
+
+
+_RECORD = ("evaluation", "training", "policy_sha256", "checkpoint")
+"""Fields of a shipped policy.json that are not the contract: what was measured, how it was trained,
+which file and which checkpoint path it came from."""
+
+
+def carried_record(earlier: Path, policy: Path, meta: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``evaluation`` and ``training`` of an earlier ship (``earlier``: its .json, its .pt beside
+    it), for ``policy`` and its new ``meta``: refused (ConfigError) unless both TorchScript files
+    give the same actions and every contract field the earlier file states is the same in ``meta``."""
+    if earlier.suffix != ".json" or not earlier.is_file():
+        raise ConfigError(f"evaluation_from={earlier}: not a shipped policy's .json")
+    old = load_policy_metadata(earlier.with_suffix(".pt"), required=True)
+    if not isinstance(old.get("evaluation"), dict) or not isinstance(old.get("training"), dict):
+        raise ConfigError(f"evaluation_from={earlier}: it has no evaluation and training record to carry over")
+    reworded: list[str] = []
+    for key, value in old.items():
+        if key not in _RECORD:
+            where = _first_difference(value, meta.get(key), key, reworded)
+            if where:
+                raise ConfigError(f"evaluation_from={earlier}: {where}: the new export states it otherwise, so "
+                                  f"the earlier evaluation is not of this contract")
+    _check_same_actions(earlier.with_suffix(".pt"), policy, int(meta["observation"]["dim"]), earlier)
+    if reworded:
+        print(f"worded otherwise than in {earlier} (the values all agree): {', '.join(reworded)}")
+    return old["evaluation"], old["training"]
+
+
+def _first_difference(old: Any, new: Any, path: str, reworded: list[str]) -> str:
+    """Where ``new`` does not hold ``old``: a dict may have gained keys, everything else must match
+    (floats to 1e-9 relative); '' when it holds it. A sentence (a string with a space: a rule's or
+    a frame's description) may be worded otherwise; its path then goes to ``reworded``."""
+    if isinstance(old, dict):
+        if not isinstance(new, dict):
+            return path
+        return next((w for k in old if (w := _first_difference(old[k], new.get(k), f"{path}.{k}", reworded))), "")
+    if isinstance(old, list):
+        if not isinstance(new, list) or len(new) != len(old):
+            return path
+        return next((w for i, (a, b) in enumerate(zip(old, new))
+                     if (w := _first_difference(a, b, f"{path}[{i}]", reworded))), "")
+    if isinstance(old, float) and isinstance(new, (int, float)) and not isinstance(new, bool):
+        return "" if math.isclose(old, new, rel_tol=1e-9, abs_tol=1e-12) else path
+    if isinstance(old, str) and " " in old.strip() and isinstance(new, str):
+        if new != old:
+            reworded.append(path)
+        return ""
+    return "" if old == new and type(old) is type(new) else path
+
+
+def _check_same_actions(old: Path, new: Path, dim: int, earlier: Path) -> None:
+    import torch
+
+    with quiet_torchscript_deprecation():
+        a, b = (torch.jit.load(str(p), map_location="cpu").eval() for p in (old, new))
+    obs = torch.randn(256, dim, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        if not torch.allclose(a(obs), b(obs), rtol=0.0, atol=1e-6):
+            raise ConfigError(f"evaluation_from={earlier}: its policy computes other actions than {new}: "
+                              f"another network, whose evaluation this is not")
 
 
 def _check_torchscript(policy: Path) -> None:
