@@ -1,6 +1,8 @@
 """play.py's rollout aids: the pose markers the viewer and videos draw, world 0 copied into C
 MuJoCo, and progress lines."""
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -41,3 +43,38 @@ def test_a_long_rollout_says_how_far_it_is(pose_env, capsys, progress_s):
     assert len(lines) == (3 if progress_s else 0)
     if progress_s:
         assert lines[-1].split(": ", 1)[1].startswith("step 3 of at most 3, 0 of 4 episodes")
+
+
+ANALYSIS = sorted((Path(__file__).resolve().parents[1] / "scripts" / "analysis").glob("*.py"))
+BAD_INPUT = {  # each script's first argument gone wrong: a number that is none, a file that is not there
+    "deploy_parity": ["compare", "play=nowhere.json", "deploy=nowhere.json"],
+    "diagnose_tail": ["nope"],
+    "drive_chatter": ["0.1", "wide"],
+    "errors_by_target": ["nowhere.json"],
+    "oracle_reach": ["many"],
+    "probe_policy": ["tail", "num_envs=many"],
+    "rerun_from_reset": ["nowhere.json"],
+    "reward_terms": ["loud"],
+}
+
+
+@pytest.mark.parametrize("path", ANALYSIS, ids=lambda p: p.stem)
+def test_every_analysis_script_has_help_and_refuses_bad_input_in_one_line(path, capsys, monkeypatch):
+    import importlib.util
+    import sys
+
+    from wbpose.cli import run
+
+    spec = importlib.util.spec_from_file_location(f"analysis_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)  # where the help text is looked up, as for __main__
+    monkeypatch.syspath_prepend(str(path.parent))  # a script imports its neighbours, as when run from there
+    spec.loader.exec_module(module)
+    entry = getattr(module, "cli", None) or module.main
+    assert path.stem in BAD_INPUT, f"{path.name}: add its bad input to BAD_INPUT"
+    assert f"sys.exit(run({entry.__name__}))" in path.read_text()  # what the command line goes through
+    assert run(entry, ["--help"]) == 0
+    assert capsys.readouterr().out.strip() == module.__doc__.strip()
+    assert run(entry, BAD_INPUT[path.stem]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1, err

@@ -18,6 +18,10 @@ from collections import defaultdict
 
 import numpy as np
 
+from wbpose.cli import parse_overrides, resolve
+from wbpose.config import COUNT
+from wbpose.errors import ConfigError
+from wbpose.io import atomic_write_text, check_output_path, load_json
 from wbpose.tools.compare import paired_figures
 
 
@@ -48,26 +52,33 @@ def commands_per_episode(report: dict) -> int:
 
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in ("targets", "compare"):
-        print(__doc__)
-        return 2
-    args = dict(a.split("=", 1) for a in argv[1:])
-    play = json.load(open(args["play"]))
+        raise ConfigError("give a stage, targets or compare (--help: what each does)")
+    needed = {"targets": {"play": "", "out": ""}, "compare": {"play": "", "deploy": ""}}[argv[0]]
+    args = resolve(parse_overrides(argv[1:]), {**needed, "episodes": 200}, {"episodes": COUNT})
+    missing = [k for k in needed if not args[k]]
+    if missing:
+        raise ConfigError(f"{argv[0]} needs {' '.join(k + '=<...>' for k in missing)}")
+    if argv[0] == "targets":
+        check_output_path(args["out"], "out")
+    play = load_json(args["play"], "play.py report")
+    if not isinstance(play, dict) or not all(k in (play.get("per_command") or {}) for k in ("world", "command", "place")):
+        raise ConfigError(f"{args['play']}: no per_command world, command and place (not a play.py report, or an older one's)")
     per, k = play["per_command"], commands_per_episode(play)
     episodes = complete_episodes(per, k)[: int(args.get("episodes", 200))]
     picked = [i for ep in episodes for i in ep]
     if argv[0] == "targets":
         targets = [{"pos": per["target_heading_m"][i], "quat": per["target_heading_quat"][i]} for i in picked]
-        with open(args["out"], "w") as f:
-            json.dump(targets, f)
+        atomic_write_text(args["out"], json.dumps(targets))
         print(f"{len(targets)} targets of {len(episodes)} complete episodes, {k} per episode: "
               f"run deploy.py with targets={args['out']} episode_targets={k}")
         return 0
-    dep = json.load(open(args["deploy"]))["per_command"]
+    dep = load_json(args["deploy"], "deploy.py report").get("per_command")
+    if not isinstance(dep, dict) or "pos_window_cm" not in dep:
+        raise ConfigError(f"{args['deploy']}: no per_command errors (not a deploy.py report)")
     a = np.array([per["pos_window_cm"][i] for i in picked], float)
     b = np.array(dep["pos_window_cm"], float)
     if len(b) != len(a):
-        print(f"the deploy report has {len(b)} targets, the play report's {len(episodes)} episodes {len(a)}")
-        return 2
+        raise ConfigError(f"the deploy report has {len(b)} targets, the play report's {len(episodes)} episodes {len(a)}")
     fallen = np.array(dep["fallen"], bool)
     ok = np.isfinite(b) & ~fallen
     f = paired_figures(a[ok].tolist(), b[ok].tolist())
@@ -84,4 +95,6 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    from wbpose.cli import run
+
+    sys.exit(run(main))

@@ -51,5 +51,20 @@ def main(armature: tuple[float, float] | None, moves: int = 40, seconds: float =
         print(f"  {name:8s} {flips[i]:24d} {short[:, i].mean():22.3f} / {short[:, i].max():.3f}")
 
 
+def cli(argv: list[str]) -> int:
+    from wbpose.cli import positional
+    from wbpose.config import NON_NEGATIVE
+    from wbpose.errors import ConfigError
+
+    if len(argv) == 1:
+        raise ConfigError("give both armatures (arm_armature wrist_armature) or neither (the MJCF's)")
+    arm, wrist = positional(argv, [("arm_armature", float, None, NON_NEGATIVE),
+                                   ("wrist_armature", float, None, NON_NEGATIVE)])
+    main(None if arm is None else (arm, wrist))
+    return 0
+
+
 if __name__ == "__main__":
-    main((float(sys.argv[1]), float(sys.argv[2])) if len(sys.argv) > 2 else None)
+    from wbpose.cli import run
+
+    sys.exit(run(cli))

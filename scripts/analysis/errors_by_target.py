@@ -10,13 +10,14 @@ fell in a command of that row, and the falls per 100 of its commands begun (ende
     python scripts/analysis/errors_by_target.py <report.json> [more reports: pooled] [far_cm=5]
 """
 
-import json
 import sys
 from itertools import pairwise
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from wbpose.errors import ConfigError
+from wbpose.io import load_json
 from wbpose.robots.alma import ALMA
 
 TRUNK_BINS = (-1.0, 0.0, 0.1, 0.2, 0.3, 0.5, 10.0)
@@ -44,10 +45,10 @@ def load(paths: list[str]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]
     commands = {"pos": [], "rot": [], "place": [], "target": []}
     falls: dict[str, list] | None = {"place": [], "target": []}
     for path in paths:
-        report = json.loads(Path(path).read_text())
-        per = report["per_command"]
-        if "target_heading_m" not in per:
-            raise SystemExit(f"{path}: no per_command.target_heading_m (a report of an older play.py)")
+        report = load_json(path, "play.py report")
+        per = report.get("per_command") if isinstance(report, dict) else None
+        if not isinstance(per, dict) or "target_heading_m" not in per:
+            raise ConfigError(f"{path}: no per_command.target_heading_m (not a play.py report, or an older one's)")
         for key, field in (("pos", "pos_window_cm"), ("rot", "rot_window_deg"), ("place", "place"),
                            ("target", "target_heading_m")):
             commands[key] += per[field]
@@ -81,16 +82,16 @@ def table(title: str, key: np.ndarray, edges, pos: np.ndarray, rot: np.ndarray, 
 
 
 def main(argv: list[str]) -> int:
-    far_cm = 5.0
-    paths = []
-    for arg in argv:
-        if arg.startswith("far_cm="):
-            far_cm = float(arg.split("=", 1)[1])
-        else:
-            paths.append(arg)
+    from wbpose.cli import parse_overrides, resolve
+    from wbpose.config import POSITIVE
+
+    paths = [a for a in argv if "=" not in a]
+    far_cm = resolve(parse_overrides([a for a in argv if "=" in a]), {"far_cm": 5.0}, {"far_cm": POSITIVE})["far_cm"]
     if not paths:
-        print(__doc__)
-        return 2
+        raise ConfigError("give one or more play.py reports (report.json ...)")
+    for path in paths:
+        if not Path(path).is_file():
+            raise ConfigError(f"report not found: {path}")
     commands, falls = load(paths)
     pos, rot, target = commands["pos"], commands["rot"], commands["target"]
     centre, half = trunk_box()
@@ -108,4 +109,6 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    from wbpose.cli import run
+
+    sys.exit(run(main))

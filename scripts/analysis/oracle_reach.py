@@ -49,6 +49,16 @@ def main(num_envs: int = 32, mass: float = 0.0, rounds: int = 2, steps: int = 15
           f"base moved {be[:, 0].mean() * 100:.2f} cm and turned {be[:, 1].mean():.2f} deg")
 
 
+def cli(argv: list[str]) -> int:
+    from wbpose.cli import positional
+    from wbpose.config import COUNT, NON_NEGATIVE
+
+    num_envs, mass = positional(argv, [("worlds", int, 32, COUNT), ("payload_kg", float, 0.0, NON_NEGATIVE)])
+    main(num_envs, mass)
+    return 0
+
+
 if __name__ == "__main__":
-    args = [float(a) for a in sys.argv[1:3]]
-    main(int(args[0]) if args else 32, args[1] if len(args) > 1 else 0.0)
+    from wbpose.cli import run
+
+    sys.exit(run(cli))

@@ -85,6 +85,7 @@ over worlds and steps), which the unstable-world bounds must stay clear of.
 
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -734,10 +735,32 @@ def probe_speeds(policy: str, num_envs: int, std: float) -> None:
         print(f"  {name}: median {x.median():.2f}, p99.9 {x.quantile(0.999):.2f}, max {x.max():.2f}")
 
 
-if __name__ == "__main__":
-    mode = sys.argv[1] if len(sys.argv) > 1 else ""
-    opts = dict(a.split("=", 1) for a in sys.argv[2:])
-    policy = opts.get("policy", "policies/pose_tracking_alma.pt")
+PROBES = ("shift", "joints", "time", "sag", "transform", "gains", "integral", "tail", "far", "stuck", "speeds", "drift")
+OPTIONS = {"policy": str, "num_envs": int, "mass": float, "episodes": int, "threshold": float, "arm_start": float,
+           "commands": int, "disturb": str, "action_std": float, "noise_from": str, "noise_on": str, "seed": int,
+           "env_seed": int}
+"""Every probe's options and their types; the probes read them as the strings they were given."""
+
+
+def main(argv: list[str]) -> int:
+    from wbpose.cli import parse_overrides
+    from wbpose.errors import ConfigError, closest
+    from wbpose.export import check_policy_path
+
+    if not argv or argv[0] not in PROBES:
+        raise ConfigError(f"give a probe, one of {'|'.join(PROBES)} (--help: what each does)")
+    mode = argv[0]
+    opts = {k: str(v) for k, v in parse_overrides(argv[1:]).items()}
+    for key, value in opts.items():
+        if key not in OPTIONS:
+            raise ConfigError(f"unknown option {key!r}{closest(key, sorted(OPTIONS))} (options: {', '.join(OPTIONS)})")
+        try:
+            OPTIONS[key](value)
+        except ValueError:
+            raise ConfigError(f"{key}: expected {OPTIONS[key].__name__}, got {value!r}") from None
+    policy = str(check_policy_path(opts.get("policy", "policies/pose_tracking_alma.pt")))
+    if "noise_from" in opts and not Path(opts["noise_from"]).is_file():
+        raise ConfigError(f"noise_from: checkpoint not found: {opts['noise_from']}")
     if mode == "shift":
         probe_shift(policy, int(opts.get("num_envs", 96)))
     elif mode == "joints":
@@ -762,10 +785,13 @@ if __name__ == "__main__":
         probe_stuck(policy, int(opts.get("num_envs", 64)), opts)
     elif mode == "drift":
         probe_drift(policy, int(opts.get("num_envs", 64)), int(opts.get("commands", 6)),
-                    float(opts.get("mass", 1.0)), opts.get("disturb", "0") not in ("0", "false"))
+                    float(opts.get("mass", 1.0)), opts.get("disturb", "0").lower() not in ("0", "false"))
     elif mode == "speeds":
         probe_speeds(policy, int(opts.get("num_envs", 48)), float(opts.get("action_std", 0.22)))
-    else:
-        sys.exit("usage: python scripts/analysis/probe_policy.py shift|joints|time|sag|transform|gains|integral|tail|far|stuck|speeds|drift "
-                 "[policy=<policy.pt>] [num_envs=<n>] [noise_from=<checkpoint> | action_std=<std> (time, stuck)] [noise_on=seen] [seed=<n>] [env_seed=<n> (stuck)] "
-                 "[mass=<kg> (sag, tail, far)] [arm_start=<share> (tail)] [episodes=<n>] [threshold=<cm> (far)] [action_std=<std> (speeds)] [commands=<n>] [disturb=1] (drift)")
+    return 0
+
+
+if __name__ == "__main__":
+    from wbpose.cli import run
+
+    sys.exit(run(main))

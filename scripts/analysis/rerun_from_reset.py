@@ -11,7 +11,6 @@ and seed are the report's (they decide each world's payload), and so are its ter
         [near_every=8]
 """
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -22,6 +21,7 @@ import torch
 from wbpose.apps import play
 from wbpose.apps.common import build_configs, for_evaluation, load_task, make_env
 from wbpose.export import load_policy_metadata
+from wbpose.io import load_json
 from wbpose.utils.math import quat_apply, quat_mul, yaw_quat
 
 
@@ -79,24 +79,22 @@ def summary(name: str, rows: list[dict], far_cm: float) -> None:
 
 
 def main(argv: list[str]) -> int:
-    opts = {"policy": "policies/pose_tracking_alma.pt", "far_cm": "5", "near_every": "8"}
-    paths = []
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if sep and key in opts:
-            opts[key] = value
-        elif sep:
-            raise SystemExit(f"unknown option {key!r} (options: {', '.join(opts)})")
-        else:
-            paths.append(arg)
-    if len(paths) != 1:
-        print(__doc__)
-        return 2
-    report = json.loads(Path(paths[0]).read_text())
-    per = report["per_command"]
+    from wbpose.cli import parse_overrides, resolve
+    from wbpose.config import COUNT, POSITIVE
+    from wbpose.errors import ConfigError
+    from wbpose.export import check_policy_path
+
+    paths = [a for a in argv if "=" not in a]
+    opts = resolve(parse_overrides([a for a in argv if "=" in a]),
+                   {"policy": "policies/pose_tracking_alma.pt", "far_cm": 5.0, "near_every": 8},
+                   {"far_cm": POSITIVE, "near_every": COUNT})
+    if len(paths) != 1 or not Path(paths[0]).is_file():
+        raise ConfigError(f"give one play.py report (report.json), got {' '.join(paths) or 'none'}")
+    report = load_json(paths[0], "play.py report")
+    per = (report.get("per_command") if isinstance(report, dict) else None) or {}
     if "target_heading_quat" not in per:
-        raise SystemExit(f"{paths[0]}: no per_command.target_heading_quat (a report of an older play.py)")
-    far_cm, policy = float(opts["far_cm"]), opts["policy"]
+        raise ConfigError(f"{paths[0]}: no per_command.target_heading_quat (not a play.py report, or an older one's)")
+    far_cm, policy = float(opts["far_cm"]), str(check_policy_path(opts["policy"]))
     task = load_task(report["task"])
     overrides = {"num_envs": report["num_envs"], "seed": report["seed"], "device": "cpu", "backend": report["backend"],
                  "episodes": 1}
@@ -115,4 +113,6 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    from wbpose.cli import run
+
+    sys.exit(run(main))

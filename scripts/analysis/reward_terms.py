@@ -60,6 +60,18 @@ def main(noise: float, policy: str, num_envs: int = 64, rollout: int = 24) -> No
         print(f"  {name:12s} {a:10.1f}  {f:10.1f}  {a * a / acc_rms.square().sum():6.1%}  {limit_share}")
 
 
+def cli(argv: list[str]) -> int:
+    from wbpose.cli import positional
+    from wbpose.config import NON_NEGATIVE
+    from wbpose.export import check_policy_path
+
+    noise, policy = positional(argv, [("noise", float, 0.0, NON_NEGATIVE),
+                                      ("policy", str, "policies/pose_tracking_alma.pt", None)])
+    main(noise, str(check_policy_path(policy)))
+    return 0
+
+
 if __name__ == "__main__":
-    main(float(sys.argv[1]) if len(sys.argv) > 1 else 0.0,
-         sys.argv[2] if len(sys.argv) > 2 else "policies/pose_tracking_alma.pt")
+    from wbpose.cli import run
+
+    sys.exit(run(cli))

@@ -81,6 +81,26 @@ def parse_overrides(argv: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+def positional(argv: Sequence[str], spec: Sequence[tuple[str, type, Any, Bound | None]]) -> list[Any]:
+    """Positional arguments by ``spec``, one ``(name, type, default, bound)`` each in order: those
+    not given take their default; too many, a value of another type or one out of its bound is a
+    ConfigError naming the argument (the analysis scripts' form, ``script.py 32 1.5``)."""
+    if len(argv) > len(spec):
+        raise ConfigError(f"at most {len(spec)} arguments ({', '.join(n for n, *_ in spec)}), got {len(argv)}")
+    out = []
+    for i, (name, kind, default, bound) in enumerate(spec):
+        if i >= len(argv):
+            out.append(default)
+            continue
+        try:
+            value = kind(argv[i])
+        except ValueError:
+            raise ConfigError(f"{name}: expected {kind.__name__}, got {argv[i]!r}") from None
+        check_argument(name, value, bound)
+        out.append(value)
+    return out
+
+
 def check_argument(key: str, value: Any, bound: Bound | None) -> None:
     """ConfigError ``<key> must be <rule>, got <value>`` unless ``value`` fits ``bound``: the
     form of the commands' own keys, which name the argument as it was typed."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
 import re
 import subprocess
@@ -32,6 +33,15 @@ def load_yaml(path: str | Path) -> Any:
         return yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError(f"malformed YAML in {path}: {exc}") from None
+
+
+def load_json(path: str | Path, what: str = "JSON file") -> Any:
+    """A JSON file's content; a file that is missing, unreadable or no JSON is a ConfigError naming
+    it as ``what`` (e.g. "play.py report")."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc}") from None
 
 
 def dump_yaml(data: Any, path: str | Path) -> None:

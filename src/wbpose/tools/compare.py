@@ -32,7 +32,7 @@ from typing import Any
 
 from wbpose.cli import parse_overrides, resolve
 from wbpose.errors import ConfigError
-from wbpose.io import atomic_write_text, check_output_path
+from wbpose.io import atomic_write_text, check_output_path, load_json
 
 EXTRA = {"a": "", "b": "", "json": ""}
 ERRORS = (("pos_window_cm", "position (cm)"), ("rot_window_deg", "orientation (deg)"))
@@ -45,10 +45,7 @@ def read_commands(path: str, key: str) -> tuple[dict[str, Any], dict[tuple[int, 
     """A play.py report and its commands, {(world, command index): (position cm, orientation deg)}."""
     if not path:
         raise ConfigError(f"{key}=<play.py report.json> is required")
-    try:
-        report = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"cannot read play.py report {path}: {exc}") from None
+    report = load_json(path, "play.py report")
     per = report.get("per_command") if isinstance(report, dict) else None
     if not isinstance(per, dict) or any(k not in per for k in ("pos_window_cm", "rot_window_deg")):
         if isinstance(report, dict) and report.get("evaluation") is None and "fallen_targets" in report:
