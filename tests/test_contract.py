@@ -187,12 +187,12 @@ def test_the_first_observation_of_an_episode_has_the_previous_action_of_the_cont
 
 
 def test_a_policy_json_without_the_new_fields_still_deploys_on_the_same_ground(contract):
-    """The shipped policy.json predates these fields: deploy.py reads it with the defaults, which are
-    the ground and options a new export states."""
+    """A policy.json from before these fields: deploy.py reads it with the defaults, which are the
+    ground and options a new export states."""
     from wbpose.apps.deploy import Robot, check_contract
 
     shipped = json.loads((ROOT / "policies" / "pose_tracking_alma.json").read_text())
-    assert not set(NEW_FIELDS) & set(shipped)
+    shipped = {k: v for k, v in shipped.items() if k not in NEW_FIELDS}
     check_contract(shipped, ROOT / "policies" / "pose_tracking_alma.pt")
     old, new = (Robot(mjcf_of(contract), meta).model for meta in (shipped, contract))
     for field in ("friction", "condim", "solref", "solimp", "margin", "gap", "priority", "contype", "conaffinity",
