@@ -173,6 +173,23 @@ def test_a_bad_input_file_is_refused_before_the_env_is_built(files, command, mes
             cwd=files, message=message)
 
 
+JOINT_NAMES = [
+    (["train.py", "task=pose_tracking", "env.actions.joint_pos.joint_names=[LF_HAA,LF_HEF]"],
+     "env.actions.joint_pos.joint_names: unknown joint 'LF_HEF'; did you mean 'LF_HFE'?"),
+    (["train.py", "task=pose_tracking", "+env.rewards.arm_speed.func=wbpose.envs.mdp:JointVelL2",
+      "+env.rewards.arm_speed.params.joints=[SH_ROT,WRIST1]"],
+     "env.rewards.arm_speed.params.joints: unknown joint 'WRIST1'; did you mean 'WRIST_1'?"),
+    (["play.py", f"policy={SHIPPED}", "task=pose_tracking", "+env.rewards.stops.func=wbpose.envs.mdp:JointPosLimits",
+      "+env.rewards.stops.params.joints=[ELBOW]"], "env.rewards.stops.params.joints: unknown joint 'ELBOW'"),
+]
+
+
+@pytest.mark.parametrize("command, message", JOINT_NAMES, ids=["action", "train reward", "play reward"])
+def test_a_joint_name_the_robot_lacks_is_refused_before_the_env_is_built(work, command, message):
+    """Before the reset states settle on every cell of the rough grid (minutes on a CPU)."""
+    refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)
+
+
 # ----------------------------------------------------------------------------- deploy: the contract
 def bad_contract(work: Path, change, pt: Path = SHIPPED) -> Path:
     """The shipped policy under ``work/policy.pt`` with its policy.json changed by ``change``."""

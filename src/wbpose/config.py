@@ -161,6 +161,43 @@ def path_bound(cls: type, dotted: str) -> Bound | None:
     return field_bound(cls, last)
 
 
+@dataclasses.dataclass(frozen=True)
+class RobotJoints:
+    """Marks a term keyword that names some of the robot's joints,
+    ``joints: Annotated[tuple[str, ...], JOINTS] = ()``: the commands check the names against the
+    task's robot before anything is built (``wbpose.apps.common.check_joint_names``)."""
+
+
+JOINTS = RobotJoints()
+
+
+def joint_name_params(func: Any) -> list[str]:
+    """The keywords of a term function (or class) marked with ``JOINTS``."""
+    try:
+        hints = typing.get_type_hints(func.__init__ if isinstance(func, type) else func, include_extras=True)
+    except (NameError, TypeError, AttributeError):
+        return []
+    return [name for name, hint in hints.items()
+            if typing.get_origin(hint) is typing.Annotated and JOINTS in hint.__metadata__]
+
+
+def terms_of(cfg: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """Every term config in a resolved config (dataclasses, dicts and lists of them), with its
+    dotted key."""
+    if isinstance(cfg, dict):
+        return [t for k, v in cfg.items() for t in terms_of(v, f"{prefix}.{k}" if prefix else str(k))]
+    if isinstance(cfg, (list, tuple)):
+        return [t for i, v in enumerate(cfg) for t in terms_of(v, f"{prefix}[{i}]")]
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+        return []
+    found = [(prefix, cfg)] if _is_term(cfg) else []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if isinstance(value, (dict, list, tuple)) or dataclasses.is_dataclass(value):
+            found += terms_of(value, f"{prefix}.{f.name}" if prefix else f.name)
+    return found
+
+
 def param_bounds(func: Any) -> dict[str, Bound]:
     """The rules a term function (or class) declares on its keywords:
     ``std: Annotated[float, POSITIVE] = 0.05`` (in an ``X | None``, too)."""

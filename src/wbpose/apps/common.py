@@ -43,6 +43,25 @@ def check_robot(name: Any, key: str) -> None:
         raise ConfigError(f"{key}: unknown robot {name!r}{closest(str(name), names)} (available: {', '.join(names)})")
 
 
+def check_joint_names(env_cfg: Any, prefix: str) -> None:
+    """ConfigError for the first joint name the robot lacks, in an action term's ``joint_names``
+    or a term keyword marked ``JOINTS`` (``wbpose.config``): named by its key, before the
+    simulation is built and the reset states settle."""
+    from wbpose import robots
+    from wbpose.config import joint_name_params, terms_of
+
+    joints = robots.get(env_cfg.scene.robot).joint_names
+    given = [(f"{prefix}.actions.{name}.joint_names", term.joint_names) for name, term in env_cfg.actions.items()]
+    for key, term in terms_of(env_cfg, prefix):
+        if callable(term.func):
+            given += [(f"{key}.params.{p}", term.params[p]) for p in joint_name_params(term.func) if p in term.params]
+    for key, names in given:
+        unknown = [j for j in (names or ()) if j not in joints]
+        if unknown:
+            raise ConfigError(f"{key}: unknown joint {unknown[0]!r}{closest(str(unknown[0]), joints)} "
+                              f"(joints: {', '.join(joints)})")
+
+
 def config_file_overrides(path: str) -> dict[str, Any]:
     """Dotted overrides from ``config=``: a run's params/ folder, env.yaml, agent.yaml, or a
     file with top-level ``env:`` and/or ``agent:`` sections."""
@@ -196,6 +215,7 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
         raise ConfigError(f"env.commands: {exc}") from None
     check_bounds({"env": env_cfg, "agent": agent_cfg})
     check_robot(env_cfg.scene.robot, "env.scene.robot")
+    check_joint_names(env_cfg, "env")
     if env_cfg.device:  # also when it came from a config file
         _check_device(env_cfg.device)
     _check_sim(env_cfg)

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import torch
 
-from wbpose.config import COUNT, FINITE, POSITIVE, Bound
+from wbpose.config import COUNT, FINITE, JOINTS, POSITIVE, Bound
 from wbpose.managers.base import joint_indices, masked_assign
 
 __all__ = [
@@ -79,7 +79,7 @@ class JointVelL2:
     """||qdot||^2 over ``joints`` (names; empty: every joint), e.g. the arm's alone: a cost on
     fast swings (Isaac Lab's joint_vel_l2 with a joint selection)."""
 
-    def __init__(self, env, joints: tuple[str, ...] = ()):
+    def __init__(self, env, joints: Annotated[tuple[str, ...], JOINTS] = ()):
         ids = joint_indices(env.robot, joints, "joints")
         # None keeps the whole row: no gather when every joint counts
         self._ids = None if len(ids) == env.robot.num_joints else torch.tensor(ids, device=env.device)
@@ -97,7 +97,7 @@ class JointPosLimits:
     of their ranges, in rad, summed (Isaac Lab's joint_pos_limits on soft limits): with a
     negative weight, a cost that grows as a joint nears its stop, before it sits on it."""
 
-    def __init__(self, env, joints: tuple[str, ...] = (),
+    def __init__(self, env, joints: Annotated[tuple[str, ...], JOINTS] = (),
                  soft_ratio: Annotated[float, _SOFT_RATIO] = 0.9):
         ids = torch.tensor(joint_indices(env.robot, joints, "joints"), device=env.device)
         lower, upper = env.state.joint_lower[ids], env.state.joint_upper[ids]
