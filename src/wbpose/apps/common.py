@@ -91,8 +91,9 @@ def _is_dotted(key: str) -> bool:
 
 
 def _check_device(device: str) -> None:
-    from wbpose.sim import resolve_device
+    from wbpose.sim import init_warp, resolve_device
 
+    init_warp(for_cpu=device == "cpu")
     try:
         name = resolve_device(device)
     except ValueError as exc:
@@ -198,13 +199,18 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
     if overrides.get("config"):
         # "+": a run's file may hold terms the task lacks (added on its command line)
         dotted.update({"+" + k: v for k, v in config_file_overrides(str(overrides["config"])).items()})
+    by_shortcut: dict[str, str] = {}
     for key, value in overrides.items():
         if key in own:
             own[key] = check_value(key, value, extra[key])
         elif key in SHORTCUTS:
             for target in SHORTCUTS[key]:
                 dotted[target] = value
-        elif _is_dotted(key):
+                by_shortcut[target] = key
+    for key, value in overrides.items():
+        if key not in own and key not in SHORTCUTS and _is_dotted(key):
+            if key in by_shortcut:  # which of the two was meant is a guess either way
+                raise ConfigError(f"{by_shortcut[key]}= and {key}= set the same field: pass one of them")
             dotted[key] = value
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
     from wbpose.envs.env_cfg import adapt_to_commands

@@ -2,10 +2,11 @@
 and their C MuJoCo stepping on the host (``host``, the ``mujoco`` backend)."""
 
 from wbpose.sim.model import ModelError, build_model, build_spec, compile_spec, load_spec, robot_contacts, torque_flips
-from wbpose.sim.simulation import (BACKENDS, BROADPHASES, SimCfg, Simulation, make_simulation, resolve_device,
-                                   warp_logging, worlds_with)
+from wbpose.sim.simulation import (BACKENDS, BROADPHASES, SimCfg, Simulation, init_warp, make_simulation,
+                                   resolve_device, warp_logging, worlds_with)
 
 __all__ = [
     "BACKENDS", "BROADPHASES", "ModelError", "SimCfg", "Simulation", "build_model", "build_spec", "compile_spec",
-    "load_spec", "make_simulation", "resolve_device", "robot_contacts", "torque_flips", "warp_logging", "worlds_with",
+    "init_warp", "load_spec", "make_simulation", "resolve_device", "robot_contacts", "torque_flips", "warp_logging",
+    "worlds_with",
 ]

@@ -14,6 +14,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import sys
+import tempfile
 from collections.abc import Iterable
 
 import mujoco
@@ -37,6 +39,32 @@ def warp_logging(verbose: bool) -> None:
 
 
 warp_logging(bool(os.environ.get("WBPOSE_VERBOSE")))
+
+
+_NO_DRIVER = "Could not find or load the NVIDIA CUDA driver"
+
+
+def init_warp(for_cpu: bool = False) -> None:
+    """``wp.init()``; ``for_cpu`` (the command asked for the CPU): without Warp's notice that this
+    host has no CUDA driver, which its native library prints on every such host and which would
+    otherwise stand before a command's one-line error. Any other line it prints goes through."""
+    if not for_cpu:
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as caught:
+        os.dup2(caught.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        caught.seek(0)
+        lines = caught.read().decode(errors="replace").splitlines()
+    kept = [line for line in lines if _NO_DRIVER not in line]
+    if kept:
+        sys.stderr.write("\n".join(kept) + "\n")
 
 # Overflow bits that mean the world's physics is no longer trustworthy. Solver iteration limits
 # (ITERATIONS, LS_ITERATIONS) only say the solver stopped early: not a failure.
