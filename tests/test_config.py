@@ -57,6 +57,21 @@ def test_an_argument_without_equals_is_rejected():
         parse_overrides(["num_envs"])
 
 
+def test_a_malformed_yaml_value_is_refused_in_one_line():
+    with pytest.raises(ConfigError) as refused:
+        parse_overrides(["env.events.ee_mass.params.mass_range=[3.0,3.0"])
+    assert "\n" not in str(refused.value)
+    assert str(refused.value).startswith("env.events.ee_mass.params.mass_range: cannot parse value '[3.0,3.0' as YAML")
+
+
+@pytest.mark.parametrize("args", [("num_envs=2", "env.scene.num_envs=4"), ("env.scene.num_envs=4", "num_envs=2"),
+                                  ("device=cpu", "env.device=cuda")])
+def test_a_shortcut_and_its_field_given_together_are_refused(args):
+    shortcut = next(a for a in args if not a.startswith("env."))
+    with pytest.raises(ConfigError, match=f"{shortcut.split('=')[0]}= and env\\..+= set the same field"):
+        build(*args)
+
+
 def test_resolved_configs_round_trip_through_params_files(tmp_path):
     env, agent, _ = build("num_envs=32", "env.episode_length_s=6", "agent.algorithm.gamma=0.98",
                           "env.rewards.action_rate.weight=-0.1")

@@ -76,8 +76,9 @@ def parse_overrides(argv: Sequence[str]) -> dict[str, Any]:
         given[key] = arg
         try:
             out[key] = yaml.safe_load(raw) if raw != "" else ""
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{key}: cannot parse value {raw!r}: {exc}") from None
+        except yaml.YAMLError as exc:  # its text spans several lines, with a caret under the spot
+            what = " ".join(str(p) for p in (getattr(exc, "context", None), getattr(exc, "problem", None)) if p)
+            raise ConfigError(f"{key}: cannot parse value {raw!r} as YAML: {what or 'malformed'}") from None
     return out
 
 
