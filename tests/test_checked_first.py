@@ -184,6 +184,21 @@ JOINT_NAMES = [
 ]
 
 
+PLAY_GROUND = [
+    (["play.py", f"policy={SHIPPED}", "task=pose_tracking", "terrain=stair_up"],
+     "terrain 'stair_up' is not in this task's terrain (available: flat, obstacles, rough, slope, stairs_down, stairs_up)"),
+    (["play.py", f"policy={SHIPPED}", "task=pose_tracking", "level=10"], "level 10 is out of range: the terrain has levels 0..9"),
+    (["play.py", f"policy={SHIPPED}", "task=pose_tracking_flat", "level=1"],
+     "level 1 is out of range: the terrain has levels 0..0"),
+    (["play.py", "export=true"], "export=true exports a checkpoint=<run folder or model_<N>.pt>; with neither"),
+]
+
+
+@pytest.mark.parametrize("command, message", PLAY_GROUND, ids=["terrain", "level", "level on a plane", "export"])
+def test_a_ground_the_task_lacks_is_refused_before_its_reset_states_settle(work, command, message):
+    refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)
+
+
 @pytest.mark.parametrize("command, message", JOINT_NAMES, ids=["action", "train reward", "play reward"])
 def test_a_joint_name_the_robot_lacks_is_refused_before_the_env_is_built(work, command, message):
     """Before the reset states settle on every cell of the rough grid (minutes on a CPU)."""

@@ -355,6 +355,14 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr
 
 
+def test_a_policy_of_another_task_is_refused_before_its_rollout(tmp_path):
+    shipped = ROOT / "policies" / "pose_tracking_alma.pt"
+    out = run("play.py", f"policy={shipped}", "task=locomotion_flat", "device=cpu", "num_envs=2", "episodes=1",
+              cwd=tmp_path, check=False)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "(54 inputs, task 'pose_tracking') does not take task 'locomotion_flat''s observation of" in out.stderr
+
+
 @pytest.mark.parametrize("script, args, message", [
     ("play.py", ["task=nope"], "unknown task 'nope'"),
     ("play.py", ["report=."], "is a folder"),

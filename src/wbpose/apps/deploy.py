@@ -797,3 +797,11 @@ def main(argv: list[str]) -> int:
     write_report(report, result)
     print(f"report written to {report}")
     return 0
+
+
+if __name__ == "__main__":  # python -m wbpose.apps.deploy, as python deploy.py
+    import sys
+
+    from wbpose.cli import run as run_command
+
+    sys.exit(run_command(main))

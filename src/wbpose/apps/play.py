@@ -287,20 +287,52 @@ def evaluation_conditions(env, env_cfg) -> dict:
     return out
 
 
+def check_inputs(jit, env, policy_file: str, task_name: str) -> None:
+    """ConfigError unless the policy takes the task's policy observation (a policy of another
+    task, e.g.): one call on the first world's observation, before the rollout."""
+    import torch
+
+    obs = env.get_observations()["policy"][:1]
+    dim = obs.shape[-1]
+    try:
+        with torch.inference_mode():
+            jit(obs)
+    except RuntimeError as exc:
+        meta = load_policy_metadata(Path(policy_file))
+        wants = f" ({meta['observation']['dim']} inputs, task {meta.get('task')!r})" if "observation" in meta else ""
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"policy={policy_file}{wants} does not take task {task_name!r}'s observation of {dim} values: "
+                          f"{first}") from None
+
+
+def check_ground(types: list[str], rows: int, terrain: str, level: int) -> None:
+    """ConfigError unless ``terrain`` (empty: any) is one of the column ``types`` and ``level``
+    (-1: all) one of the ``rows``."""
+    if terrain and terrain not in types:
+        raise ConfigError(f"terrain {terrain!r} is not in this task's terrain (available: {', '.join(sorted(set(types)))})")
+    if level >= rows:
+        raise ConfigError(f"level {level} is out of range: the terrain has levels 0..{rows - 1}")
+
+
+def ground_of(env_cfg) -> tuple[list[str], int]:
+    """The column types and the row count the env will build (a plane: one flat cell), from its
+    config alone: what ``place_for_evaluation`` accepts, known before the terrain is made."""
+    from wbpose.terrains import column_types
+
+    t = env_cfg.scene.terrain
+    return (["flat"], 1) if t is None else (column_types(t.proportions, t.num_cols), t.num_rows)
+
+
 def place_for_evaluation(env, terrain: str, level: int) -> None:
     """Put every world on the requested terrain type and level (or spread over all levels)."""
     import torch
 
     rows = env.terrain_origins.shape[0]
     types = env.terrain_col_types
+    check_ground(types, rows, terrain, level)
     if terrain:
-        cols = [i for i, t in enumerate(types) if t == terrain]
-        if not cols:
-            raise ConfigError(f"terrain {terrain!r} is not in this task's terrain (available: {', '.join(sorted(set(types)))})")
-        cols_t = torch.tensor(cols, device=env.device)
-        env.terrain_types.copy_(cols_t[torch.arange(env.num_envs, device=env.device) % len(cols)])
-    if level >= rows:
-        raise ConfigError(f"level {level} is out of range: the terrain has levels 0..{rows - 1}")
+        cols_t = torch.tensor([i for i, t in enumerate(types) if t == terrain], device=env.device)
+        env.terrain_types.copy_(cols_t[torch.arange(env.num_envs, device=env.device) % len(cols_t)])
     idx = torch.arange(env.num_envs, device=env.device)
     env.terrain_levels.copy_(torch.full_like(idx, level) if level >= 0 else (idx // max(len(set(types)), 1)) % rows)
     all_worlds = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
@@ -354,10 +386,11 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
                 newest = latest_run_any(log_root)  # no arguments: the latest local run of any task
                 task_name = newest[0] if newest else DEFAULT_TASK
             if latest_run(log_root, str(task_name)) is None:
-                raise ConfigError(f"no trained policy: policies/ is empty and there is no run of {task_name!r} under "
-                                  f"{log_root}. Train one first, e.g.\n  python train.py task={task_name}\n"
-                                  f"(a quick CPU check: python train.py task=pose_tracking_flat device=cpu "
-                                  f"num_envs=16 max_iterations=2)")
+                where = ("policies/ is empty and there is" if shipped_policy() is None else
+                         f"policies/ holds only the shipped policy (policy={shipped_policy()}), and there is")
+                raise ConfigError(f"no trained policy of {task_name!r}: {where} no run of it under {log_root}; train "
+                                  f"one first (python train.py task={task_name}; a quick CPU check: python train.py "
+                                  f"task=pose_tracking_flat device=cpu num_envs=16 max_iterations=2)")
             run_dir, ckpt = resolve_checkpoint("", log_root, str(task_name))
             read_checkpoint(ckpt)
     return str(task_name), str(policy_file), run_dir, ckpt, shipped
@@ -494,7 +527,9 @@ def main(argv: list[str]) -> int:
         print(config_yaml(for_evaluation(env_cfg), agent_cfg), end="")
         return 0
     if args["export"] and policy_file:
-        raise ConfigError("export=true exports a checkpoint; policy= is already an exported policy")
+        raise ConfigError("export=true exports a checkpoint=<run folder or model_<N>.pt>; "
+                          + ("with neither, play.py plays the shipped policy, exported already" if shipped else
+                             "policy= is already an exported policy"))
     source = str(policy_file or ckpt)
     # every place written to, checked now too, the defaults as well as what the command line named
     out_dir = run_dir if run_dir is not None else Path("logs/play")
@@ -522,6 +557,7 @@ def main(argv: list[str]) -> int:
         from wbpose.extras import require
 
         require("matplotlib", "plot=true")
+    check_ground(*ground_of(env_cfg), args["terrain"], args["level"])
     from wbpose.apps.common import note_cpu_fallback
 
     note_cpu_fallback(env_cfg)
@@ -535,6 +571,7 @@ def main(argv: list[str]) -> int:
     env.set_training(False)
     if policy_file:
         jit = load_torchscript(policy_file, "policy", map_location=str(env.device))
+        check_inputs(jit, env, policy_file, task.name)
         act = lambda obs: jit(obs["policy"])  # noqa: E731
     else:
         from tensordict import TensorDict
@@ -606,3 +643,11 @@ def main(argv: list[str]) -> int:
         png = save_histograms(result, result["per_command"], plot_file)
         print(f"histograms written to {png}")
     return 0
+
+
+if __name__ == "__main__":  # python -m wbpose.apps.play, as python play.py
+    import sys
+
+    from wbpose.cli import run as run_command
+
+    sys.exit(run_command(main))

@@ -338,3 +338,11 @@ def main(argv: list[str]) -> int:
     if lead:
         print(f"run folder: {run_dir}")
     return 0
+
+
+if __name__ == "__main__":  # python -m wbpose.apps.train, as python train.py
+    import sys
+
+    from wbpose.cli import run as run_command
+
+    sys.exit(run_command(main))
