@@ -93,7 +93,8 @@ class TerrainCfg:
     """Share of the columns per terrain type (names of ``TERRAIN_TYPES``); normalised to sum 1."""
     difficulty_range: tuple[float, float] = bounded((0.0, 1.0), FINITE)
     """Difficulty of the first and of the last row."""
-    seed: int = 0
+    seed: int = at_least(0, 0)
+    """Seeds each cell's generator with its row and column (numpy takes no negative seed)."""
     geometry: str = "heightfield"
     """``"heightfield"`` (the whole array as one MuJoCo height field) or ``"primitives"`` (boxes,
     slope frustums and smaller height fields; see the module docstring)."""

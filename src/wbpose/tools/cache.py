@@ -2,7 +2,8 @@
 
     (no argument)              where the two caches are and what they hold
     pack=<file.tar.gz>         both caches in one archive (.tar.gz, .tar.xz or .tar; written atomically)
-    unpack=<file.tar.gz>       an archive's caches into this host's; files already there are kept
+    unpack=<file.tar.gz>       an archive's caches into this host's; files already there are kept,
+                               and a truncated or corrupt archive adds nothing
     clear=warp|states|all      empty one cache or both
 
 Two caches make a second start fast (docs/benchmarks.md, "Start-up"):
@@ -22,20 +23,32 @@ puts its kernels where that version's Warp does not look, and says so.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import os
 import shutil
 import sys
 import tarfile
+import tempfile
+import zlib
 from pathlib import Path
 
 from wbpose.cli import parse_overrides, resolve
 from wbpose.errors import ConfigError
 from wbpose.io import atomic_path, check_output_path
 
+try:
+    from lzma import LZMAError
+except ImportError:  # a Python built without lzma, which reads no .tar.xz either
+    LZMAError = OSError
+
 EXTRA = {"pack": "", "unpack": "", "clear": ""}
 CLEAR = ("warp", "states", "all")
 MODES = {".tar.gz": "gz", ".tgz": "gz", ".tar.xz": "xz", ".tar": ""}
+# what a damaged archive raises while it is read: a truncated stream (EOFError, tarfile's
+# "unexpected end of data"), bad compressed data (zlib, lzma, gzip's BadGzipFile, an OSError)
+UNREADABLE = (tarfile.TarError, EOFError, OSError, zlib.error, LZMAError)
 
 
 def warp_cache() -> Path:
@@ -119,17 +132,22 @@ def unpack(path: Path) -> str:
     warp, states = warp_cache(), states_cache()
     try:
         tar = tarfile.open(path, f"r:{mode}" if mode else "r")
-    except (tarfile.TarError, OSError) as exc:
+    except UNREADABLE as exc:
         raise ConfigError(f"unpack={path}: not a readable archive ({exc})") from None
     added = kept = 0
     with tar:
+        members = _members(tar, path)
+        if "manifest.json" not in members or not members["manifest.json"].isfile():
+            raise ConfigError(f"unpack={path}: not an archive of this tool (no manifest.json)")
         try:
-            manifest = json.load(tar.extractfile("manifest.json"))
-            packed_warp = str(manifest["warp_folder"])
-        except (KeyError, ValueError, TypeError, AttributeError):
+            manifest = json.loads(_read(tar, members["manifest.json"], path))
+            packed_warp = manifest["warp_folder"]
+        except (KeyError, ValueError, TypeError):
             raise ConfigError(f"unpack={path}: not an archive of this tool (no manifest.json)") from None
+        _check_folder_name(packed_warp, path)
         targets = {f"warp/{packed_warp}/": warp.parent / packed_warp, "wbpose/": states}
-        for member in tar.getmembers():
+        plan = []
+        for member in members.values():
             if not member.isfile():
                 continue
             for prefix, root in targets.items():
@@ -140,19 +158,109 @@ def unpack(path: Path) -> str:
                 continue
             if rel.is_absolute() or ".." in rel.parts:
                 raise ConfigError(f"unpack={path}: unsafe path {member.name!r} in the archive")
-            dest = root / rel
-            if dest.exists():
+            if (root / rel).exists():
                 kept += 1
-                continue
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            with atomic_path(dest) as tmp, open(tmp, "wb") as out:
-                shutil.copyfileobj(tar.extractfile(member), out)
-            added += 1
+            else:
+                plan.append((member, root, root / rel))
+        # every file is read out whole before the first one is put in place: an archive that
+        # turns out truncated or corrupt half-way leaves the caches as they were
+        with contextlib.ExitStack() as stack:
+            staging: dict[Path, Path] = {}
+            staged = []
+            for member, root, dest in plan:
+                if root not in staging:
+                    staging[root] = stack.enter_context(_staging_folder(root))
+                tmp = staging[root] / str(len(staged))
+                _copy_out(tar, member, tmp, path)
+                staged.append((tmp, dest))
+            for tmp, dest in staged:
+                if dest.exists():  # put there since it was looked for: the file already there wins
+                    kept += 1
+                    continue
+                try:
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(tmp, dest)
+                except OSError as exc:
+                    raise ConfigError(f"unpack={path}: cannot write {dest} ({exc.strerror or exc}); "
+                                      f"{added} files were unpacked before it") from None
+                added += 1
     note = ""
     if packed_warp != warp.name:
         note = (f"\nnote: the archive's kernels are Warp {packed_warp}'s, this Warp is {warp.name}: it compiles "
                 f"its own (the states apply)")
     return f"unpacked {added} files from {path}, kept {kept} already here{note}"
+
+
+def _damaged(path: Path, exc: BaseException) -> ConfigError:
+    return ConfigError(f"unpack={path}: the archive is truncated or corrupt ({exc or type(exc).__name__}); "
+                       f"nothing was unpacked")
+
+
+def _members(tar: tarfile.TarFile, path: Path) -> dict[str, tarfile.TarInfo]:
+    """The archive's members by name, every header read (through the whole file)."""
+    try:
+        members = {m.name: m for m in tar.getmembers()}
+        tar.fileobj.seek(tar.offset)
+        end = tar.fileobj.read(2 * tarfile.BLOCKSIZE)
+    except UNREADABLE as exc:
+        raise _damaged(path, exc) from None
+    # tarfile ends the list at the first header it cannot read; where a whole archive has the two
+    # zero blocks that end every tar, a cut or damaged one has the rest of a header, or nothing
+    if end != bytes(2 * tarfile.BLOCKSIZE):
+        raise _damaged(path, EOFError("no end-of-archive blocks after the last whole member"))
+    return members
+
+
+def _read(tar: tarfile.TarFile, member: tarfile.TarInfo, path: Path) -> bytes:
+    try:
+        return tar.extractfile(member).read()
+    except UNREADABLE as exc:
+        raise _damaged(path, exc) from None
+
+
+def _copy_out(tar: tarfile.TarFile, member: tarfile.TarInfo, dest: Path, path: Path) -> None:
+    """``member``'s bytes into the new file ``dest``: a read that fails is the archive's fault, a
+    write that fails this host's."""
+    source = tar.extractfile(member)
+    try:
+        out = open(dest, "xb")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {dest}: {exc.strerror or exc}") from None
+    with out:
+        while True:
+            try:
+                chunk = source.read(1 << 20)
+            except UNREADABLE as exc:
+                raise _damaged(path, exc) from None
+            if not chunk:
+                return
+            try:
+                out.write(chunk)
+            except OSError as exc:
+                raise ConfigError(f"cannot write {dest}: {exc.strerror or exc}") from None
+
+
+@contextlib.contextmanager
+def _staging_folder(root: Path):
+    """A temporary folder on ``root``'s file system (in its nearest existing folder, so that
+    nothing is created at ``root`` before a file lands there), removed with what is left in it."""
+    near = next(p for p in (root, *root.parents) if p.exists())
+    try:
+        folder = Path(tempfile.mkdtemp(dir=near, prefix=".wbpose-unpack."))
+    except OSError as exc:
+        raise ConfigError(f"cannot write in {near}: {exc.strerror or exc}") from None
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _check_folder_name(name: object, path: Path) -> None:
+    """The manifest's ``warp_folder``: pack writes the name of Warp's version folder (``1.10.0``),
+    one plain name; anything else would put the kernels outside the Warp cache."""
+    if not isinstance(name, str) or name in ("", ".", "..") or any(c in name for c in "/\\\0"):
+        raise ConfigError(f"unpack={path}: the manifest's warp_folder {name!r} is not a folder name "
+                          f"(pack writes Warp's version, such as 1.10.0)")
 
 
 def clear(which: str) -> str:

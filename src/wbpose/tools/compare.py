@@ -55,15 +55,30 @@ def read_commands(path: str, key: str) -> tuple[dict[str, Any], dict[tuple[int, 
     if "world" not in per or "command" not in per:
         raise ConfigError(f"{path} does not say which command each error is (per_command.world / .command), "
                           "written by an older play.py; evaluate again")
-    columns = [per[k] for k in ("world", "command", "pos_window_cm", "rot_window_deg")]
+    names = ("world", "command", "pos_window_cm", "rot_window_deg")
+    for name in names:
+        _check_column(per[name], name, path, integers=name in ("world", "command"))
+    columns = [per[k] for k in names]
     if len({len(c) for c in columns}) != 1:
         raise ConfigError(f"{path}: per_command lists of different lengths")
     commands: dict[tuple[int, int], tuple[float, float]] = {}
     for world, index, pos, rot in zip(*columns, strict=True):
         if (world, index) in commands:
             raise ConfigError(f"{path}: command {index} of world {world} is recorded twice")
-        commands[(int(world), int(index))] = (float(pos), float(rot))
+        commands[(world, index)] = (float(pos), float(rot))
     return report, commands
+
+
+def _check_column(values: Any, name: str, path: str, integers: bool) -> None:
+    """ConfigError naming the file and the field unless ``values`` is a list of numbers (integers
+    for the world and command indices); JSON's true and false are no numbers here."""
+    if not isinstance(values, list):
+        raise ConfigError(f"{path}: per_command.{name} is {type(values).__name__} {values!r:.40}, not a list")
+    kinds = int if integers else (int, float)
+    for i, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, kinds):
+            raise ConfigError(f"{path}: per_command.{name}[{i}] is {v!r:.40}, not "
+                              f"{'an integer' if integers else 'a number'}")
 
 
 def protocol_differences(ra: dict[str, Any], rb: dict[str, Any]) -> dict[str, tuple[Any, Any]]:

@@ -32,12 +32,14 @@ from pathlib import Path
 from typing import Any
 
 from wbpose.cli import parse_overrides, resolve
+from wbpose.config import NON_NEGATIVE
 from wbpose.errors import ConfigError
 from wbpose.export import load_policy_metadata, quiet_torchscript_deprecation
 from wbpose.io import atomic_write_bytes, atomic_write_text, check_output_path, file_sha256
 
 EXTRA = {"exported": "", "eval": "", "name": "pose_tracking_alma", "out": "policies", "plot": False,
          "iterations": 0, "gpu_minutes": 0.0, "card": "", "recipe": "", "evaluation_from": ""}
+BOUNDS = {"iterations": NON_NEGATIVE, "gpu_minutes": NON_NEGATIVE}
 FIGURES = ("position_error_window_cm", "orientation_error_window_deg", "position_error_final_cm",
            "orientation_error_final_deg")
 
@@ -167,8 +169,17 @@ def markdown_table(evaluation: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def check_name(name: str) -> None:
+    """``name`` as the stem of the files written in out=: a plain file name, so that they land in
+    out= itself (no '/', no '..') and are not hidden there (no leading '.', no empty name)."""
+    if not name or name.startswith(".") or "/" in name or "\\" in name:
+        raise ConfigError(f"name must be a plain file name (not empty, no '/', no leading '.'): the files are "
+                          f"<out>/<name>.pt and .json; got {name!r}")
+
+
 def main(argv: list[str]) -> int:
-    args = resolve(parse_overrides(argv), EXTRA)
+    args = resolve(parse_overrides(argv), EXTRA, BOUNDS)
+    check_name(str(args["name"]))
     exported = Path(str(args["exported"]))
     policy, meta_path = exported / "policy.pt", exported / "policy.json"
     if not args["exported"] or not policy.is_file() or not meta_path.is_file():

@@ -19,24 +19,27 @@ from pathlib import Path
 import numpy as np
 
 from wbpose.cli import parse_overrides, resolve, run
+from wbpose.config import COUNT, NON_NEGATIVE
 from wbpose.io import check_output_path
 
 
 def main(argv: list[str]) -> int:
     from wbpose.apps.common import check_robot
     from wbpose.robots import get
+
+    # before the imports below, which load Warp and the simulation (seconds); num=0: not given.
+    # numpy's generator takes no negative seed.
+    args = resolve(parse_overrides(argv), {"robot": "alma", "out": "", "num": 0, "seed": 0},
+                   {"num": COUNT, "seed": NON_NEGATIVE})
+    check_robot(args["robot"], "robot")
+    robot = get(args["robot"])
+
     from wbpose.sim import build_model
     from wbpose.tasks.pose_tracking.workspace import (
         NUM_POSES, _meta, _sample, default_path, model_key, save_workspace)
     from wbpose.utils.rings import NUM_BINS, cylinder_bins
 
-    args = resolve(parse_overrides(argv), {"robot": "alma", "out": "", "num": NUM_POSES, "seed": 0})
-    check_robot(args["robot"], "robot")
-    if args["num"] < 1:
-        from wbpose.errors import ConfigError
-
-        raise ConfigError(f"num must be >= 1, got {args['num']}")
-    robot = get(args["robot"])
+    args["num"] = args["num"] or NUM_POSES
     out = Path(args["out"]) if args["out"] else default_path(robot.name)
     # before the model is compiled and the poses drawn; .npz, which np.savez would otherwise append
     check_output_path(out, "out", (".npz",))
