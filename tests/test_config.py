@@ -57,6 +57,14 @@ def test_an_argument_without_equals_is_rejected():
         parse_overrides(["num_envs"])
 
 
+def test_an_integer_beyond_any_count_is_refused_when_parsed():
+    with pytest.raises(ConfigError, match="num_envs: a number of 41 digits is too large"):
+        parse_overrides(["num_envs=1" + "0" * 40])
+    with pytest.raises(ConfigError, match="mass_range: a number of 30 digits"):
+        parse_overrides(["env.events.ee_mass.params.mass_range=[0, 1" + "0" * 29 + "]"])
+    assert parse_overrides(["seed=" + str(2 ** 62)]) == {"seed": 2 ** 62}
+
+
 def test_a_malformed_yaml_value_is_refused_in_one_line():
     with pytest.raises(ConfigError) as refused:
         parse_overrides(["env.events.ee_mass.params.mass_range=[3.0,3.0"])

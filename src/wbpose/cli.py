@@ -60,6 +60,16 @@ def _is_number(text: str) -> bool:
     return True
 
 
+def _sized(key: str, value: Any) -> Any:
+    """``value``, unless it holds an integer past 2^63: no count, size or seed means one, and
+    the code that reads numbers as floats could not even convert it."""
+    items = value if isinstance(value, list) else [value]
+    if any(isinstance(v, int) and not isinstance(v, bool) and abs(v) > 2 ** 63 for v in items):
+        raise ConfigError(f"{key}: a number of {max(len(str(v)) for v in items if isinstance(v, int))} digits is "
+                          f"too large (at most 2^63)")
+    return value
+
+
 def parse_overrides(argv: Sequence[str]) -> dict[str, Any]:
     """``key=value`` arguments as {key: value}, each value parsed as YAML (``3`` an int, ``[1, 2]``
     a list, ``null`` None, an empty value ""); anything else is a ConfigError."""
@@ -75,7 +85,7 @@ def parse_overrides(argv: Sequence[str]) -> dict[str, Any]:
             raise ConfigError(f"{key} is given twice ({given[key]} and {arg}): pass it once")
         given[key] = arg
         try:
-            out[key] = yaml.safe_load(raw) if raw != "" else ""
+            out[key] = _sized(key, yaml.safe_load(raw) if raw != "" else "")
         except yaml.YAMLError as exc:  # its text spans several lines, with a caret under the spot
             what = " ".join(str(p) for p in (getattr(exc, "context", None), getattr(exc, "problem", None)) if p)
             raise ConfigError(f"{key}: cannot parse value {raw!r} as YAML: {what or 'malformed'}") from None

@@ -72,9 +72,8 @@ class Bound:
     def _number_ok(self, x: Any) -> bool:
         if isinstance(x, bool) or not isinstance(x, (int, float)):
             return True  # a value of another kind is the type check's to refuse
-        if math.isnan(x):
-            return False
-        if self.finite and math.isinf(x):
+        # an int is compared as it is: math.isnan would convert it to a float, which overflows past 1e308
+        if isinstance(x, float) and (math.isnan(x) or (self.finite and math.isinf(x))):
             return False
         if self.low is not None and (x <= self.low if self.low_open else x < self.low):
             return False
