@@ -191,10 +191,13 @@ PLAY_GROUND = [
     (["play.py", f"policy={SHIPPED}", "task=pose_tracking_flat", "level=1"],
      "level 1 is out of range: the terrain has levels 0..0"),
     (["play.py", "export=true"], "export=true exports a checkpoint=<run folder or model_<N>.pt>; with neither"),
+    (["play.py", f"checkpoint={ROOT / 'policies/runs/pose_tracking/2026-12-15_17-02-29/model_19664.pt'}",
+      "task=pose_tracking_flat"], "is of a run of task 'pose_tracking', which play.py plays with that run's config"),
 ]
 
 
-@pytest.mark.parametrize("command, message", PLAY_GROUND, ids=["terrain", "level", "level on a plane", "export"])
+@pytest.mark.parametrize("command, message", PLAY_GROUND,
+                         ids=["terrain", "level", "level on a plane", "export", "another task's run"])
 def test_a_ground_the_task_lacks_is_refused_before_its_reset_states_settle(work, command, message):
     refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)
 

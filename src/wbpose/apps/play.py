@@ -511,6 +511,11 @@ def main(argv: list[str]) -> int:
         cfg_overrides.setdefault("num_envs", SHIPPED_EVAL["num_envs"])
         cfg_overrides.setdefault("episodes", SHIPPED_EVAL["episodes"])
     if run_dir is not None and (run_dir / "params").is_dir():
+        theirs = task_of_run(run_dir)
+        if overrides.get("task") and theirs and theirs != task.name and "config" not in overrides:
+            raise ConfigError(f"checkpoint={overrides.get('checkpoint') or run_dir} is of a run of task {theirs!r}, which "
+                              f"play.py plays with that run's config: leave task={task.name} out (flat ground: "
+                              f"terrain=flat level=0)")
         cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
     if suite_worlds:  # one world per episode of the suite, played once
         cfg_overrides.update(num_envs=suite_worlds, episodes=1)
