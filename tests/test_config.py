@@ -427,3 +427,15 @@ def test_warp_is_quiet_unless_asked_to_be_verbose():
         assert wp.config.quiet and wp.config.log_level > wp.LOG_INFO
     finally:
         wp.config.quiet, wp.config.log_level = was
+
+
+@pytest.mark.parametrize("arg, message", [
+    ("env.sim.cone=nope", "env.sim: unknown friction cone 'nope'"),
+    ("env.sim.backend=mujoco", "env.sim.backend: the benchmark sets it for every row; give backend= instead"),
+    ("env.rewards.action_rate.weight=nan", "env.rewards.action_rate.weight=nan: must be finite"),
+])
+def test_a_benchmark_variant_is_checked_as_train_py_checks_its_config(arg, message):
+    from wbpose.bench.__main__ import parse_arguments
+
+    with pytest.raises(ConfigError, match=message):
+        parse_arguments(["env", "task=pose_tracking_flat", "worlds=2", arg])

@@ -219,13 +219,20 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
         adapt_to_commands(env_cfg)
     except (KeyError, ValueError) as exc:
         raise ConfigError(f"env.commands: {exc}") from None
-    check_bounds({"env": env_cfg, "agent": agent_cfg})
+    check_bounds({"agent": agent_cfg})
+    check_env_cfg(env_cfg)
+    if env_cfg.device:  # also when it came from a config file, or backend=mujoco set it
+        _check_device(env_cfg.device)
+    return env_cfg, agent_cfg, own
+
+
+def check_env_cfg(env_cfg) -> None:
+    """What of a resolved env config the env would refuse only once built, as ConfigErrors
+    named by their ``env.`` keys: the bounds, the robot, its joint names, the sim's options."""
+    check_bounds({"env": env_cfg})
     check_robot(env_cfg.scene.robot, "env.scene.robot")
     check_joint_names(env_cfg, "env")
-    if env_cfg.device:  # also when it came from a config file
-        _check_device(env_cfg.device)
     _check_sim(env_cfg)
-    return env_cfg, agent_cfg, own
 
 
 

@@ -471,8 +471,8 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
     keys, mistyped values, tasks, robot and the Markdown file are checked before anything is
     built or timed. Agent overrides (``agent.<key>=``, ppo alone) come back without ``agent.``;
     env overrides (``env.<key>=``, the benchmarks of a task) as ``args["env"]``, without ``env.``."""
-    from wbpose.apps.common import check_robot, load_task
-    from wbpose.config import apply_overrides
+    from wbpose.apps.common import check_env_cfg, check_robot, load_task
+    from wbpose.config import apply_overrides, check_bounds
 
     if not argv:
         raise ConfigError(f"name a benchmark: {', '.join(COMMANDS)} (python -m wbpose.bench <benchmark> key=value ...)")
@@ -484,6 +484,9 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
     env: dict[str, Any] = {}
     rest: dict[str, Any] = {}
     for key, value in parse_overrides(argv[1:]).items():
+        if key in ("env.sim.backend", "env.device", "env.scene.num_envs"):  # each row sets these itself
+            short = {"env.sim.backend": "backend", "env.device": "device", "env.scene.num_envs": "worlds"}[key]
+            raise ConfigError(f"{key}: the benchmark sets it for every row; give {short}= instead")
         if command == "ppo" and key.startswith("agent."):
             agent[key.removeprefix("agent.")] = value
         elif "task" in defaults and key.startswith("env."):
@@ -505,9 +508,13 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
             task = load_task(name)
             # the variants' keys and values, before any env is built
             if agent:
-                apply_overrides({"agent": task.agent_cfg()}, {f"agent.{k}": v for k, v in agent.items()})
+                agent_cfg = task.agent_cfg()
+                apply_overrides({"agent": agent_cfg}, {f"agent.{k}": v for k, v in agent.items()})
+                check_bounds({"agent": agent_cfg})
             if env:
-                apply_overrides({"env": task.env_cfg()}, {f"env.{k}": v for k, v in env.items()})
+                env_cfg = task.env_cfg()
+                apply_overrides({"env": env_cfg}, {f"env.{k}": v for k, v in env.items()})
+                check_env_cfg(env_cfg)
         args["env"] = env
     if "robot" in args:
         check_robot(args["robot"], "robot")
