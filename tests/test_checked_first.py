@@ -157,6 +157,10 @@ INPUTS = [
     (["play.py", "policy=stale.pt"], "stale.json describes another policy than stale.pt"),
     (["deploy.py", "policy=stale.pt"], "stale.json describes another policy than stale.pt"),
     (["deploy.py", "policy=exported.json"], "pass the TorchScript file beside it (exported.pt)"),
+    (["play.py", "policy=old_run"], "policy=old_run is a folder; pass the exported TorchScript file"),
+    (["deploy.py", "policy=old_run/model_1.pt"], "not a TorchScript policy (PytorchStreamReader failed locating file "
+                                                 "constants.pkl: file not found); it is a training checkpoint: play "
+                                                 "or resume it with checkpoint="),
     (["train.py", "task=pose_tracking", "init_policy=garbage.pt"], "init_policy=garbage.pt: not a TorchScript"),
     (["train.py", "task=pose_tracking", "init_policy=exported.json"], "init_policy=exported.json is a policy's "
                                                                       "metadata"),

@@ -87,9 +87,24 @@ def check_policy_path(policy: str | Path, key: str = "policy") -> Path:
         beside = policy.with_suffix(".pt")
         raise ConfigError(f"{key}={policy} is a policy's metadata, not the policy: pass the TorchScript file beside "
                           f"it ({beside}{'' if beside.is_file() else ', not found here'})")
+    if policy.is_dir():
+        raise ConfigError(f"{key}={policy} is a folder; pass the exported TorchScript file (e.g. {policy / 'policy.pt'})")
     if not policy.is_file():
         raise ConfigError(f"{key} file not found: {policy}")
     return policy
+
+
+def _is_checkpoint(path: Path) -> bool:
+    """A file torch.save wrote (a zip with a data.pkl and no TorchScript constants): what rsl_rl's
+    runner saves, given where an exported policy was expected."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [n.split("/", 1)[-1] for n in z.namelist()]
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return "data.pkl" in names and "constants.pkl" not in names
 
 
 def load_torchscript(policy: str | Path, key: str = "policy", map_location: str = "cpu"):
@@ -104,7 +119,8 @@ def load_torchscript(policy: str | Path, key: str = "policy", map_location: str 
     except Exception as exc:
         # torch's first sentence says what is wrong; the rest is advice about corrupted checkpoints
         reason = str(exc).strip().split(". ")[0].splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"{key}={policy}: not a TorchScript policy ({reason})") from None
+        hint = "; it is a training checkpoint: play or resume it with checkpoint=" if _is_checkpoint(policy) else ""
+        raise ConfigError(f"{key}={policy}: not a TorchScript policy ({reason}){hint}") from None
     module.eval()
     return module
 
