@@ -355,6 +355,15 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
     assert out.returncode == 2 and "python train.py task=pose_tracking" in out.stderr
 
 
+@pytest.mark.parametrize("args", [(), ("task=pose_tracking_flat",)], ids=["shipped", "policy="])
+def test_play_takes_the_world_count_by_its_full_key_as_well(tmp_path, args):
+    shipped = ROOT / "policies" / "pose_tracking_alma.pt"
+    policy = () if not args else (f"policy={shipped}",)
+    run("play.py", *policy, *args, "env.scene.num_envs=3", "max_steps=2", "device=cpu", f"report={tmp_path / 'r.json'}",
+        cwd=tmp_path)
+    assert json.loads((tmp_path / "r.json").read_text())["num_envs"] == 3
+
+
 def test_a_policy_of_another_task_is_refused_before_its_rollout(tmp_path):
     shipped = ROOT / "policies" / "pose_tracking_alma.pt"
     out = run("play.py", f"policy={shipped}", "task=locomotion_flat", "device=cpu", "num_envs=2", "episodes=1",

@@ -507,8 +507,11 @@ def main(argv: list[str]) -> int:
     task_name, policy_file, run_dir, ckpt, shipped = resolve_source(overrides)
     task = load_task(task_name)
     cfg_overrides = {k: v for k, v in overrides.items() if k not in ("policy", "task")}
+    # the world count's defaults give way to either of its keys (build_configs refuses both given)
+    worlds_given = "num_envs" in cfg_overrides or "env.scene.num_envs" in cfg_overrides
     if shipped:
-        cfg_overrides.setdefault("num_envs", SHIPPED_EVAL["num_envs"])
+        if not worlds_given:
+            cfg_overrides["num_envs"] = SHIPPED_EVAL["num_envs"]
         cfg_overrides.setdefault("episodes", SHIPPED_EVAL["episodes"])
     if run_dir is not None and (run_dir / "params").is_dir():
         theirs = task_of_run(run_dir)
@@ -518,8 +521,10 @@ def main(argv: list[str]) -> int:
                               f"terrain=flat level=0)")
         cfg_overrides.setdefault("config", str(run_dir / "params"))  # play what was trained
     if suite_worlds:  # one world per episode of the suite, played once
+        cfg_overrides.pop("env.scene.num_envs", None)
         cfg_overrides.update(num_envs=suite_worlds, episodes=1)
-    cfg_overrides.setdefault("num_envs", PLAY_NUM_ENVS)
+    elif not worlds_given:
+        cfg_overrides["num_envs"] = PLAY_NUM_ENVS
     if policy_file:
         meta = load_policy_metadata(Path(policy_file))
         cfg_overrides.update(integrator_overrides(task, meta, cfg_overrides) | contact_overrides(meta, cfg_overrides))
