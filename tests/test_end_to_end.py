@@ -631,10 +631,26 @@ def test_a_new_export_of_a_shipped_network_keeps_its_evaluation_and_nothing_else
         with pytest.raises(ConfigError, match=message):
             ship([f"exported={run_dir / 'exported'}", f"evaluation_from={folder / 'pose_tracking_alma.json'}",
                   f"out={tmp_path / 'refused'}"])
-    with pytest.raises(ConfigError, match="or evaluation_from="):
-        ship([f"exported={run_dir / 'exported'}", f"evaluation_from={first / 'pose_tracking_alma.json'}",
-              f"eval={evals}", f"out={tmp_path / 'refused'}"])
+    units = tmp_path / "units"  # a word that is a value, not an explanation: the observation's units
+    shutil.copytree(first, units)
+    layout = [dict(r) for r in earlier["observation"]["layout"]]
+    layout[0]["units"] = "cm" if layout[0].get("units") != "cm" else "m"
+    (units / "pose_tracking_alma.json").write_text(json.dumps({**earlier, "observation": {**earlier["observation"],
+                                                                                         "layout": layout}}))
+    with pytest.raises(ConfigError, match=r"observation\.layout\[0\]\.units: the new export states it otherwise"):
+        ship([f"exported={run_dir / 'exported'}", f"evaluation_from={units / 'pose_tracking_alma.json'}",
+              f"out={tmp_path / 'refused'}"])
+    for extra, message in (([f"eval={evals}"], "or evaluation_from="), (["iterations=5"], "leave out iterations=")):
+        with pytest.raises(ConfigError, match=message):
+            ship([f"exported={run_dir / 'exported'}", f"evaluation_from={first / 'pose_tracking_alma.json'}",
+                  f"out={tmp_path / 'refused'}", *extra])
     assert not (tmp_path / "refused").exists()
+    bare = tmp_path / "bare_export"  # an export without its .onnx, shipped over a ship that has one
+    bare.mkdir()
+    for name in ("policy.pt", "policy.json"):
+        shutil.copy(run_dir / "exported" / name, bare / name)
+    with pytest.raises(ConfigError, match="has no policy.onnx, and .*pose_tracking_alma.onnx is an earlier network's"):
+        ship([f"exported={bare}", f"evaluation_from={first / 'pose_tracking_alma.json'}", f"out={again}"])
 
 
 @pytest.mark.slow

@@ -190,6 +190,9 @@ def main(argv: list[str]) -> int:
     if bool(args["eval"]) == bool(earlier):
         raise ConfigError("give eval=<folder of play.py reports> (scripts/evaluate.sh writes one) or "
                           "evaluation_from=<an earlier ship's .json of the same network>, one of the two")
+    if earlier and any(args[k] != EXTRA[k] for k in ("iterations", "gpu_minutes", "card", "recipe")):
+        raise ConfigError("evaluation_from= carries the earlier file's training record too: leave out iterations=, "
+                          "gpu_minutes=, card= and recipe=")
     if earlier and args["plot"]:
         raise ConfigError("plot=true draws the eval folder's flat.json; evaluation_from= has none (the earlier "
                           "histograms stay)")
@@ -217,6 +220,9 @@ def main(argv: list[str]) -> int:
     onnx = exported / "policy.onnx"
     for suffix in (".pt", ".json", ".onnx", "_errors.png"):
         check_output_path(out / f"{name}{suffix}")
+    if not onnx.is_file() and (out / f"{name}.onnx").is_file():
+        raise ConfigError(f"{exported} has no policy.onnx, and {out / (name + '.onnx')} is an earlier network's: "
+                          f"export again (play.py export=true writes both) or remove it")
     meta["policy_sha256"] = file_sha256(policy)
     atomic_write_bytes(out / f"{name}.pt", policy.read_bytes())
     written = [out / f"{name}.pt"]
@@ -262,10 +268,16 @@ def carried_record(earlier: Path, policy: Path, meta: dict[str, Any]) -> tuple[d
     return old["evaluation"], old["training"]
 
 
+PROSE = ("rule", "definition", "timing", "command")
+"""policy.json's fields that say in words what the values beside them mean (``keypoints.command``
+is one; ``command`` as a section is a dict, never compared as text)."""
+
+
 def _first_difference(old: Any, new: Any, path: str, reworded: list[str]) -> str:
     """Where ``new`` does not hold ``old``: a dict may have gained keys, everything else must match
-    (floats to 1e-9 relative); '' when it holds it. A sentence (a string with a space: a rule's or
-    a frame's description) may be worded otherwise; its path then goes to ``reworded``."""
+    (floats and ints alike, to 1e-9 relative); '' when it holds it. The text of a field that
+    explains the values in words (``PROSE``) may be worded otherwise; its path then goes to
+    ``reworded``. Every other string (names, frames, units) must be the same."""
     if isinstance(old, dict):
         if not isinstance(new, dict):
             return path
@@ -275,9 +287,10 @@ def _first_difference(old: Any, new: Any, path: str, reworded: list[str]) -> str
             return path
         return next((w for i, (a, b) in enumerate(zip(old, new))
                      if (w := _first_difference(a, b, f"{path}[{i}]", reworded))), "")
-    if isinstance(old, float) and isinstance(new, (int, float)) and not isinstance(new, bool):
+    number = (int, float)
+    if isinstance(old, number) and isinstance(new, number) and not isinstance(old, bool) and not isinstance(new, bool):
         return "" if math.isclose(old, new, rel_tol=1e-9, abs_tol=1e-12) else path
-    if isinstance(old, str) and " " in old.strip() and isinstance(new, str):
+    if isinstance(old, str) and isinstance(new, str) and path.rsplit(".", 1)[-1] in PROSE:
         if new != old:
             reworded.append(path)
         return ""
@@ -287,8 +300,9 @@ def _first_difference(old: Any, new: Any, path: str, reworded: list[str]) -> str
 def _check_same_actions(old: Path, new: Path, dim: int, earlier: Path) -> None:
     import torch
 
-    with quiet_torchscript_deprecation():
-        a, b = (torch.jit.load(str(p), map_location="cpu").eval() for p in (old, new))
+    from wbpose.export import load_torchscript
+
+    a, b = load_torchscript(old, "evaluation_from"), load_torchscript(new, "exported")
     obs = torch.randn(256, dim, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         if not torch.allclose(a(obs), b(obs), rtol=0.0, atol=1e-6):
