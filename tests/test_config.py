@@ -62,7 +62,11 @@ def test_an_integer_beyond_any_count_is_refused_when_parsed():
         parse_overrides(["num_envs=1" + "0" * 40])
     with pytest.raises(ConfigError, match="mass_range: a number of 30 digits"):
         parse_overrides(["env.events.ee_mass.params.mass_range=[0, 1" + "0" * 29 + "]"])
-    assert parse_overrides(["seed=" + str(2 ** 62)]) == {"seed": 2 ** 62}
+    with pytest.raises(ConfigError, match="a number of 19 digits is too large"):
+        parse_overrides([f"seed={2 ** 63}"])
+    with pytest.raises(ConfigError, match="params: a number of 25 digits"):
+        parse_overrides(["params={a: [1, 1" + "0" * 24 + "]}"])
+    assert parse_overrides([f"seed={2 ** 63 - 1}"]) == {"seed": 2 ** 63 - 1}
 
 
 def test_a_malformed_yaml_value_is_refused_in_one_line():

@@ -147,7 +147,8 @@ def test_joint_vel_l2_sums_only_the_joints_it_names():
     env.state.joint_vel[2, -1] = -2.0
     assert JointVelL2(env, joints=arm)(env).tolist() == [0.0, 9.0, 4.0]
     assert JointVelL2(env)(env).tolist() == [100.0, 9.0, 4.0]
-    assert torch.equal(JointVelL2(env, joints=tuple(env.robot.joint_names))(env), JointVelL2(env)(env))
+    assert torch.equal(JointVelL2(env, joints=tuple(env.robot.joint_names))(env), torch.tensor([100.0, 9.0, 4.0]))
+    assert JointVelL2(env, joints=("LF_HAA",))(env).tolist() == [100.0, 0.0, 0.0]
 
 
 def test_joint_pos_limits_costs_the_distance_past_the_soft_range_and_nothing_inside_it():

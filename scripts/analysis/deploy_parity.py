@@ -72,7 +72,8 @@ def main(argv: list[str]) -> int:
         print(f"{len(targets)} targets of {len(episodes)} complete episodes, {k} per episode: "
               f"run deploy.py with targets={args['out']} episode_targets={k}")
         return 0
-    dep = load_json(args["deploy"], "deploy.py report").get("per_command")
+    dep = load_json(args["deploy"], "deploy.py report")
+    dep = dep.get("per_command") if isinstance(dep, dict) else None
     if not isinstance(dep, dict) or "pos_window_cm" not in dep:
         raise ConfigError(f"{args['deploy']}: no per_command errors (not a deploy.py report)")
     a = np.array([per["pos_window_cm"][i] for i in picked], float)

@@ -61,12 +61,18 @@ def _is_number(text: str) -> bool:
 
 
 def _sized(key: str, value: Any) -> Any:
-    """``value``, unless it holds an integer past 2^63: no count, size or seed means one, and
-    the code that reads numbers as floats could not even convert it."""
-    items = value if isinstance(value, list) else [value]
-    if any(isinstance(v, int) and not isinstance(v, bool) and abs(v) > 2 ** 63 for v in items):
-        raise ConfigError(f"{key}: a number of {max(len(str(v)) for v in items if isinstance(v, int))} digits is "
-                          f"too large (at most 2^63)")
+    """``value``, unless it holds an integer outside int64 (in a list or mapping too): no count,
+    size or seed means one, and the code that reads numbers as floats could not even convert it."""
+    def ints(v):
+        if isinstance(v, dict):
+            return [i for x in v.values() for i in ints(x)]
+        if isinstance(v, list):
+            return [i for x in v for i in ints(x)]
+        return [v] if isinstance(v, int) and not isinstance(v, bool) else []
+
+    big = [v for v in ints(value) if not -2 ** 63 <= v < 2 ** 63]
+    if big:
+        raise ConfigError(f"{key}: a number of {len(str(abs(big[0])))} digits is too large (int64: below 2^63)")
     return value
 
 

@@ -88,7 +88,8 @@ def check_policy_path(policy: str | Path, key: str = "policy") -> Path:
         raise ConfigError(f"{key}={policy} is a policy's metadata, not the policy: pass the TorchScript file beside "
                           f"it ({beside}{'' if beside.is_file() else ', not found here'})")
     if policy.is_dir():
-        raise ConfigError(f"{key}={policy} is a folder; pass the exported TorchScript file (e.g. {policy / 'policy.pt'})")
+        raise ConfigError(f"{key}={policy} is a folder; pass the exported TorchScript file (a run's is "
+                          f"<run>/exported/policy.pt; a run itself plays as checkpoint=<run>)")
     if not policy.is_file():
         raise ConfigError(f"{key} file not found: {policy}")
     return policy

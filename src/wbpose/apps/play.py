@@ -317,10 +317,16 @@ def check_ground(types: list[str], rows: int, terrain: str, level: int) -> None:
 def ground_of(env_cfg) -> tuple[list[str], int]:
     """The column types and the row count the env will build (a plane: one flat cell), from its
     config alone: what ``place_for_evaluation`` accepts, known before the terrain is made."""
+    from wbpose.managers.base import refusal_text
     from wbpose.terrains import column_types
 
     t = env_cfg.scene.terrain
-    return (["flat"], 1) if t is None else (column_types(t.proportions, t.num_cols), t.num_rows)
+    if t is None:
+        return ["flat"], 1
+    try:
+        return column_types(t.proportions, t.num_cols), t.num_rows
+    except (KeyError, ValueError) as exc:
+        raise ConfigError(f"env.scene.terrain.proportions: {refusal_text(exc)}") from None
 
 
 def place_for_evaluation(env, terrain: str, level: int) -> None:

@@ -57,14 +57,13 @@ def init_warp(for_cpu: bool = False) -> None:
         os.dup2(caught.fileno(), 2)
         try:
             wp.init()
-        finally:
+        finally:  # what Warp printed goes out whether or not it started, less that one notice
             os.dup2(saved, 2)
             os.close(saved)
-        caught.seek(0)
-        lines = caught.read().decode(errors="replace").splitlines()
-    kept = [line for line in lines if _NO_DRIVER not in line]
-    if kept:
-        sys.stderr.write("\n".join(kept) + "\n")
+            caught.seek(0)
+            kept = [line for line in caught.read().decode(errors="replace").splitlines() if _NO_DRIVER not in line]
+            if kept:
+                sys.stderr.write("\n".join(kept) + "\n")
 
 # Overflow bits that mean the world's physics is no longer trustworthy. Solver iteration limits
 # (ITERATIONS, LS_ITERATIONS) only say the solver stopped early: not a failure.

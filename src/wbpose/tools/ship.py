@@ -10,10 +10,10 @@
     iterations=<N> gpu_minutes=<M> card=<GPU name> recipe=<one line: task, overrides, chunks>
     evaluation_from=<policies/<name>.json>
                                 in place of eval=: the evaluation and training record of an earlier
-                                ship of the same network, for a new export of its checkpoint (a newer
-                                contract). Refused unless the two TorchScript files compute the same
-                                actions and every field the earlier file states is the same in the
-                                new export.
+                                ship of the same network, for a new export of its checkpoint (one
+                                whose contract has more fields). Refused unless the two TorchScript
+                                files compute the same actions and every value the earlier file
+                                states is the same in the new export (PROSE fields may be reworded).
 
 Writes ``<out>/<name>.pt`` (the TorchScript, unchanged), ``<out>/<name>.onnx`` (the export's ONNX
 file, where it wrote one) and ``<out>/<name>.json``: the export's metadata plus ``evaluation``
