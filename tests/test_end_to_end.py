@@ -364,6 +364,14 @@ def test_play_takes_the_world_count_by_its_full_key_as_well(tmp_path, args):
     assert json.loads((tmp_path / "r.json").read_text())["num_envs"] == 3
 
 
+def test_play_with_no_arguments_plays_the_shipped_policy_on_its_own_world_count(tmp_path):
+    from wbpose.apps.play import PLAY_NUM_ENVS, SHIPPED_EVAL
+
+    assert SHIPPED_EVAL["num_envs"] != PLAY_NUM_ENVS  # else this test could not tell the two apart
+    run("play.py", "max_steps=1", f"report={tmp_path / 'r.json'}", cwd=tmp_path)
+    assert json.loads((tmp_path / "r.json").read_text())["num_envs"] == SHIPPED_EVAL["num_envs"]
+
+
 def test_a_policy_of_another_task_is_refused_before_its_rollout(tmp_path):
     shipped = ROOT / "policies" / "pose_tracking_alma.pt"
     out = run("play.py", f"policy={shipped}", "task=locomotion_flat", "device=cpu", "num_envs=2", "episodes=1",

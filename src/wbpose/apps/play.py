@@ -529,7 +529,7 @@ def main(argv: list[str]) -> int:
     if suite_worlds:  # one world per episode of the suite, played once
         cfg_overrides.pop("env.scene.num_envs", None)
         cfg_overrides.update(num_envs=suite_worlds, episodes=1)
-    elif not worlds_given:
+    elif "num_envs" not in cfg_overrides and "env.scene.num_envs" not in cfg_overrides:
         cfg_overrides["num_envs"] = PLAY_NUM_ENVS
     if policy_file:
         meta = load_policy_metadata(Path(policy_file))
