@@ -172,12 +172,7 @@ JOINTS = RobotJoints()
 
 def joint_name_params(func: Any) -> list[str]:
     """The keywords of a term function (or class) marked with ``JOINTS``."""
-    try:
-        hints = typing.get_type_hints(func.__init__ if isinstance(func, type) else func, include_extras=True)
-    except (NameError, TypeError, AttributeError):
-        return []
-    return [name for name, hint in hints.items()
-            if typing.get_origin(hint) is typing.Annotated and JOINTS in hint.__metadata__]
+    return [name for name, marks in _param_marks(func).items() if JOINTS in marks]
 
 
 def terms_of(cfg: Any, prefix: str = "") -> list[tuple[str, Any]]:
@@ -197,20 +192,24 @@ def terms_of(cfg: Any, prefix: str = "") -> list[tuple[str, Any]]:
     return found
 
 
-def param_bounds(func: Any) -> dict[str, Bound]:
-    """The rules a term function (or class) declares on its keywords:
-    ``std: Annotated[float, POSITIVE] = 0.05`` (in an ``X | None``, too)."""
+def _param_marks(func: Any) -> dict[str, tuple]:
+    """The ``Annotated`` metadata on each keyword of a term function (or class's ``__init__``),
+    in an ``X | None`` too: where its bounds and marks (``JOINTS``) are declared."""
     try:
         hints = typing.get_type_hints(func.__init__ if isinstance(func, type) else func, include_extras=True)
     except (NameError, TypeError, AttributeError):
         return {}
-    out = {}
+    out: dict[str, tuple] = {}
     for name, hint in hints.items():
         options = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
-        for option in options:
-            if typing.get_origin(option) is typing.Annotated:
-                out.update({name: m for m in option.__metadata__ if isinstance(m, Bound)})
+        out[name] = tuple(m for o in options if typing.get_origin(o) is typing.Annotated for m in o.__metadata__)
     return out
+
+
+def param_bounds(func: Any) -> dict[str, Bound]:
+    """The rules a term function (or class) declares on its keywords:
+    ``std: Annotated[float, POSITIVE] = 0.05`` (in an ``X | None``, too)."""
+    return {name: m for name, marks in _param_marks(func).items() for m in marks if isinstance(m, Bound)}
 
 
 def check_bounds(cfg: Any, prefix: str = "") -> None:
@@ -555,21 +554,13 @@ def _new_params(prefix: str, rest: dict[str, Any], func: Any) -> dict[str, Any]:
 def _check_terms(node: Any, path: str = "") -> None:
     """Every term's params fit its function (built as ``func(env, **params)``): a missing or
     unknown keyword is named here, not in a traceback when the env is built."""
-    if isinstance(node, dict):
-        for k, v in node.items():
-            _check_terms(v, f"{path}.{k}" if path else str(k))
-        return
-    if not dataclasses.is_dataclass(node) or isinstance(node, type):
-        return
-    for f in dataclasses.fields(node):
-        value = getattr(node, f.name)
-        if isinstance(value, (dict, list, tuple)) or dataclasses.is_dataclass(value):
-            _check_terms(value, f"{path}.{f.name}")
-    if _is_term(node) and callable(node.func):
-        func = node.func
+    for key, term in terms_of(node, path):
+        if not callable(term.func):
+            continue
+        func = term.func
         try:
-            inspect.signature(func).bind(None, **node.params)
+            inspect.signature(func).bind(None, **term.params)
         except TypeError as exc:
-            raise ConfigError(f"{path}.params do not fit {callable_name(func)}: {exc}") from None
+            raise ConfigError(f"{key}.params do not fit {callable_name(func)}: {exc}") from None
         except ValueError:  # no signature to check (a builtin)
             pass
