@@ -212,6 +212,15 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
             if key in by_shortcut:  # which of the two was meant is a guess either way
                 raise ConfigError(f"{by_shortcut[key]}= and {key}= set the same field: pass one of them")
             dotted[key] = value
+    configure(env_cfg, agent_cfg, dotted)
+    if env_cfg.device:  # also when it came from a config file, or backend=mujoco set it
+        _check_device(env_cfg.device)
+    return env_cfg, agent_cfg, own
+
+
+def configure(env_cfg, agent_cfg, dotted: dict[str, Any]) -> None:
+    """``env.``/``agent.`` keys applied to a task's configs (in place), the env's terms adapted to
+    its command, and both checked as ConfigErrors: what every command does with its overrides."""
     apply_overrides({"env": env_cfg, "agent": agent_cfg}, dotted)
     from wbpose.envs.env_cfg import adapt_to_commands
 
@@ -221,9 +230,6 @@ def build_configs(task, overrides: dict[str, Any], extra: dict[str, Any], bounds
         raise ConfigError(f"env.commands: {exc}") from None
     check_bounds({"agent": agent_cfg})
     check_env_cfg(env_cfg)
-    if env_cfg.device:  # also when it came from a config file, or backend=mujoco set it
-        _check_device(env_cfg.device)
-    return env_cfg, agent_cfg, own
 
 
 def check_env_cfg(env_cfg) -> None:

@@ -129,11 +129,11 @@ def _restore(sim, snap: dict[str, torch.Tensor]) -> None:
 def _training_env(task, num_envs: int, device: str, backend: str = "warp", env_overrides: dict | None = None):
     """The task's env with ``num_envs`` worlds on ``device``, in training mode (noise on);
     ``env_overrides``: dotted keys of the env config (``scene.terrain.geometry``...)."""
-    from wbpose.config import apply_overrides
+    from wbpose.apps.common import configure
     from wbpose.envs import ManagerBasedRLEnv
 
     cfg = task.env_cfg()
-    apply_overrides({"env": cfg}, {f"env.{k}": v for k, v in (env_overrides or {}).items()})
+    configure(cfg, task.agent_cfg(), {f"env.{k}": v for k, v in (env_overrides or {}).items()})
     cfg.scene.num_envs = num_envs
     cfg.device = device
     cfg.sim.backend = backend
@@ -471,8 +471,7 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
     keys, mistyped values, tasks, robot and the Markdown file are checked before anything is
     built or timed. Agent overrides (``agent.<key>=``, ppo alone) come back without ``agent.``;
     env overrides (``env.<key>=``, the benchmarks of a task) as ``args["env"]``, without ``env.``."""
-    from wbpose.apps.common import check_env_cfg, check_robot, load_task
-    from wbpose.config import apply_overrides, check_bounds
+    from wbpose.apps.common import check_robot, configure, load_task
 
     if not argv:
         raise ConfigError(f"name a benchmark: {', '.join(COMMANDS)} (python -m wbpose.bench <benchmark> key=value ...)")
@@ -507,14 +506,9 @@ def parse_arguments(argv: list[str]) -> tuple[str, dict[str, Any], dict[str, Any
         for name in [args["task"]] if isinstance(args["task"], str) else args["task"]:
             task = load_task(name)
             # the variants' keys and values, before any env is built
-            if agent:
-                agent_cfg = task.agent_cfg()
-                apply_overrides({"agent": agent_cfg}, {f"agent.{k}": v for k, v in agent.items()})
-                check_bounds({"agent": agent_cfg})
-            if env:
-                env_cfg = task.env_cfg()
-                apply_overrides({"env": env_cfg}, {f"env.{k}": v for k, v in env.items()})
-                check_env_cfg(env_cfg)
+            if agent or env:
+                configure(task.env_cfg(), task.agent_cfg(), {**{f"agent.{k}": v for k, v in agent.items()},
+                                                             **{f"env.{k}": v for k, v in env.items()}})
         args["env"] = env
     if "robot" in args:
         check_robot(args["robot"], "robot")
