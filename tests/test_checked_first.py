@@ -134,10 +134,17 @@ def test_check_output_path_probes_the_folder_it_would_write_in(tmp_path, monkeyp
 def files(work):
     """Bad input files in the work folder: a text file named .pt (alone, and beside a policy.json
     of another policy), a TorchScript policy given as a checkpoint, a checkpoint without what a
-    resume needs, the shipped policy.json."""
+    resume needs, the shipped policy.json, the shipped policy with a policy.json of other joints
+    and of other observation terms (a policy of another task, as far as train.py can tell)."""
     (work / "garbage.pt").write_text("not a model\n")
     shutil.copy(SHIPPED, work / "exported.pt")
     shutil.copy(SHIPPED.with_suffix(".json"), work / "exported.json")
+    meta = json.loads(SHIPPED.with_suffix(".json").read_text())
+    for name, key, value in (("other_joints", "joint_names", meta["joint_names"][12:] + meta["joint_names"][:12]),
+                             ("other_terms", "observation", {**meta["observation"],
+                                                             "layout": meta["observation"]["layout"][::-1]})):
+        shutil.copy(SHIPPED, work / f"{name}.pt")
+        (work / f"{name}.json").write_text(json.dumps({**meta, key: value}))
     (work / "stale.pt").write_text("not the policy its json describes\n")
     shutil.copy(SHIPPED.with_suffix(".json"), work / "stale.json")
     run = work / "old_run"
@@ -164,6 +171,12 @@ INPUTS = [
     (["train.py", "task=pose_tracking", "init_policy=garbage.pt"], "init_policy=garbage.pt: not a TorchScript"),
     (["train.py", "task=pose_tracking", "init_policy=exported.json"], "init_policy=exported.json is a policy's "
                                                                       "metadata"),
+    (["train.py", "task=pose_tracking", "init_policy=other_joints.pt"],
+     "init_policy=other_joints.pt: its joints ['SH_ROT', "),
+    (["train.py", "task=pose_tracking", "init_policy=other_terms.pt"],
+     "init_policy=other_terms.pt: its observation terms (from other_terms.json) are not this task's: "
+     "['keypoint_error', 'last_action', 'joint_pos', 'base_ang_vel', 'base_lin_vel', 'projected_gravity'] here "
+     "['projected_gravity', 'base_lin_vel', 'base_ang_vel', 'joint_pos', 'last_action', 'keypoint_error']"),
     (["train.py", "task=pose_tracking", "checkpoint=garbage.pt"], "cannot load checkpoint garbage.pt"),
     (["train.py", "task=pose_tracking", "checkpoint=old_run/model_1.pt"],
      "cannot load checkpoint old_run/model_1.pt: not a training checkpoint of this runner (no critic_state_dict, "

@@ -695,7 +695,7 @@ def test_a_run_starts_from_the_shipped_policy_and_warms_its_critic_first(tmp_pat
     (["init_policy={shipped}", "critic_warmup=-1"], "critic_warmup must be >= 0"),
     (["init_policy={bad}"], "not a TorchScript policy"),
     (["init_policy={shipped}", "agent.actor.hidden_dims=[64]"], "does not fit this task's actor"),
-    (["init_policy={other}"], "observation layout"),
+    (["init_policy={other}"], "its observation terms (from policy.json) are not this task's"),
     (["init_policy={odd_std}"], "action_std must be 18 positive numbers"),
     (["init_policy={stale}"], "describes another policy than"),
 ])

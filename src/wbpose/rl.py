@@ -434,6 +434,29 @@ def read_init_policy(path: Path, take_std: bool = True) -> tuple[Any, dict]:
     return jit, meta
 
 
+def check_init_policy_config(path: Path, meta: dict, env_cfg: Any) -> None:
+    """ConfigError where ``init_policy=``'s metadata already disagrees with the env's config: the
+    joints its actions drive (in order) and the names of its policy observation's terms. Both
+    are known from the config alone, so a policy of another task is refused before the env is
+    built; the terms' sizes and the network are checked once it is (``init_actor_from_policy``)."""
+    from wbpose import robots
+
+    meta_file = path.with_suffix(".json").name
+    robot_joints = robots.get(env_cfg.scene.robot).joint_names
+    ours = [j for term in env_cfg.actions.values() for j in (term.joint_names or robot_joints)]
+    joints = meta.get("joint_names")
+    if joints is not None and list(joints) != ours:
+        raise ConfigError(f"init_policy={path}: its joints {joints} (from {meta_file}) are not this task's {ours}")
+    layout = (meta.get("observation") or {}).get("layout")
+    group = env_cfg.observations.get("policy")
+    if layout is not None and group is not None:
+        theirs_obs = [row.get("name") for row in layout if isinstance(row, dict)]
+        ours_obs = [name for name, term in group.terms.items() if term is not None]
+        if theirs_obs != ours_obs:
+            raise ConfigError(f"init_policy={path}: its observation terms (from {meta_file}) are not this task's:"
+                              f" {theirs_obs} here {ours_obs}")
+
+
 def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = True,
                            loaded: tuple[Any, dict] | None = None) -> str:
     """Start the actor (weights and observation normaliser) from an exported TorchScript policy

@@ -237,9 +237,10 @@ def main(argv: list[str]) -> int:
 
         read_checkpoint(resume_from, resume=True)
     if args["init_policy"]:
-        from wbpose.rl import read_init_policy
+        from wbpose.rl import check_init_policy_config, read_init_policy
 
         init_loaded = read_init_policy(Path(args["init_policy"]), take_std="agent.actor.init_std" not in overrides)
+        check_init_policy_config(Path(args["init_policy"]), init_loaded[1], env_cfg)
 
     import torch
 
