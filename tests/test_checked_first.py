@@ -335,3 +335,15 @@ def test_a_target_quaternion_rounded_in_its_file_is_taken_and_normalised(tmp_pat
     path.write_text("- {pos: [0.6, 0, 0.5], quat: [0.7071, 0, 0.7071, 0]}\n")  # norm 0.99999
     ((pos, quat),) = load_targets(path)
     assert np.linalg.norm(quat) == pytest.approx(1.0, abs=1e-12) and quat[0] == pytest.approx(quat[2])
+
+
+def test_a_policy_without_its_json_is_played_with_a_note_of_the_task_it_is_played_as(work):
+    """Nothing says what a bare .pt was trained on: play.py says which task's defaults it takes."""
+    shutil.copy(SHIPPED, work / "bare.pt")
+    out = refused("play.py", "policy=bare.pt", "terrain=nowhere", "device=cpu", cwd=work,
+                  message="terrain 'nowhere' is not in this task's terrain")
+    assert ("note: bare.json is not beside bare.pt: the policy is played on the defaults of task 'pose_tracking' "
+            "(no integrator, no contact options of its training); task= names another") in out.stdout
+    shutil.copy(SHIPPED.with_suffix(".json"), work / "bare.json")
+    out = refused("play.py", "policy=bare.pt", "terrain=nowhere", "device=cpu", cwd=work, message="terrain 'nowhere'")
+    assert "note:" not in out.stdout

@@ -379,6 +379,10 @@ def resolve_source(overrides: dict) -> tuple[str, str, Path | None, Path | None,
         # read now, before the task's modules (warp) are imported and its env is built (minutes on
         # a cold cache of reset states): a file that cannot be played is refused in seconds
         load_torchscript(path, "policy")
+        if not policy_meta:  # nothing says what the policy was trained on: say what it is played as
+            print(f"note: {path.with_suffix('.json').name} is not beside {path}: the policy is played on the defaults "
+                  f"of task {task_name or DEFAULT_TASK!r} (no integrator, no contact options of its training)"
+                  + ("" if task_name else "; task= names another"))
         task_name = task_name or policy_meta.get("task", DEFAULT_TASK)
     else:
         from wbpose.rl import latest_run, latest_run_any, read_checkpoint, resolve_checkpoint
