@@ -31,6 +31,7 @@ def test_rows_follow_the_iterations_with_the_checkpoints_own_minutes(tmp_path):
     assert [r["iteration"] for r in rows] == [250, 800]
     assert rows[0]["minutes"] == {"given": 3.5} and rows[1]["minutes"] == {"NVIDIA H100": pytest.approx(10.0)}
     assert rows[1]["position_cm"] == {"mean": 9.0, "median": 4.5} and rows[1]["over_20cm"] == 0.125
+    assert [r["checkpoint"] for r in rows] == ["run/model_250.pt", "run/model_800.pt"]  # the run's, not the path
     table = curve.format_rows(rows)
     assert table.splitlines()[1].split()[:3] == ["250", "3.5", "30.00"]
     assert curve.main([f"reports={paths[0]},{paths[1]}", f"out={tmp_path / 'c.png'}", f"json={tmp_path / 'c.json'}",

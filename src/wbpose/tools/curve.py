@@ -113,7 +113,9 @@ def curve_rows(reports: list[Path], minutes_given: dict[int, float] | None = Non
                               f"(gpu_minutes={iteration}@<minutes>)")
         if not minutes and given is not None:
             minutes = {"given": given}
-        rows.append({"iteration": iteration, "checkpoint": str(checkpoint), "minutes": minutes,
+        # <run>/model_<N>.pt: where it was evaluated from (a copy, a temporary folder) is not the curve's
+        rows.append({"iteration": iteration, "checkpoint": f"{checkpoint.parent.name}/{checkpoint.name}",
+                     "minutes": minutes,
                      "protocol": protocol_of(report),
                      "commands": report["commands"], "failures": report["failures"],
                      "position_cm": {k: report["position_error_window_cm"][k] for k in ("mean", "median")},
