@@ -8,6 +8,7 @@ no pushes or EE impulses, EE mass 1 kg; speeds excepted):
     python scripts/analysis/probe_policy.py transform|gains|integral [policy=...] [num_envs=64|32|96]
     python scripts/analysis/probe_policy.py tail [policy=...] [num_envs=64] [mass=1.0] [arm_start=<share>]
     python scripts/analysis/probe_policy.py far [policy=...] [num_envs=64] [episodes=2] [threshold=10] [mass=1.0]
+    python scripts/analysis/probe_policy.py falls [policy=...] [num_envs=64] [episodes=2] [mass=1.0] [before=1.0]
     python scripts/analysis/probe_policy.py stuck [policy=...] [num_envs=64] [noise_from=<checkpoint> | action_std=<std>]
     python scripts/analysis/probe_policy.py speeds [policy=...] [num_envs=48] [action_std=0.22]
     python scripts/analysis/probe_policy.py drift [policy=...] [num_envs=64] [commands=6] [mass=1.0] [disturb=1]
@@ -66,6 +67,11 @@ the state the step before each completed: base height against its start, base ti
 within 0.05 rad of a range end, the target in the start frame (whether the tail is the body, an
 end stop, or where the targets are).
 
+falls: each episode that ends in a base or knee contact, over the before= seconds before it:
+base tilt, whether it tips toward the side the EE reaches to, base height, feet in contact,
+the fastest arm joint, the shoulder/elbow and leg drives against their torque limits, the EE's
+reach and height, against the episodes that did not fall (medians): how the robot falls.
+
 stuck: the samples of each command's last 0.25 s with more than 20 deg about one EE axis (or a
 position error over 10 cm) against the rest, and their share of the error sums: how often each
 arm joint is at its range's end, aims beyond it, or saturates its drive. noise_from= / action_std=
@@ -95,7 +101,7 @@ from wbpose import tasks
 from wbpose.envs import ManagerBasedRLEnv
 from wbpose.envs.initial_states import tilt_deg
 from wbpose.tasks.pose_tracking import workspace
-from wbpose.utils.math import normalize, quat_apply_inverse, quat_conj, quat_error_angle, quat_mul
+from wbpose.utils.math import normalize, quat_apply, quat_apply_inverse, quat_conj, quat_error_angle, quat_mul
 
 NO_BODY_OFFSET = {"body_offset_xy": 0.0, "body_offset_z": (0.0, 0.0), "body_offset_rpy": 0.0}
 
@@ -616,6 +622,75 @@ def probe_far(policy: str, num_envs: int, episodes: int, threshold_cm: float, ma
           f"{any_near[~far].float().mean() * 100:.0f} %")
 
 
+FALL_FEATURES = ("base tilt (deg)", "tip toward the EE (cos)", "base height against its start (cm)",
+                 "feet in contact", "fastest arm joint (rad/s)", "shoulder/elbow torque / limit",
+                 "leg torque / limit", "EE reach from the base, horizontal (m)", "EE height against the base's start (m)",
+                 "base angular speed (rad/s)")
+
+
+def probe_falls(policy: str, num_envs: int, episodes: int, mass: float, before_s: float) -> None:
+    """How the robot falls: for every episode that ends in a fall (a base or knee contact), the
+    state over the ``before_s`` seconds before it (FALL_FEATURES: whether the base tips toward
+    the arm, feet lift, the arm swings fast, drives saturate), against the episodes that did not
+    fall at the same time into their command; which termination ended it, and when in its
+    command."""
+    env = make_env(num_envs, mass=mass)
+    cmd, s, run = env.command("ee_pose"), env.state, Rollout(env, policy)
+    legs = len(env.robot.leg_joint_names)
+    limit = torch.tensor(env.robot.effort_limit)
+    horizon = max(1, int(round(before_s / env.step_dt)))
+    ring = torch.zeros(horizon, num_envs, len(FALL_FEATURES))
+    stamp = torch.zeros(horizon, num_envs)  # the time into its command of each ring entry
+    steps = [0]
+    falls, causes, when, alive = [], [], [], []
+
+    def features() -> torch.Tensor:
+        up = quat_apply(s.base_quat_w, torch.tensor([0.0, 0.0, 1.0]).expand(num_envs, 3))
+        reach = (s.ee_pos_w - s.base_pos_w)[:, :2]
+        tip = (normalize(up[:, :2]) * normalize(reach)).sum(-1)
+        feet = (s.foot_forces_w.norm(dim=-1) > 1.0).float().sum(-1)
+        ratio = s.joint_torque.abs() / limit
+        return torch.stack((tilt_deg(s.base_quat_w), tip, (s.base_pos_w[:, 2] - env.reset_base_pos_w[:, 2]) * 100, feet,
+                            s.joint_vel[:, legs:].abs().amax(-1), ratio[:, legs:legs + 3].amax(-1),
+                            ratio[:, :legs].amax(-1), reach.norm(dim=-1), s.ee_pos_w[:, 2] - env.reset_base_pos_w[:, 2],
+                            s.base_ang_vel_b.norm(dim=-1)), -1)
+
+    def record():
+        k = steps[0]
+        fell = env.extras["terminated"] & ~env.termination_manager.time_outs
+        if k >= horizon and fell.any():
+            order = [(k - horizon + j) % horizon for j in range(horizon)]  # oldest first
+            idx = fell.nonzero().flatten()
+            falls.append(ring[order][:, idx].permute(1, 0, 2))
+            when.append(stamp[(k - 1) % horizon][idx])
+            causes.extend([n for n, d in env.termination_manager.term_dones.items() if d[i]] for i in idx.tolist())
+        ring[k % horizon] = features()
+        stamp[k % horizon] = cmd.time_in_command
+        if k >= horizon:
+            alive.append(ring[(k - 1) % horizon][~fell])  # the step before, as a fall's last entry
+        steps[0] += 1
+
+    with torch.inference_mode():
+        run.steps(episodes * env.max_episode_length, record)
+    episodes_run = num_envs * episodes
+    if not falls:
+        print(f"{policy}, EE mass {mass} kg: no falls in about {episodes_run} episodes")
+        return
+    f = torch.cat(falls)  # (falls, horizon, features)
+    rest = torch.cat(alive)
+    t = torch.cat(when)
+    names = sorted({n for c in causes for n in c})
+    print(f"{policy}, {num_envs} worlds x {episodes} episodes, EE mass {mass} kg: {len(f)} falls "
+          f"({', '.join(f'{n} {sum(n in c for c in causes)}' for n in names)}), {t.mean():.2f} s into their "
+          f"command on average ({int((t < 1.0).sum())} within its first second)")
+    marks = [j for j in (0, horizon // 2, horizon - horizon // 5, horizon - 1)]
+    head = "  ".join(f"{(j - horizon + 1) * env.step_dt:+.2f} s" for j in marks)
+    print(f"  {'':40s} {head}   the rest (median)")
+    for c, name in enumerate(FALL_FEATURES):
+        cells = "  ".join(f"{f[:, j, c].median():7.2f}" for j in marks)
+        print(f"  {name:40s} {cells}   {rest[:, c].median():7.2f}")
+
+
 def probe_stuck(policy: str, num_envs: int, opts: dict) -> None:
     """In the last 0.25 s of each command (actions as in probe_time), the samples
     with a large rotation error about one EE axis against the rest: how often each arm joint
@@ -735,10 +810,11 @@ def probe_speeds(policy: str, num_envs: int, std: float) -> None:
         print(f"  {name}: median {x.median():.2f}, p99.9 {x.quantile(0.999):.2f}, max {x.max():.2f}")
 
 
-PROBES = ("shift", "joints", "time", "sag", "transform", "gains", "integral", "tail", "far", "stuck", "speeds", "drift")
+PROBES = ("shift", "joints", "time", "sag", "transform", "gains", "integral", "tail", "far", "falls", "stuck", "speeds",
+          "drift")
 OPTIONS = {"policy": str, "num_envs": int, "mass": float, "episodes": int, "threshold": float, "arm_start": float,
            "commands": int, "disturb": str, "action_std": float, "noise_from": str, "noise_on": str, "seed": int,
-           "env_seed": int}
+           "env_seed": int, "before": float}
 """Every probe's options and their types; the probes read them as the strings they were given."""
 
 
@@ -781,6 +857,9 @@ def main(argv: list[str]) -> int:
     elif mode == "tail":
         probe_tail(policy, int(opts.get("num_envs", 64)), float(opts.get("mass", 1.0)),
                    float(opts["arm_start"]) if "arm_start" in opts else None)
+    elif mode == "falls":
+        probe_falls(policy, int(opts.get("num_envs", 64)), int(opts.get("episodes", 2)),
+                    float(opts.get("mass", 1.0)), float(opts.get("before", 1.0)))
     elif mode == "stuck":
         probe_stuck(policy, int(opts.get("num_envs", 64)), opts)
     elif mode == "drift":
