@@ -172,6 +172,32 @@ def test_joint_pos_limits_costs_the_distance_past_the_soft_range_and_nothing_ins
     assert everyone[2].item() > 40.0 and everyone[1].item() == pytest.approx(term(env)[1].item())
 
 
+def test_joint_torque_limits_costs_torque_past_the_soft_share_of_what_the_drive_gives_at_its_speed():
+    import pytest
+    import torch
+
+    from wbpose.envs.mdp import JointTorqueLimits
+
+    env = _robot_env()
+    robot, names = env.robot, env.robot.joint_names
+    env.state.joint_torque = torch.zeros(3, robot.num_joints)
+    knee, wrist = names.index("LF_KFE"), names.index("WRIST_1")
+    assert robot.saturation_effort[knee] > 0 and not robot.saturation_effort[wrist]  # a DC motor and a plain clamp
+    eff, sat, vlim = robot.effort_limit[knee], robot.saturation_effort[knee], robot.velocity_limit[knee]
+    env.state.joint_torque[0, knee] = 0.5 * eff  # standing still, half its limit: no cost
+    env.state.joint_torque[1, knee] = eff  # at its limit at rest: 0.1 of the limit past 0.9 of it
+    # at half its top speed the DC line leaves min(sat * 0.5, eff); 0.9 of that is the start of the cost
+    env.state.joint_vel[2, knee] = 0.5 * vlim
+    high = min(sat * 0.5, eff)
+    env.state.joint_torque[2, knee] = high
+    env.state.joint_torque[2, wrist] = -robot.effort_limit[wrist]  # the wrist on its negative limit
+    legs = JointTorqueLimits(env, joints=("LF_KFE",))
+    assert legs(env).tolist() == pytest.approx([0.0, 0.1, 0.1 * high / eff], abs=1e-6)
+    both = JointTorqueLimits(env, joints=("LF_KFE", "WRIST_1"))(env)
+    assert both[2].item() == pytest.approx(0.1 * high / eff + 0.1, abs=1e-6)
+    assert JointTorqueLimits(env, soft_ratio=1.0)(env).tolist() == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
+
+
 def test_a_joint_term_refuses_an_unknown_joint_with_the_closest_name():
     import pytest
 

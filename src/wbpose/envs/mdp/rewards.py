@@ -15,7 +15,7 @@ from wbpose.config import COUNT, FINITE, JOINTS, POSITIVE, Bound
 from wbpose.managers.base import joint_indices, masked_assign
 
 __all__ = [
-    "JointAccStepL2", "JointPosLimits", "JointVelL2", "action_rate_l2", "arm_body_contact", "feet_contact_force",
+    "JointAccStepL2", "JointPosLimits", "JointTorqueLimits", "JointVelL2", "action_rate_l2", "arm_body_contact", "feet_contact_force",
     "initial_leg_joints", "joint_acc_l2", "joint_torque_l2", "target_beyond_limits_l1", "terminated",
 ]
 
@@ -107,6 +107,35 @@ class JointPosLimits:
     def __call__(self, env) -> torch.Tensor:
         q = env.state.joint_pos[:, self._ids]
         return ((q - self._upper).clamp(min=0.0) + (self._lower - q).clamp(min=0.0)).sum(-1)
+
+
+class JointTorqueLimits:
+    """How far the ``joints``' drive torques (names; empty: every joint) are past ``soft_ratio``
+    of what each drive can give at the joint's speed (the DC-motor torque-speed line where the
+    robot has one, else the effort limit), in shares of the effort limit, summed: with a negative
+    weight, a cost on running the drives at their limit, which leaves nothing in reserve (a
+    heavily loaded robot's leg drives saturate as it sinks onto a knee)."""
+
+    def __init__(self, env, joints: Annotated[tuple[str, ...], JOINTS] = (),
+                 soft_ratio: Annotated[float, _SOFT_RATIO] = 0.9):
+        robot = env.robot
+        ids = joint_indices(robot, joints, "joints")
+        sat = [robot.saturation_effort[i] if robot.saturation_effort else 0.0 for i in ids]
+        as_tensor = lambda x: torch.tensor(x, dtype=torch.float32, device=env.device)  # noqa: E731
+        self._ids = torch.tensor(ids, device=env.device)
+        self._effort = as_tensor([robot.effort_limit[i] for i in ids])
+        self._velocity = as_tensor([robot.velocity_limit[i] for i in ids])
+        self._sat, self._dc = as_tensor(sat), as_tensor(sat) > 0
+        self._ratio = soft_ratio
+
+    def __call__(self, env) -> torch.Tensor:
+        tau = env.state.joint_torque[:, self._ids]
+        speed = env.state.joint_vel[:, self._ids] / self._velocity
+        high = torch.where(self._dc, torch.minimum((self._sat * (1.0 - speed)).clamp(min=0.0), self._effort), self._effort)
+        low = torch.where(self._dc, torch.maximum((self._sat * (-1.0 - speed)).clamp(max=0.0), -self._effort),
+                          -self._effort)
+        past = (tau - self._ratio * high).clamp(min=0.0) + (self._ratio * low - tau).clamp(min=0.0)
+        return (past / self._effort).sum(-1)
 
 
 def action_rate_l2(env) -> torch.Tensor:
