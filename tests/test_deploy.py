@@ -109,13 +109,20 @@ def test_bad_deploy_input_is_named_before_the_run(exported, tmp_path):
     other.parent.mkdir()
     other.write_bytes(policy.read_bytes())
     other.with_suffix(".json").write_text(json.dumps({**meta, "robot": "nope"}))
+    walker = tmp_path / "walker" / "policy.pt"  # ... and one of another task's command
+    walker.parent.mkdir()
+    walker.write_bytes(policy.read_bytes())
+    walker.with_suffix(".json").write_text(json.dumps({**{k: v for k, v in meta.items() if k != "keypoints"},
+                                                       "task": "locomotion", "command": {"heading_command": True}}))
     for args, message in (([f"targets={tmp_path / 'empty.yaml'}"], "not a non-empty list"),
                           (["hold_s=0.01"], "shorter than one control step"),
                           (["seed=-1"], "seed must be >= 0"),
                           ([f"report={tmp_path / 'out'}"], "is a folder"),
                           ([f"mjcf={tmp_path / 'bare.xml'}"], "does not fit the policy"),
                           ([f"policy={stripped}"], "lacks robot, sim_dt"),
-                          ([f"policy={other}"], "unknown robot 'nope'")):
+                          ([f"policy={other}"], "unknown robot 'nope'"),
+                          ([f"policy={walker}"], "is of a policy of task 'locomotion': deploy.py runs pose-tracking "
+                                                 "policies")):
         own = [] if any(a.startswith("policy=") for a in args) else [f"policy={policy}"]  # each key once
         with pytest.raises(ConfigError, match=message):
             main([*own, "num_targets=1", *args])

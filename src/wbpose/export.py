@@ -331,7 +331,7 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
     meta.update(contract_fields(env, cmd, checkpoint))
     if cmd is not None and hasattr(cmd, "export_metadata"):  # a command that states its own settings
         meta["command"] = cmd.export_metadata()
-    elif cmd is not None and hasattr(cmd, "resampling_time_s"):
+    elif cmd is not None and hasattr(cmd, "sampler") and hasattr(cmd, "reward_window_s"):  # the pose command
         meta["command"] = {
             "resampling_time_s": cmd.resampling_time_s, "reward_window_s": cmd.reward_window_s,
             "episode_length_s": env.cfg.episode_length_s,
@@ -345,6 +345,8 @@ def policy_metadata(env, task: str, checkpoint: Path | None) -> dict[str, Any]:
         if hasattr(cmd, "representation"):
             meta["command"]["representation"] = {"name": cmd.representation, "rule": REPRESENTATION_WORDS.get(
                 cmd.representation, "")}
+    elif cmd is not None:  # a command of its own that states nothing more: its class, to find its code by
+        meta["command"] = {"term": f"{type(cmd).__module__}:{type(cmd).__qualname__}"}
     fall = fall_rule(env)
     if fall:
         meta["fall"] = fall

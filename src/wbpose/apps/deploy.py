@@ -427,6 +427,11 @@ def contract_source(policy_path: Path) -> str:
 
 
 def _check_metadata(meta: dict, policy_path: Path) -> None:
+    command = meta.get("command")
+    if "keypoints" not in meta and not (isinstance(command, dict) and "reward_window_s" in command):
+        # not an older pose export that lacks fields (re-exporting mends that), another task's policy
+        raise ConfigError(f"{contract_source(policy_path)} is of a policy of task {meta.get('task', '(not stated)')!r}: "
+                          f"deploy.py runs pose-tracking policies (an end-effector pose command and its keypoints)")
     missing = []
     for key, inner in METADATA_KEYS.items():
         if key not in meta or inner and not isinstance(meta[key], dict):

@@ -2,8 +2,9 @@
 
 A command term that defines ``evaluation()`` returns an object with
 - ``step(extras, active)``: called after every env step, with the step's extras (``terminated``,
-  ``time_outs``) and the worlds still playing (bool per world); it may return a bool per world
-  of those that are done before their episodes end (None: none);
+  ``time_outs``, and ``rewards``: the step's reward per world) and the worlds still playing
+  (bool per world); it may return a bool per world of those that are done before their
+  episodes end (None: none);
 - ``summary() -> dict``: the figures, JSON-ready (play.py writes them into its report, with
   ``episodes`` and ``steps`` added);
 - ``format(result) -> str``: the table play.py prints;
@@ -11,7 +12,8 @@ A command term that defines ``evaluation()`` returns an object with
   ``progress() -> str`` (added to the progress line).
 
 play.py runs ``term_rollout`` with it in place of its pose-tracking evaluation
-(``wbpose.apps.play.PoseEvaluation``, which the pose task's command has no need to name).
+(``wbpose.apps.play.PoseEvaluation``, which the pose task's command has no need to name). A
+task whose command has neither gets ``EpisodeEvaluation``: the figures every task has.
 """
 
 from __future__ import annotations
@@ -42,6 +44,58 @@ class RolloutAids:
             print(f"  {self.last_line - self.started:.0f} s: {line()}", flush=True)
 
 
+class EpisodeEvaluation:
+    """The figures of any task: the episodes each world finished, how they ended (a time-out or
+    the failure terms that ended it), their lengths in seconds and their returns (the sum of the
+    step rewards, each already times dt)."""
+
+    def __init__(self, env):
+        import torch
+
+        self.env = env
+        self.returns = torch.zeros(env.num_envs, device=env.device)
+        self.steps = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+        self.episodes: dict[str, list] = {"world": [], "return": [], "length_s": [], "end": []}
+        self.failure_terms = [n for n, t in env.termination_manager.terms.items() if not t.cfg.time_out]
+
+    def step(self, extras: dict, active) -> None:
+        self.returns += extras["rewards"] * active
+        self.steps += active.long()
+        ended = (extras["terminated"] | extras["time_outs"]) & active
+        worlds = ended.nonzero().flatten()
+        if len(worlds):
+            causes = self.env.termination_manager.last_cause
+            for w, ret, n, failed in zip(worlds.tolist(), self.returns[worlds].tolist(), self.steps[worlds].tolist(),
+                                         extras["terminated"][worlds].tolist()):
+                hit = [name for name in self.failure_terms if bool(causes[name][w])]
+                self.episodes["world"].append(w)
+                self.episodes["return"].append(ret)
+                self.episodes["length_s"].append(n * self.env.step_dt)
+                self.episodes["end"].append(("+".join(hit) or "unstable") if failed else "time_out")
+        self.returns.masked_fill_(ended, 0.0)
+        self.steps.masked_fill_(ended, 0)
+
+    def summary(self) -> dict:
+        from collections import Counter
+
+        from wbpose.utils.stats import percentiles
+
+        ends = self.episodes["end"]
+        return {"failures": sum(e != "time_out" for e in ends), "ends": dict(sorted(Counter(ends).items())),
+                "episode_return": percentiles(self.episodes["return"]),
+                "episode_length_s": percentiles(self.episodes["length_s"]), "per_episode": self.episodes}
+
+    @staticmethod
+    def format(result: dict) -> str:
+        ends = ", ".join(f"{k} {n}" for k, n in result["ends"].items()) or "none finished"
+        lines = [f"episodes {result['episodes']}   failures {result['failures']}   ends: {ends}",
+                 f"{'':<20}{'mean':>10}{'median':>10}{'p90':>10}"]
+        for key in ("episode_return", "episode_length_s"):
+            s = result[key]
+            lines.append(f"{key:<20}" + "".join(f"{s[q]:>10.3f}" for q in ("mean", "median", "p90")))
+        return "\n".join(lines)
+
+
 def evaluation_of(env):
     """The primary command's evaluation object, or None when its term has none."""
     cmd = env.command_manager.primary
@@ -67,11 +121,11 @@ def term_rollout(env, act, evaluation, episodes: int, max_steps: int = 0, record
         while bool((finished < episodes).any()) and steps < limit:
             if before is not None:
                 before()
-            obs, _, dones, extras = env.step(act(obs))
+            obs, rewards, dones, extras = env.step(act(obs))
             steps += 1
             aids.capture(steps)
             active = finished < episodes
-            done_early = evaluation.step(extras, active)
+            done_early = evaluation.step({**extras, "rewards": rewards}, active)
             if done_early is not None:
                 finished += done_early.long()
             finished += (dones & active).long()

@@ -4,6 +4,7 @@
     task=pose_tracking    checkpoint=<model_N.pt | run folder>   log_root=logs/rsl_rl
     policy=<policy.pt>    an exported TorchScript policy (its policy.json beside it)
     num_envs=16 episodes=1 device=cpu   report=<file.json> (default: inside the run)
+    max_steps=0           stop after that many control steps even if episodes remain (0: no limit)
     terrain=stairs_up level=9   evaluate on one terrain type (and one difficulty level; default:
                           worlds spread over all levels); figures are also reported per type
     export=true           write <run>/exported/policy.pt, policy.onnx and policy.json
@@ -20,7 +21,7 @@
                           sections, and exit, building and writing nothing
     verbose=true          Warp's banner and kernel-module loads too (off by default)
 
-Every completed command contributes its position error |dp| and orientation error (angle of
+For the pose task every completed command contributes its position error |dp| and orientation error (angle of
 q_meas * conj(q_cmd)), averaged over the reward window and at its end; the table shows mean,
 median and 90th percentile next to the paper's figures. The task's events stay on (EE payload,
 EE impulses, base pushes); observation noise is off. An exported policy whose policy.json has a
@@ -52,6 +53,10 @@ target's position where the sampler drew it: in the heading frame of the base at
 start (x forward, z up, m), and ``target_heading_quat`` its orientation there (w, x, y, z), so
 that errors can be sorted by where the targets were and the commands run again
 (scripts/analysis/errors_by_target.py, scripts/analysis/rerun_from_reset.py).
+
+Another task's command term gives its own figures (``evaluation()``, the locomotion task's
+velocity errors, e.g.); a command without one gets the figures of any task: episodes, how they
+ended, their lengths and returns (``wbpose.apps.evaluation.EpisodeEvaluation``).
 """
 
 from __future__ import annotations
@@ -112,6 +117,14 @@ class PoseEvaluation:
     protocol): each completed command's errors, where its target was, its terrain, its place in the
     episode and the share of its steps with an arm link on the body; each fall with its cause.
     With ``max_commands`` a world is done once it completed that many commands of its episode."""
+
+    READS = ("command_index", "episode_commands", "just_completed", "last", "targets_in_start_heading",
+             "time_in_command")
+    """What it reads of the command term: the pose task's command has them, another task's need not."""
+
+    @classmethod
+    def fits(cls, cmd) -> bool:
+        return cmd is not None and all(hasattr(cmd, name) for name in cls.READS)
 
     def __init__(self, env, max_commands: int = 0):
         import torch
@@ -610,10 +623,12 @@ def main(argv: list[str]) -> int:
             written = export_policy(runner, env, run_dir / "exported", policy_metadata(env, task.name, ckpt))
             print("exported: " + ", ".join(str(p) for p in written.values()))
 
-    from wbpose.apps.evaluation import evaluation_of, term_rollout
+    from wbpose.apps.evaluation import EpisodeEvaluation, evaluation_of, term_rollout
 
     # a task whose command term brings its own figures (wbpose.apps.evaluation) reports those
     own = None if labels else evaluation_of(env)
+    if own is None and not PoseEvaluation.fits(env.command_manager.primary):  # neither: what every task has
+        own = EpisodeEvaluation(env)
     if own is not None and args["plot"]:
         raise ConfigError(f"plot=true draws pose-tracking error histograms; task {task.name!r} reports its own figures")
     recorder = None

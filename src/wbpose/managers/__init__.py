@@ -1,7 +1,7 @@
 """Managers of a manager-based environment (Isaac Lab's split), one file each."""
 
 from wbpose.managers.action import ActionManager
-from wbpose.managers.command import CommandManager
+from wbpose.managers.command import CommandManager, CommandTerm
 from wbpose.managers.curriculum import CurriculumManager, RewardWeightRamp
 from wbpose.managers.event import EventManager
 from wbpose.managers.observation import ObservationManager
@@ -20,7 +20,7 @@ from wbpose.managers.terms import (
 )
 
 __all__ = [
-    "ActionManager", "CommandManager", "CommandTermCfg", "CurriculumManager", "CurriculumTermCfg",
+    "ActionManager", "CommandManager", "CommandTerm", "CommandTermCfg", "CurriculumManager", "CurriculumTermCfg",
     "EventManager", "EventTermCfg", "JointPositionActionCfg", "ObservationGroupCfg", "ObservationManager",
     "ObservationTermCfg", "RewardManager", "RewardTermCfg", "RewardWeightRamp", "TermCfg", "TerminationManager",
     "TerminationTermCfg",

@@ -28,6 +28,7 @@ import torch
 
 from wbpose.config import NON_NEGATIVE, ORDERED, POSITIVE, UNIT
 from wbpose.managers.base import masked_mean
+from wbpose.managers.command import CommandTerm
 
 
 def base_yaw(quat_w: torch.Tensor) -> torch.Tensor:
@@ -40,7 +41,7 @@ def wrap_to_pi(angle: torch.Tensor) -> torch.Tensor:
     return torch.remainder(angle + math.pi, 2.0 * math.pi) - math.pi
 
 
-class BaseVelocityCommand:
+class BaseVelocityCommand(CommandTerm):
     AXES = ("x", "y", "yaw")
 
     def __init__(
@@ -64,7 +65,7 @@ class BaseVelocityCommand:
         if not 0.0 <= standing_share <= 1.0 or not 0.0 <= heading_share <= 1.0:
             raise ValueError(f"standing_share and heading_share must lie in [0, 1], got {standing_share}, "
                              f"{heading_share}")
-        self.env = env
+        super().__init__(env)
         n, dev = env.num_envs, env.device
         self.resampling_time_s = float(resampling_time_s)
         self.settle_s = float(settle_s)
@@ -84,7 +85,6 @@ class BaseVelocityCommand:
         self.is_heading = torch.zeros(n, dtype=torch.bool, device=dev)
         self.is_standing = torch.zeros(n, dtype=torch.bool, device=dev)
         self.time_in_command = torch.zeros(n, device=dev)
-        self.ended = torch.zeros(n, dtype=torch.bool, device=dev)
         self.step_error = torch.zeros(n, 3, device=dev)
         """Command minus measured (v_x, v_y, yaw rate) at this step, against the observed command."""
         self.step_time = torch.zeros(n, device=dev)

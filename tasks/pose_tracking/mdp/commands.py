@@ -54,6 +54,7 @@ import warp as wp
 
 from wbpose.config import COUNT, FINITE, NON_NEGATIVE, ORDERED, POSITIVE, UNIT
 from wbpose.managers.base import masked_mean, masked_median
+from wbpose.managers.command import CommandTerm
 from wbpose.tasks.pose_tracking.mdp import kernels
 from wbpose.utils.math import (
     euler_xyz,
@@ -92,7 +93,7 @@ def rotation_difference(representation: str, q_cmd: torch.Tensor, q_ee: torch.Te
     raise ValueError(f"no rotation difference for representation {representation!r}")
 
 
-class KeypointPoseCommand:
+class KeypointPoseCommand(CommandTerm):
     INTEGRATOR_PARAMS: ClassVar[dict[str, str]] = {
         "gain": "integral_gain", "start_s": "integral_start_s", "limit_m": "integral_limit",
         "max_error_m": "integral_max_error"}
@@ -146,7 +147,7 @@ class KeypointPoseCommand:
                              f"{', '.join(REPRESENTATIONS)}")
         if representation != "keypoints" and integral_gain > 0.0:
             raise ValueError("the command's integral term moves observed keypoints: it needs representation=keypoints")
-        self.env = env
+        super().__init__(env)
         n, dev = env.num_envs, env.device
         self.representation = representation
         self.resampling_time_s = resampling_time_s
@@ -176,7 +177,6 @@ class KeypointPoseCommand:
         self.progress = torch.zeros(n, device=dev)
         self.time_in_command = torch.zeros(n, device=dev)
         self.in_window = torch.zeros(n, dtype=torch.bool, device=dev)
-        self.ended = torch.zeros(n, dtype=torch.bool, device=dev)
         self.just_completed = torch.zeros(n, dtype=torch.bool, device=dev)
         """Commands that completed in the last step (their figures are in ``last``)."""
         self.command_index = torch.zeros(n, dtype=torch.long, device=dev)
