@@ -184,7 +184,8 @@ def test_train_exits_2_quickly_in_its_own_interpreter(tmp_path):
     (["env.actions.joint_pos.clip=[1,-1]"], "env.actions.joint_pos.clip=[1.0, -1.0]: must be [lo, hi] with lo <= hi"),
     (["env.curriculum.tracking_std.params.rate=2"], "env.curriculum.tracking_std.params.rate=2.0: must be in [0, 1]"),
     # a term added on the command line is checked against its function's bounds as well
-    (["+env.rewards.legs.func=wbpose.envs.mdp.rewards:initial_leg_joints", "+env.rewards.legs.params.std=-1"],
+    (["+env.rewards.legs.func=wbpose.envs.mdp.rewards:initial_leg_joints", "+env.rewards.legs.params.std=-1",
+      "+env.rewards.legs.weight=0.4"],
      "env.rewards.legs.params.std=-1.0: must be > 0"),
 ])
 def test_play_refuses_a_term_parameter_or_interval_out_of_its_bound(tmp_path, args, message):

@@ -194,10 +194,11 @@ JOINT_NAMES = [
     (["train.py", "task=pose_tracking", "env.actions.joint_pos.joint_names=[LF_HAA,LF_HEF]"],
      "env.actions.joint_pos.joint_names: unknown joint 'LF_HEF'; did you mean 'LF_HFE'?"),
     (["train.py", "task=pose_tracking", "+env.rewards.arm_speed.func=wbpose.envs.mdp:JointVelL2",
-      "+env.rewards.arm_speed.params.joints=[SH_ROT,WRIST1]"],
+      "+env.rewards.arm_speed.params.joints=[SH_ROT,WRIST1]", "+env.rewards.arm_speed.weight=-1e-3"],
      "env.rewards.arm_speed.params.joints: unknown joint 'WRIST1'; did you mean 'WRIST_1'?"),
     (["play.py", f"policy={SHIPPED}", "task=pose_tracking", "+env.rewards.stops.func=wbpose.envs.mdp:JointPosLimits",
-      "+env.rewards.stops.params.joints=[ELBOW]"], "env.rewards.stops.params.joints: unknown joint 'ELBOW'"),
+      "+env.rewards.stops.params.joints=[ELBOW]", "env.rewards.stops.weight=-1"],
+     "env.rewards.stops.params.joints: unknown joint 'ELBOW'"),
 ]
 
 
@@ -222,6 +223,27 @@ def test_a_ground_the_task_lacks_is_refused_before_its_reset_states_settle(work,
 @pytest.mark.parametrize("command, message", JOINT_NAMES, ids=["action", "train reward", "play reward"])
 def test_a_joint_name_the_robot_lacks_is_refused_before_the_env_is_built(work, command, message):
     """Before the reset states settle on every cell of the rough grid (minutes on a CPU)."""
+    refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)
+
+
+AGENT_AND_TERMS = [
+    (["train.py", "task=pose_tracking", "env.observations.critic=null"],
+     "agent.obs_groups.critic: the env has no observation group 'critic' (env.observations: policy)"),
+    (["train.py", "task=pose_tracking", "agent.obs_groups.critic=[privileged]"],
+     "agent.obs_groups.critic: the env has no observation group 'privileged' (env.observations: policy, critic)"),
+    (["play.py", f"policy={SHIPPED}", "task=pose_tracking", "agent.obs_groups.actor=[polcy]"],
+     "agent.obs_groups.actor: the env has no observation group 'polcy'; did you mean 'policy'?"),
+    (["train.py", "task=pose_tracking", "agent.obs_groups.critic=[]"], "agent.obs_groups.critic is empty"),
+    (["train.py", "task=pose_tracking", "+env.rewards.arm_speed.func=wbpose.envs.mdp:JointVelL2"],
+     "+env.rewards.arm_speed.func: a new term needs env.rewards.arm_speed.weight=<value> too"),
+]
+
+
+@pytest.mark.parametrize("command, message", AGENT_AND_TERMS,
+                         ids=["group switched off", "group renamed", "play", "empty", "reward without weight"])
+def test_an_observation_group_the_env_lacks_or_a_reward_without_weight_is_refused_before_the_build(
+        work, command, message):
+    """rsl_rl would refuse the group only once the env is built and its runner made."""
     refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)
 
 

@@ -1,6 +1,8 @@
 """Command-line overrides onto the task configs: valid, unknown, mistyped, and the round trip
 through a run's params/env.yaml and agent.yaml."""
 
+import re
+
 import pytest
 
 from wbpose import tasks
@@ -147,7 +149,9 @@ def test_a_plus_key_adds_a_term_the_task_lacks_and_its_run_brings_it_back(tmp_pa
     assert type(smooth) is RewardTermCfg and smooth.func is action_rate_l2 and smooth.weight == -0.2
     assert "tracking_std" in env.curriculum and env.events["push_base"] is None  # "+" on a plain key: as without
     # an added term switched off stays in the run's files as null
-    env_off, _, _ = build(*RAMP, "env.rewards.smooth=null", "+env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2")
+    env_off, _, _ = build(*RAMP, "env.rewards.smooth=null",
+                          "+env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2",
+                          "env.rewards.smooth.weight=-0.2")
     assert env_off.rewards["smooth"] is None
     # a run's params files bring the added terms back (play.py loads them with a checkpoint)
     for cfg, name in ((env, "a"), (env_off, "b")):
@@ -179,11 +183,83 @@ def test_a_plus_key_gives_an_existing_term_another_function_and_params_keeping_i
     (("+env.curriculum.x.func=wbpose.managers:RewardWeightRamp",), "missing a required argument: 'reward'"),
     (("env.rewards.joint_acc.func=wbpose.managers:RewardWeightRamp",), "env.rewards.joint_acc.params do not fit"),
     (("+env.scene.foo.func=wbpose.managers:RewardWeightRamp",), "not a dict of terms"),
+    # a new reward says its weight: a forgotten one must not default to a bonus
+    (("+env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2",),
+     r"^\+env.rewards.smooth.func: a new term needs env.rewards.smooth.weight=<value> too \(RewardTermCfg.weight "
+     r"has no default\)$"),
+    (("env.rewards.smoth.weight=-1",), r"a new term: \+env.rewards.smoth.func=module:name "
+                                       r"\+env.rewards.smoth.weight=<value>\)$"),
     (("env.curriculum={}", *RAMP), "cannot also replace env.curriculum"),
 ])
 def test_bad_added_or_swapped_terms_are_clear_errors(args, hint):
     with pytest.raises(ConfigError, match=hint):
         build(*args)
+
+
+def _bare_dict_task():
+    """The pose task as an outside task may declare it: term dicts annotated a bare ``dict``."""
+    import dataclasses
+    import types
+
+    from wbpose.tasks.pose_tracking.env_cfg import PoseTrackingEnvCfg, command_terms, reward_terms
+
+    @dataclasses.dataclass
+    class BareDictEnvCfg(PoseTrackingEnvCfg):
+        commands: dict = dataclasses.field(default_factory=command_terms)
+        rewards: dict = dataclasses.field(default_factory=reward_terms)
+
+    return types.SimpleNamespace(name="pose_tracking", env_cfg=BareDictEnvCfg, agent_cfg=TASK.agent_cfg)
+
+
+def test_a_run_of_term_dicts_annotated_bare_dict_replays(tmp_path):
+    """A run's params add every term back with '+' (play.py checkpoint=, resume=true): a bare
+    ``dict`` field is a dict of terms by EnvCfg's annotation, or by the one class of its terms."""
+    import dataclasses
+
+    from wbpose.config import apply_overrides
+    from wbpose.managers import RewardTermCfg
+
+    task = _bare_dict_task()
+    env, agent, _ = build_configs(task, parse_overrides([
+        "+env.rewards.smooth.func=wbpose.tasks.pose_tracking.mdp.rewards:action_rate_l2",
+        "+env.rewards.smooth.weight=-0.2", "env.commands.ee_pose.params.cube_size=0.25"]), EXTRA)
+    assert type(env.rewards["smooth"]) is RewardTermCfg and env.rewards["smooth"].weight == -0.2
+    dump_params(tmp_path, env, agent)
+    again, _, _ = build_configs(task, parse_overrides([f"config={tmp_path / 'params'}", "resume=true"]), EXTRA)
+    assert to_dict(again) == to_dict(env)
+
+    @dataclasses.dataclass
+    class Own:  # no base class that says what the dict holds: its terms' one class does
+        rewards: dict = dataclasses.field(default_factory=lambda: {"a": RewardTermCfg(len, weight=1.0)})
+
+    own = Own()
+    apply_overrides({"x": own}, {"+x.rewards.b.func": "builtins:abs", "+x.rewards.b.weight": 2})
+    assert type(own.rewards["b"]) is RewardTermCfg and own.rewards["b"].weight == 2.0
+
+
+def test_a_term_dict_whose_term_class_nothing_tells_is_refused_as_the_task_is_loaded():
+    """Several classes under a bare ``dict``: it would train, and its run would not replay."""
+    import dataclasses
+
+    from wbpose.config import apply_overrides
+    from wbpose.managers import RewardTermCfg, TerminationTermCfg
+
+    @dataclasses.dataclass
+    class Mixed:
+        terms: dict = dataclasses.field(default_factory=lambda: {"a": RewardTermCfg(len, weight=1.0),
+                                                                 "b": TerminationTermCfg(len)})
+        empty: dict = dataclasses.field(default_factory=dict)
+
+    with pytest.raises(ConfigError, match=re.escape(
+            "x.terms: annotate the field terms: dict[str, <term config class>] in Mixed (its terms are of several "
+            "classes: RewardTermCfg, TerminationTermCfg); a run's params rebuild the terms they add by that class")):
+        apply_overrides({"x": Mixed()}, {})
+    mixed = Mixed()
+    mixed.terms.pop("b")
+    with pytest.raises(ConfigError, match=re.escape(
+            "+x.empty.a.func: x.empty is not a dict of terms; '+' adds terms (to a dict field annotated "
+            "dict[str, <term config class>], e.g. dict[str, RewardTermCfg])")):
+        apply_overrides({"x": mixed}, {"+x.empty.a.func": "builtins:abs"})
 
 
 @pytest.mark.parametrize("arg, expected", [

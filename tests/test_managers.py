@@ -137,7 +137,7 @@ def test_reward_peaks_hold_the_largest_step_since_the_last_log_and_skip_void_wor
 
 def test_reward_log_is_zero_not_nan_before_any_episode_ends():
     env = fake_env(a=torch.ones(N))
-    rm = RewardManager({"a": RewardTermCfg(read("a"))}, env)
+    rm = RewardManager({"a": RewardTermCfg(read("a"), weight=1.0)}, env)
     rm.compute(DT)
     assert rm.log()["Episode_Reward/a"].item() == 0.0
 
@@ -151,12 +151,12 @@ def termination_manager(env):
     return TerminationManager({
         "time_out": TerminationTermCfg(time_out, time_out=True),
         "fell": TerminationTermCfg(read("fell")),
-        "float_flag": TerminationTermCfg(read("flag")),  # a 0/1 float term counts as bool
+        "flag": TerminationTermCfg(read("flag")),
     }, env)
 
 
 def test_failures_and_time_outs_are_reported_apart():
-    env = fake_env(max_episode_length=10, fell=worlds(0, 1), flag=torch.tensor([0.0, 0.0, 1.0, 0.0]))
+    env = fake_env(max_episode_length=10, fell=worlds(0, 1), flag=worlds(2))
     env.episode_length_buf = torch.tensor([3, 10, 3, 12])
     tm = termination_manager(env)
     dones = tm.compute()
@@ -164,10 +164,9 @@ def test_failures_and_time_outs_are_reported_apart():
     assert tm.time_outs.tolist() == [False, True, False, True]
     assert tm.dones.tolist() == [True, True, True, True]
     assert torch.equal(dones, tm.dones)
-    assert tm.term_dones["float_flag"].dtype == torch.bool
 
     # the flags are this step's, not an accumulation
-    env.fell, env.flag = worlds(), torch.zeros(N)
+    env.fell, env.flag = worlds(), worlds()
     env.episode_length_buf = torch.tensor([4, 0, 4, 0])
     assert not tm.compute().any()
     assert not tm.terminated.any() and not tm.time_outs.any()
@@ -176,7 +175,7 @@ def test_failures_and_time_outs_are_reported_apart():
 def test_the_termination_penalty_is_paid_by_failed_worlds_in_the_step_they_fail_not_by_time_outs():
     from wbpose.tasks.pose_tracking.mdp.rewards import terminated
 
-    env = fake_env(max_episode_length=10, fell=worlds(0, 1), flag=torch.zeros(N))
+    env = fake_env(max_episode_length=10, fell=worlds(0, 1), flag=worlds())
     env.episode_length_buf = torch.tensor([3, 10, 3, 12])  # world 1 fails as it times out: a failure
     env.termination_manager = termination_manager(env)
     rm = RewardManager({"termination": RewardTermCfg(terminated, weight=-500.0)}, env)
@@ -189,7 +188,7 @@ def test_the_termination_penalty_is_paid_by_failed_worlds_in_the_step_they_fail_
 
 
 def test_termination_log_gives_the_last_cause_of_finished_worlds():
-    env = fake_env(max_episode_length=10, fell=worlds(0), flag=torch.zeros(N))
+    env = fake_env(max_episode_length=10, fell=worlds(0), flag=worlds())
     env.episode_length_buf = torch.tensor([3, 10, 3, 3])
     tm = termination_manager(env)
     tm.compute()
@@ -197,7 +196,7 @@ def test_termination_log_gives_the_last_cause_of_finished_worlds():
     log = tm.log()
     assert log["Episode_Termination/fell"].item() == pytest.approx(0.5)
     assert log["Episode_Termination/time_out"].item() == pytest.approx(0.5)
-    assert log["Episode_Termination/float_flag"].item() == 0.0
+    assert log["Episode_Termination/flag"].item() == 0.0
 
     # world 2 fails later; worlds 0 and 1 keep their causes though they did not reset again
     env.fell = worlds(2)
@@ -447,7 +446,7 @@ class Picky:
 ])
 def test_a_class_term_refusing_its_params_is_a_term_config_error_naming_it(params, message):
     with pytest.raises(TermConfigError, match=re.escape(message) + "$"):
-        RewardManager({"t": RewardTermCfg(Picky, params=params)}, fake_env())
+        RewardManager({"t": RewardTermCfg(Picky, weight=1.0, params=params)}, fake_env())
 
 
 # ------------------------------------------------------------------------------- class terms
@@ -470,7 +469,7 @@ class StatefulTerm:
 
 PARAMS = {"gain": 2.0, "offset": 0.5}
 MANAGERS = {
-    "reward": lambda env: RewardManager({"t": RewardTermCfg(StatefulTerm, params=PARAMS)}, env),
+    "reward": lambda env: RewardManager({"t": RewardTermCfg(StatefulTerm, weight=1.0, params=PARAMS)}, env),
     "termination": lambda env: TerminationManager({"t": TerminationTermCfg(StatefulTerm, params=PARAMS)}, env),
     "observation": lambda env: ObservationManager(
         {"g": ObservationGroupCfg({"t": ObservationTermCfg(StatefulTerm, params=PARAMS)})}, env),
@@ -580,6 +579,137 @@ def test_reward_weight_ramp_refuses_terms_it_cannot_scale():
         RewardWeightRamp(env, reward="nope")
     with pytest.raises(ValueError, match="begin_steps < end_steps"):
         RewardWeightRamp(env, reward="a", begin_steps=5, end_steps=5)
+
+
+# ------------------------------------------------------------------ params and values, checked
+def scaled(env, attr, k=1.0):
+    return getattr(env, attr) * k
+
+
+def open_ended(env, attr, **more):
+    return getattr(env, attr)
+
+
+@pytest.mark.parametrize(("term", "message"), [
+    (RewardTermCfg(scaled, weight=1.0, params={"attr": "a", "kk": 2.0}),
+     "term 'track' (scaled): unknown parameter 'kk'; did you mean 'k'? (parameters: attr, k)"),
+    (RewardTermCfg(scaled, weight=1.0, params={"k": 2.0}),
+     "term 'track' (scaled): missing a required argument: 'attr'"),
+    (RewardTermCfg(Picky, weight=1.0, params={"gian": 2.0}),
+     "term 'track' (Picky): unknown parameter 'gian'; did you mean 'gain'? (parameters: name, gain)"),
+])
+def test_params_that_do_not_fit_the_terms_signature_are_refused_when_it_is_built(term, message):
+    """In a config built in Python too (no command-line check before): not a TypeError at the first step."""
+    with pytest.raises(TermConfigError, match=re.escape(message) + "$"):
+        RewardManager({"track": term}, fake_env(a=torch.ones(N)))
+    # a function taking **kwargs takes any keyword
+    rm = RewardManager({"t": RewardTermCfg(open_ended, weight=1.0, params={"attr": "a", "anything": 1})},
+                       fake_env(a=torch.ones(N)))
+    torch.testing.assert_close(rm.compute(DT), torch.full((N,), DT))
+
+
+def test_a_reward_weight_must_be_given_and_be_a_number():
+    with pytest.raises(TypeError, match="missing 1 required keyword-only argument: 'weight'"):
+        RewardTermCfg(read("a"))
+    for bad in (None, float("nan"), "1"):
+        with pytest.raises(TermConfigError, match=f"reward term 'a': weight must be a finite number, got {bad!r}"):
+            RewardManager({"a": RewardTermCfg(read("a"), weight=bad)}, fake_env(a=torch.ones(N)))
+
+
+def per_joint(env):
+    return torch.ones(env.num_envs, 18)
+
+
+def flat_value(env):
+    return torch.ones(env.num_envs)
+
+
+def fell(env):
+    return env.fell
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda env: RewardManager({"a": RewardTermCfg(read("a"), weight=1.0),
+                                "joints": RewardTermCfg(per_joint, weight=-1.0)}, env).compute(DT),
+     "reward term 'joints' (per_joint) returned shape (4, 18) float32; expected shape (4,): one value per world"),
+    (lambda env: ObservationManager({"policy": ObservationGroupCfg({"c": ObservationTermCfg(read("c")),
+                                                                    "flat": ObservationTermCfg(flat_value)})},
+                                    env).compute(),
+     "observation term 'flat' of group 'policy' (flat_value) returned shape (4,) float32; expected shape (4, d): "
+     "d values per world"),
+    (lambda env: TerminationManager({"fell": TerminationTermCfg(fell)}, env).compute(),
+     "termination term 'fell' (fell) returned shape (4,) float32; expected a bool tensor of shape (4,): "
+     "one flag per world"),
+])
+def test_a_term_value_of_the_wrong_shape_or_dtype_is_refused_by_name(make, message):
+    env = fake_env(a=torch.ones(N), c=torch.ones(N, 1), fell=torch.tensor([0.0, 1.0, 0.0, 0.0]))
+    with pytest.raises(TermConfigError, match=re.escape(message) + "$"):
+        make(env)
+
+
+def test_term_values_are_checked_on_the_first_computation_only(monkeypatch):
+    """Later computations (the ones a CUDA graph replays) go without the check."""
+    import wbpose.managers.base
+
+    calls = []
+    real = wbpose.managers.base.first_value
+    for module in ("reward", "termination", "observation"):
+        monkeypatch.setattr(f"wbpose.managers.{module}.first_value",
+                            lambda *args, **kw: calls.append(args[0].name) or real(*args, **kw))
+    env = fake_env(a=torch.ones(N), c=torch.ones(N, 1), fell=worlds(1))
+    rm = RewardManager({"a": RewardTermCfg(read("a"), weight=1.0)}, env)
+    tm = TerminationManager({"fell": TerminationTermCfg(fell)}, env)
+    om = ObservationManager({"policy": ObservationGroupCfg({"c": ObservationTermCfg(read("c"))})}, env)
+    for _ in range(3):
+        rm.compute(DT), tm.compute(), om.compute()
+    assert calls == ["a", "fell", "c"]
+
+
+def test_an_unknown_command_name_is_refused_with_the_closest_one_and_the_term_that_asked():
+    from wbpose.envs import ManagerBasedRLEnv
+
+    def keypoint_error(env, command="ee_pose"):
+        return env.command(command).value
+
+    env = fake_env()
+    env.command = lambda name: ManagerBasedRLEnv.command(env, name)
+    env.command_manager = CommandManager({"ee_pose": CommandTermCfg(FakeCommand, params={"period": 4.0})}, env)
+    env.command_manager.term("ee_pose").value = torch.ones(N, 3)
+    assert env.command("ee_pose") is env.command_manager.term("ee_pose")
+    with pytest.raises(TermConfigError, match=re.escape(
+            "no command term 'ee_position'; did you mean 'ee_pose'? (commands: ee_pose)") + "$"):
+        env.command("ee_position")
+    om = ObservationManager({"policy": ObservationGroupCfg({
+        "err": ObservationTermCfg(keypoint_error, params={"command": "ee_position"})})}, env)
+    with pytest.raises(TermConfigError, match=re.escape(
+            "observation term 'err' of group 'policy' (keypoint_error): no command term 'ee_position'; "
+            "did you mean 'ee_pose'? (commands: ee_pose)") + "$"):
+        om.compute()
+
+
+def test_a_resumed_env_steps_eagerly_before_it_captures_its_step():
+    """A checkpoint sets common_step_counter far past the eager steps: the managers' first
+    computations (their checks) must still run outside the captured graph."""
+    from wbpose.envs import ManagerBasedRLEnv
+
+    env = ManagerBasedRLEnv.__new__(ManagerBasedRLEnv)
+    captured_at, eager = [], []
+    out = ({"policy": torch.zeros(N, 1)},) + tuple(torch.zeros(N) for _ in range(4)) + ({},)
+
+    def capture():
+        captured_at.append(len(eager))
+        env._graph, env._action_in, env._out = SimpleNamespace(replay=lambda: None), torch.zeros(1), out
+
+    def step_impl(action, full_log):
+        eager.append(action)
+        env._out = out
+
+    env.cfg, env.device, env._graph, env._graph_wanted = SimpleNamespace(log_interval=24), "cpu", None, True
+    env._eager_steps, env.common_step_counter = 0, 19664 * 24  # what a resumed run's checkpoint sets
+    env._capture, env._step_impl = capture, step_impl
+    for _ in range(5):
+        env.step(torch.zeros(1))
+    assert len(eager) == ManagerBasedRLEnv._EAGER_STEPS_BEFORE_CAPTURE == 3 and captured_at == [3]
 
 
 # ------------------------------------------------------------------------- the real env (CPU)

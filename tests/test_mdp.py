@@ -207,7 +207,7 @@ def test_a_joint_term_refuses_an_unknown_joint_with_the_closest_name():
 
     env = _robot_env()
     with pytest.raises(TermConfigError, match=r"term 'arm_speed' \(JointVelL2\): joints: unknown joint 'WRIST1'.*WRIST_1"):
-        Term("arm_speed", RewardTermCfg(JointVelL2, params={"joints": ("SH_ROT", "WRIST1")}), env)
+        Term("arm_speed", RewardTermCfg(JointVelL2, weight=-1.0, params={"joints": ("SH_ROT", "WRIST1")}), env)
 
 
 def test_the_joint_terms_join_a_task_from_the_command_line():

@@ -428,8 +428,8 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
         names = list(roots) if depth == 0 else _children(node)
         if part not in names:
             where = "" if depth == 0 else f" in {'.'.join(parts[:depth])}"
-            hint = "; a new term: +" + path + ".func=module:name" if isinstance(node, dict) and any(
-                _is_term(v) for v in node.values()) else ""
+            hint = "; a new term: +" + path + ".func=module:name" + _required_text(path, parent, parts[depth - 1]) \
+                if isinstance(node, dict) and any(_is_term(v) for v in node.values()) else ""
             raise ConfigError(f"unknown config key {path!r}{closest(part, names)}"
                               f"{where} (valid here: {', '.join(names) or 'none'}{hint})")
         last = depth == len(parts) - 1
@@ -448,10 +448,25 @@ def apply_override(roots: dict[str, Any], key: str, value: Any) -> None:
                 raise ConfigError(f"{path} is not set; it has no fields to override")
 
 
+def _required_text(path: str, parent: Any, field: str) -> str:
+    """`` +<path>.<field>=<value>`` for each field a new term of dict ``parent.<field>`` must be
+    given (a reward's weight), for the hint of an unknown term name."""
+    kind = _term_dict_type(parent, field)
+    return "".join(f" +{path}.{n}=<value>" for n in (_required_names(kind) if kind else []))
+
+
+def _required_names(kind: type) -> list[str]:
+    """The fields of term config class ``kind``, besides func, that have no default (a reward's weight)."""
+    return [f.name for f in dataclasses.fields(kind) if f.name not in ("func", "params") and f.init and
+            f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+
+
 def apply_overrides(roots: dict[str, Any], overrides: dict[str, Any]) -> None:
     """Apply dotted overrides in order. A key with a leading ``+`` may add a term the config
     lacks, or give an existing one another function (``_add_terms``); otherwise it is the same
-    as without. Then every term's params must fit its function's signature."""
+    as without. Before, every dict of terms must say its term config class (``check_term_dicts``);
+    after, every term's params must fit its function's signature."""
+    check_term_dicts(roots)
     for key, value in _add_terms(roots, overrides).items():
         apply_override(roots, key, value)
     _check_terms(roots)
@@ -463,18 +478,61 @@ def _is_term(cfg: Any) -> bool:
         hasattr(cfg, "func") and isinstance(getattr(cfg, "params", None), dict)
 
 
-def _term_dict_type(parent: Any, field: str) -> type | None:
-    """The term config class a dict field of a dataclass holds (``dict[str, RewardTermCfg]``)."""
-    if not dataclasses.is_dataclass(parent):
-        return None
-    try:
-        hint = typing.get_type_hints(type(parent)).get(field)
-    except (NameError, TypeError):  # annotations that do not resolve here: not a term dict we know
-        return None
+def _term_class(hint: Any) -> type | None:
+    """The term config class of a ``dict[str, <term config class>]`` annotation, else None."""
     args = typing.get_args(hint) if typing.get_origin(hint) is dict else ()
     kind = args[1] if len(args) == 2 else None
     return kind if isinstance(kind, type) and dataclasses.is_dataclass(kind) and \
         any(f.name == "func" for f in dataclasses.fields(kind)) else None
+
+
+def _term_dict_type(parent: Any, field: str) -> type | None:
+    """The term config class a dict field of a dataclass holds: by the field's annotation
+    (``dict[str, RewardTermCfg]``), or that of a base class where a subclass re-annotates the
+    field as a bare ``dict`` (``EnvCfg.rewards`` says what a task's ``rewards: dict`` holds); else,
+    where the annotation says nothing, the one class of the terms the dict holds. None where
+    none of these tells (a run's params could not rebuild an added term: ``check_term_dicts``)."""
+    if not dataclasses.is_dataclass(parent):
+        return None
+    for klass in type(parent).__mro__:
+        if field not in vars(klass).get("__annotations__", {}):
+            continue
+        try:
+            kind = _term_class(typing.get_type_hints(klass).get(field))
+        except (NameError, TypeError):  # annotations that do not resolve here: another class may tell
+            continue
+        if kind is not None:
+            return kind
+    value = getattr(parent, field, None)
+    kinds = {type(v) for v in value.values() if v is not None} if isinstance(value, dict) else set()
+    kind = kinds.pop() if len(kinds) == 1 else None
+    return kind if kind is not None and _is_term_class(kind) else None
+
+
+def _is_term_class(kind: type) -> bool:
+    return dataclasses.is_dataclass(kind) and {"func", "params"} <= {f.name for f in dataclasses.fields(kind)}
+
+
+def check_term_dicts(node: Any, prefix: str = "") -> None:
+    """ConfigError for a dict of terms whose term config class nothing tells (a bare ``dict``
+    annotation over terms of several classes): a run's params rebuild each term they add by that
+    class, so such a config would train but not resume or play. Refused as the task is loaded."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            check_term_dicts(value, f"{prefix}.{key}" if prefix else str(key))
+        return
+    if not dataclasses.is_dataclass(node) or isinstance(node, type):
+        return
+    for f in dataclasses.fields(node):
+        key, value = f"{prefix}.{f.name}" if prefix else f.name, getattr(node, f.name)
+        if isinstance(value, dict) and any(_is_term(v) for v in value.values()) and \
+                _term_dict_type(node, f.name) is None:
+            kinds = sorted({type(v).__name__ for v in value.values() if v is not None})
+            raise ConfigError(f"{key}: annotate the field {f.name}: dict[str, <term config class>] in "
+                              f"{type(node).__name__} (its terms are of several classes: {', '.join(kinds)}); "
+                              f"a run's params rebuild the terms they add by that class")
+        if isinstance(value, dict) or dataclasses.is_dataclass(value):
+            check_term_dicts(value, key)
 
 
 def _term_dict(roots: dict[str, Any], parts: list[str]) -> tuple[dict | None, type | None]:
@@ -513,7 +571,8 @@ def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, An
             continue
         terms, kind = _term_dict(roots, parts[:-2])
         if terms is None:
-            raise ConfigError(f"+{key}: {'.'.join(parts[:-2])} is not a dict of terms; '+' adds terms")
+            raise ConfigError(f"+{key}: {'.'.join(parts[:-2])} is not a dict of terms; '+' adds terms (to a "
+                              f"dict field annotated dict[str, <term config class>], e.g. dict[str, RewardTermCfg])")
         whole = ".".join(parts[:-2])
         for k in plain:
             if whole.startswith(k + ".") or k == whole:
@@ -525,9 +584,23 @@ def _add_terms(roots: dict[str, Any], overrides: dict[str, Any]) -> dict[str, An
             continue  # the term as the task has it: its fields go through the usual checks
         rest.pop(key)
         params = _new_params(prefix, rest, func)
-        terms[name] = kind(func=func, params=params) if current is None else \
-            dataclasses.replace(current, func=func, params=params)
+        terms[name] = kind(func=func, params=params, **_required_fields(f"+{key}", prefix, rest, kind)) \
+            if current is None else dataclasses.replace(current, func=func, params=params)
     return rest
+
+
+def _required_fields(key: str, prefix: str, rest: dict[str, Any], kind: type) -> dict[str, Any]:
+    """The fields without a default that a new term of ``kind`` takes from ``<prefix><field>``
+    (taken out of ``rest``): a reward's weight, which a forgotten key must not leave at some
+    default (a penalty turned into a bonus). ConfigError naming the key where one is missing."""
+    hints = typing.get_type_hints(kind)
+    out = {}
+    for name in _required_names(kind):
+        if prefix + name not in rest:
+            raise ConfigError(f"{key}: a new term needs {prefix}{name}=<value> too ({kind.__name__}.{name} "
+                              f"has no default)")
+        out[name] = _convert(prefix + name, rest.pop(prefix + name), None, hints.get(name))
+    return out
 
 
 def _new_params(prefix: str, rest: dict[str, Any], func: Any) -> dict[str, Any]:
@@ -555,12 +628,28 @@ def _check_terms(node: Any, path: str = "") -> None:
     """Every term's params fit its function (built as ``func(env, **params)``): a missing or
     unknown keyword is named here, not in a traceback when the env is built."""
     for key, term in terms_of(node, path):
-        if not callable(term.func):
-            continue
-        func = term.func
-        try:
-            inspect.signature(func).bind(None, **term.params)
-        except TypeError as exc:
-            raise ConfigError(f"{key}.params do not fit {callable_name(func)}: {exc}") from None
-        except ValueError:  # no signature to check (a builtin)
-            pass
+        why = params_misfit(term.func, term.params) if callable(term.func) else None
+        if why:
+            raise ConfigError(f"{key}.params do not fit {callable_name(term.func)}: {why}")
+
+
+def params_misfit(func: Any, params: dict[str, Any]) -> str | None:
+    """Why a term built as ``func(env, **params)`` (a class: ``cls(env, **params)``) would refuse
+    ``params``: an unknown keyword, with the closest valid one where the function takes no
+    ``**kwargs``, or a missing one; None where they fit or there is no signature to check."""
+    try:
+        signature = inspect.signature(func)
+    except (TypeError, ValueError):  # no signature (a builtin)
+        return None
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    names = [n for n, p in list(signature.parameters.items())[1:] if p.kind in named]  # after env
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values()):
+        unknown = [k for k in params if k not in names]
+        if unknown:
+            return f"unknown parameter {unknown[0]!r}{closest(unknown[0], names)} " \
+                   f"(parameters: {', '.join(names) or 'none'})"
+    try:
+        signature.bind(None, **params)
+    except TypeError as exc:
+        return str(exc)
+    return None

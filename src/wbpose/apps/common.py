@@ -230,6 +230,22 @@ def configure(env_cfg, agent_cfg, dotted: dict[str, Any]) -> None:
         raise ConfigError(f"env.commands: {exc}") from None
     check_bounds({"agent": agent_cfg})
     check_env_cfg(env_cfg)
+    check_obs_groups(env_cfg, agent_cfg)
+
+
+def check_obs_groups(env_cfg, agent_cfg) -> None:
+    """ConfigError for an observation group that ``agent.obs_groups`` names and the env lacks (a
+    group renamed in the env config, not in the agent's): rsl_rl would refuse it only once the env
+    is built and the runner made."""
+    groups = [name for name, group in env_cfg.observations.items() if group is not None]
+    for role, names in agent_cfg.obs_groups.items():
+        if not names:
+            raise ConfigError(f"agent.obs_groups.{role} is empty: name one or more of the env's observation groups "
+                              f"(env.observations: {', '.join(groups) or 'none'})")
+        for name in names:
+            if name not in groups:
+                raise ConfigError(f"agent.obs_groups.{role}: the env has no observation group {name!r}"
+                                  f"{closest(str(name), groups)} (env.observations: {', '.join(groups) or 'none'})")
 
 
 def check_env_cfg(env_cfg) -> None:

@@ -29,7 +29,8 @@ from wbpose.managers import (
     RewardManager,
     TerminationManager,
 )
-from wbpose.managers.base import masked_assign
+from wbpose.errors import closest
+from wbpose.managers.base import TermConfigError, masked_assign
 from wbpose.sim import Simulation, build_model
 
 
@@ -72,6 +73,7 @@ class ManagerBasedRLEnv:
         self.training_flag = torch.zeros((), dtype=torch.bool, device=self.device)
         self._graph = None
         self._graph_wanted = bool(cfg.sim.graph_env_step and self.sim.device.startswith("cuda"))
+        self._eager_steps = 0
 
         self.action_manager = ActionManager(cfg.actions, self)
         self.event_manager = EventManager(cfg.events, self)
@@ -110,11 +112,14 @@ class ManagerBasedRLEnv:
 
     # ------------------------------------------------------------------ stepping
     _EAGER_STEPS_BEFORE_CAPTURE = 3
+    """Steps this env object runs eagerly before it captures the step: the managers' first
+    computations (which check the terms' values, and set up what they keep) run there. Counted
+    apart from ``common_step_counter``, which a resumed run's checkpoint sets far past it."""
 
     def step(self, action: torch.Tensor):
         """One policy step; returns (obs, rewards, dones, extras) like rsl_rl expects."""
         log_now = self.common_step_counter % self.cfg.log_interval == 0
-        if self._graph is None and self._graph_wanted and self.common_step_counter >= self._EAGER_STEPS_BEFORE_CAPTURE:
+        if self._graph is None and self._graph_wanted and self._eager_steps >= self._EAGER_STEPS_BEFORE_CAPTURE:
             self._capture()
         if self._graph is not None:
             self._action_in.copy_(action)
@@ -128,6 +133,7 @@ class ManagerBasedRLEnv:
                 log.update(self._episode_logs())
         else:
             self._step_impl(action.to(self.device), full_log=log_now)
+            self._eager_steps += 1
             obs, rewards, dones, time_outs, terminated, log = self._out
         self.common_step_counter += 1
         self.obs_buf = obs
@@ -242,7 +248,15 @@ class ManagerBasedRLEnv:
         self.obs_buf = self.observation_manager.compute()
 
     def command(self, name: str):
-        return self.command_manager.term(name)
+        """The command term ``name``. A name the config lacks (a term's ``command`` param) is a
+        TermConfigError with the closest one, on the term's first call: eager, before the step is
+        captured (a try costs the found name nothing)."""
+        try:
+            return self.command_manager.term(name)
+        except KeyError:
+            names = list(self.command_manager.terms)
+            raise TermConfigError(f"no command term {name!r}{closest(str(name), names)} "
+                                  f"(commands: {', '.join(names) or 'none'})") from None
 
     def state_dict(self) -> dict:
         """What a checkpoint keeps of the env so that training resumes where it was."""

@@ -7,6 +7,7 @@ from typing import Any
 
 import torch
 
+from wbpose.config import params_misfit
 from wbpose.errors import ConfigError, closest
 from wbpose.managers.terms import TermCfg
 
@@ -38,11 +39,17 @@ class Term:
     def __init__(self, name: str, cfg: TermCfg, env: Any):
         self.name = name
         self.cfg = cfg
+        # params that do not fit the signature are named now, with the closest keyword: a function
+        # term would raise a bare TypeError only at its first call, in the first step (the commands
+        # check this before the build; an env built in Python gets here without that check)
+        why = params_misfit(cfg.func, cfg.params)
+        if why:
+            raise TermConfigError(f"term {name!r} ({self.label}): {why}")
         if isinstance(cfg.func, type):
             try:
                 self._instance = cfg.func(env, **cfg.params)
             except (ValueError, KeyError) as exc:  # a parameter (or a named term) it refused: say which term
-                raise TermConfigError(f"term {name!r} ({cfg.func.__name__}): {refusal_text(exc)}") from exc
+                raise TermConfigError(f"term {name!r} ({self.label}): {refusal_text(exc)}") from exc
             self._call: Callable[[Any], torch.Tensor] = self._instance
         else:
             self._instance = None
@@ -52,6 +59,11 @@ class Term:
 
     def __call__(self, env: Any) -> torch.Tensor:
         return self._call(env)
+
+    @property
+    def label(self) -> str:
+        """The name of the term's function or class, as messages give it."""
+        return getattr(self.cfg.func, "__name__", type(self.cfg.func).__name__)
 
     @property
     def instance(self) -> Any:
@@ -71,6 +83,32 @@ class Term:
         reset = getattr(self._instance, "reset", None)
         if reset is not None:
             reset(mask)
+
+
+def output_text(value: Any) -> str:
+    """What a term returned, as a refusal names it: ``shape (4, 18) float32``, or its type."""
+    if isinstance(value, torch.Tensor):
+        return f"shape {tuple(value.shape)} {str(value.dtype).removeprefix('torch.')}"
+    return "None" if value is None else f"a {type(value).__name__}"
+
+
+def first_value(term: Term, env: Any, owner: str, fits: Callable[[Any], bool], expected: str,
+                value: Any = None) -> torch.Tensor:
+    """A term's value on its manager's first computation, checked (``value``: one computed already,
+    by a term of equal key). That computation is eager: the env steps a few times before it captures
+    the step as a CUDA graph, so the check costs the replayed step nothing; later calls skip it. A
+    value that ``fits`` refuses, or a refusal from inside the term (``env.command`` of an unknown
+    name), is a TermConfigError naming ``owner`` ("reward term 'x'") and the term's function,
+    instead of a bare error from the stack or concatenation of the values."""
+    who = f"{owner} ({term.label})"
+    if value is None:
+        try:
+            value = term(env)
+        except TermConfigError as exc:
+            raise TermConfigError(f"{who}: {exc}") from exc
+    if not fits(value):
+        raise TermConfigError(f"{who} returned {output_text(value)}; expected {expected}")
+    return value
 
 
 class Manager:

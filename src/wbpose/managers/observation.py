@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.managers.base import Term
+from wbpose.managers.base import Term, first_value
 from wbpose.managers.terms import ObservationGroupCfg
 
 
@@ -50,13 +50,16 @@ class ObservationManager:
         (a per-column half-width vector, built on the first call)."""
         parts = []
         cache = {} if cache is None else cache
+        first = group not in self.dims  # eager: the env resets before it captures its step
         for name, term in self.groups[group].items():
             key = self._keys[(group, name)]
             value = cache.get(key) if key is not None else None
-            if value is None:
+            if first:  # a row of values per world from each term, checked once, before the concatenation
+                value = self._first_value(group, name, term, value)
+            elif value is None:
                 value = term(self.env)
-                if key is not None:
-                    cache[key] = value
+            if key is not None and key not in cache:
+                cache[key] = value
             cfg = term.cfg
             if cfg.clip is not None:
                 value = value.clamp(*cfg.clip)
@@ -73,6 +76,12 @@ class ObservationManager:
         if self._noisy[group]:  # a host flag: no sync
             out = out + (2.0 * torch.rand_like(out) - 1.0) * (self._noise_width[group] * self._noise_gain)
         return out
+
+    def _first_value(self, group: str, name: str, term: Term, value: torch.Tensor | None) -> torch.Tensor:
+        n = self.env.num_envs
+        return first_value(term, self.env, f"observation term {name!r} of group {group!r}",
+                           lambda v: isinstance(v, torch.Tensor) and v.dim() == 2 and v.shape[0] == n,
+                           f"shape ({n}, d): d values per world", value)
 
     def compute(self) -> dict[str, torch.Tensor]:
         cache: dict = {}  # terms shared by groups (the critic's copy of the policy terms) run once

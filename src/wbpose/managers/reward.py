@@ -11,9 +11,11 @@ figure is the iteration's peak where the two are equal (24 and 24 by default).
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-from wbpose.managers.base import Manager, masked_assign, masked_mean
+from wbpose.managers.base import Manager, TermConfigError, first_value, masked_assign, masked_mean
 from wbpose.managers.terms import RewardTermCfg
 
 
@@ -25,6 +27,10 @@ class RewardManager(Manager):
     def __init__(self, cfg: dict[str, RewardTermCfg], env):
         super().__init__(cfg, env)
         n, dev = env.num_envs, env.device
+        for name, t in self.terms.items():  # a config built in Python skips the commands' bounds check
+            w = t.cfg.weight
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w):
+                raise TermConfigError(f"reward term {name!r}: weight must be a finite number, got {w!r}")
         self.weights = {name: float(t.cfg.weight) for name, t in self.terms.items()}
         self.dt_scaled = {name: bool(t.cfg.scale_by_dt) for name, t in self.terms.items()}
         self.active = [name for name in self.terms if self.weights[name] != 0.0]
@@ -42,6 +48,7 @@ class RewardManager(Manager):
         self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
         self.reward_buf = torch.zeros(n, device=dev)
         self._peak = torch.zeros(len(self.active), device=dev)
+        self._checked = False  # the terms' values, on the first compute (first_value)
 
     def compute(self, dt: float, void: torch.Tensor | None = None) -> torch.Tensor:
         """sum over terms of value x weight (x dt unless the term opts out); ``dt`` must be the
@@ -51,7 +58,14 @@ class RewardManager(Manager):
             raise ValueError(f"RewardManager built for dt {self.env.step_dt}, called with {dt}")
         if not self.active:
             return self.reward_buf
-        raw = torch.stack([self.terms[name](self.env) for name in self.active], dim=-1)
+        if self._checked:
+            raw = torch.stack([self.terms[name](self.env) for name in self.active], dim=-1)
+        else:  # one value per world from each term, checked once (eager, before the step's capture)
+            n = self.env.num_envs
+            raw = torch.stack([first_value(self.terms[name], self.env, f"reward term {name!r}",
+                                           lambda v: isinstance(v, torch.Tensor) and tuple(v.shape) == (n,),
+                                           f"shape ({n},): one value per world") for name in self.active], dim=-1)
+            self._checked = True
         weighted = raw * self._scales
         if void is not None:
             weighted = torch.where(void[:, None], 0.0, weighted)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from wbpose.managers.base import Manager, masked_assign, masked_mean
+from wbpose.managers.base import Manager, first_value, masked_assign, masked_mean
 from wbpose.managers.terms import TerminationTermCfg
 
 
@@ -18,18 +18,28 @@ class TerminationManager(Manager):
         # which term ended each world's last finished episode, for the log
         self.last_cause = {name: torch.zeros(n, dtype=torch.bool, device=dev) for name in self.terms}
         self.finished_once = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._checked = False  # the terms' values, on the first compute (first_value)
 
     def compute(self) -> torch.Tensor:
         self.terminated.zero_()
         self.time_outs.zero_()
         for name, term in self.terms.items():
-            done = term(self.env).bool()
+            done = term(self.env) if self._checked else self._first_value(name, term)
             self.term_dones[name] = done
             if term.cfg.time_out:
                 self.time_outs |= done
             else:
                 self.terminated |= done
+        self._checked = True
         return self.terminated | self.time_outs
+
+    def _first_value(self, name: str, term) -> torch.Tensor:
+        """A flag per world, checked once (eager, before the step's capture): a float term is
+        refused, not cast, since which of its values mean done is the term's to say."""
+        n = self.env.num_envs
+        return first_value(term, self.env, f"termination term {name!r}",
+                           lambda v: isinstance(v, torch.Tensor) and v.dtype == torch.bool and tuple(v.shape) == (n,),
+                           f"a bool tensor of shape ({n},): one flag per world")
 
     @property
     def dones(self) -> torch.Tensor:

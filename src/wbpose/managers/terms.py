@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Callable
 from typing import Any
 
-from wbpose.config import NON_NEGATIVE, Bound, bounded, finite
+from wbpose.config import FINITE, NON_NEGATIVE, Bound, bounded, finite
 
 
 @dataclasses.dataclass
@@ -22,8 +22,11 @@ class TermCfg:
 
 @dataclasses.dataclass
 class RewardTermCfg(TermCfg):
-    weight: float = finite(1.0)
-    """Multiplies the term, and the policy step dt multiplies both (Isaac Lab's convention)."""
+    weight: float = dataclasses.field(kw_only=True, metadata={"bounds": FINITE})
+    """Multiplies the term, and the policy step dt multiplies both (Isaac Lab's convention).
+    Required, as in Isaac Lab: a default would turn a penalty whose weight was forgotten into a
+    bonus without a word. Keyword-only, the one way a field without a default can follow
+    ``params``; a term added from the command line takes it from ``+env.rewards.<name>.weight=``."""
     scale_by_dt: bool = True
     """False for terms that are already per step (e.g. a progress in metres closed this step)."""
 
