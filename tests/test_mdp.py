@@ -198,6 +198,27 @@ def test_joint_torque_limits_costs_torque_past_the_soft_share_of_what_the_drive_
     assert JointTorqueLimits(env, soft_ratio=1.0)(env).tolist() == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
 
 
+def test_joint_names_may_be_regular_expressions_matched_in_the_robots_order():
+    import pytest
+
+    from wbpose.managers.base import TermConfigError, joint_indices
+
+    env = _robot_env()
+    names = list(env.robot.joint_names)
+    haa = joint_indices(env.robot, (".*_HAA",), "joints")
+    assert [names[i] for i in haa] == ["LF_HAA", "RF_HAA", "LH_HAA", "RH_HAA"]
+    # entry by entry: an exact name where it stands, a pattern's matches in the robot's order
+    mixed = joint_indices(env.robot, ("WRIST_2", "SH_.*", "LF_KFE"), "joints")
+    assert [names[i] for i in mixed] == ["WRIST_2", "SH_ROT", "SH_FLE", "LF_KFE"]
+    assert joint_indices(env.robot, (".*",), "joints") == list(range(len(names)))
+    with pytest.raises(TermConfigError, match=r"joints: unknown joint '.\*_HAB'.*a regular expression matches whole"):
+        joint_indices(env.robot, (".*_HAB",), "joints")
+    with pytest.raises(TermConfigError, match="joints: unknown joint 'HAA'"):  # whole names, not a search
+        joint_indices(env.robot, ("HAA",), "joints")
+    with pytest.raises(TermConfigError, match="joints: names some joints twice: LF_HAA"):
+        joint_indices(env.robot, ("LF_HAA", ".*_HAA"), "joints")
+
+
 def test_a_joint_term_refuses_an_unknown_joint_with_the_closest_name():
     import pytest
 

@@ -440,10 +440,12 @@ def check_init_policy_config(path: Path, meta: dict, env_cfg: Any) -> None:
     are known from the config alone, so a policy of another task is refused before the env is
     built; the terms' sizes and the network are checked once it is (``init_actor_from_policy``)."""
     from wbpose import robots
+    from wbpose.managers.base import resolve_joints
 
     meta_file = path.with_suffix(".json").name
-    robot_joints = robots.get(env_cfg.scene.robot).joint_names
-    ours = [j for term in env_cfg.actions.values() for j in (term.joint_names or robot_joints)]
+    robot_joints = list(robots.get(env_cfg.scene.robot).joint_names)
+    ours = [robot_joints[i] for name, term in env_cfg.actions.items()
+            for i in resolve_joints(robot_joints, list(term.joint_names or ()), f"env.actions.{name}.joint_names")]
     joints = meta.get("joint_names")
     if joints is not None and list(joints) != ours:
         raise ConfigError(f"init_policy={path}: its joints {joints} (from {meta_file}) are not this task's {ours}")

@@ -44,22 +44,20 @@ def check_robot(name: Any, key: str) -> None:
 
 
 def check_joint_names(env_cfg: Any, prefix: str) -> None:
-    """ConfigError for the first joint name the robot lacks, in an action term's ``joint_names``
-    or a term keyword marked ``JOINTS`` (``wbpose.config``): named by its key, before the
-    simulation is built and the reset states settle."""
+    """ConfigError for the first joint name or pattern that matches none of the robot's joints,
+    in an action term's ``joint_names`` or a term keyword marked ``JOINTS`` (``wbpose.config``):
+    named by its key, before the simulation is built and the reset states settle."""
     from wbpose import robots
     from wbpose.config import joint_name_params, terms_of
+    from wbpose.managers.base import resolve_joints
 
-    joints = robots.get(env_cfg.scene.robot).joint_names
+    joints = list(robots.get(env_cfg.scene.robot).joint_names)
     given = [(f"{prefix}.actions.{name}.joint_names", term.joint_names) for name, term in env_cfg.actions.items()]
     for key, term in terms_of(env_cfg, prefix):
         if callable(term.func):
             given += [(f"{key}.params.{p}", term.params[p]) for p in joint_name_params(term.func) if p in term.params]
     for key, names in given:
-        unknown = [j for j in (names or ()) if j not in joints]
-        if unknown:
-            raise ConfigError(f"{key}: unknown joint {unknown[0]!r}{closest(str(unknown[0]), joints)} "
-                              f"(joints: {', '.join(joints)})")
+        resolve_joints(joints, [str(n) for n in names or ()], key)
 
 
 def config_file_overrides(path: str) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -16,16 +17,37 @@ class TermConfigError(ConfigError):
     """A term refused its configuration (the message names the term)."""
 
 
-def joint_indices(robot: Any, names: Sequence[str], owner: str) -> list[int]:
-    """The positions of ``names`` in the robot's joint order (all joints when empty); an unknown
-    name is refused with the closest valid one, ``owner`` saying whose list it was."""
+def resolve_joints(joints: Sequence[str], names: Sequence[str], owner: str) -> list[int]:
+    """The positions in ``joints`` (a robot's joint order) of ``names`` (all joints when empty),
+    each an exact joint name or, as in Isaac Lab, a regular expression matched against whole
+    names (``".*_HAA"``): entry by entry, a pattern's matches in the robot's order. A name that is
+    no joint and a pattern that matches none are refused with the closest joint, ``owner`` saying
+    whose list it was; a joint named twice is refused too (its column would be driven twice)."""
     if not names:
-        return list(range(len(robot.joint_names)))
-    unknown = [j for j in names if j not in robot.joint_names]
-    if unknown:
-        raise TermConfigError(f"{owner}: unknown joint {unknown[0]!r}{closest(unknown[0], robot.joint_names)} "
-                              f"(joints: {', '.join(robot.joint_names)})")
-    return [robot.joint_names.index(j) for j in names]
+        return list(range(len(joints)))
+    out: list[int] = []
+    for name in names:
+        if name in joints:
+            found = [joints.index(name)]
+        else:
+            try:
+                pattern = re.compile(name)
+            except re.error:
+                pattern = None
+            found = [i for i, j in enumerate(joints) if pattern is not None and pattern.fullmatch(j)]
+        if not found:
+            raise TermConfigError(f"{owner}: unknown joint {name!r}{closest(name, list(joints))} "
+                                  f"(joints: {', '.join(joints)}; a regular expression matches whole names)")
+        out += found
+    twice = sorted({joints[i] for i in out if out.count(i) > 1})
+    if twice:
+        raise TermConfigError(f"{owner}: names some joints twice: {', '.join(twice)}")
+    return out
+
+
+def joint_indices(robot: Any, names: Sequence[str], owner: str) -> list[int]:
+    """``resolve_joints`` on the robot's joints."""
+    return resolve_joints(list(robot.joint_names), names, owner)
 
 
 def refusal_text(exc: Exception) -> str:
