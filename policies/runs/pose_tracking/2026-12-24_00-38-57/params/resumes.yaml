@@ -46,3 +46,9 @@
     task: pose_tracking
     agent.save_interval: 25
   run_config: true
+- from_iteration: 10097
+  checkpoint: model_10096.pt
+  overrides:
+    task: pose_tracking
+    agent.save_interval: 25
+  run_config: true
