@@ -614,6 +614,10 @@ def test_a_reward_weight_must_be_given_and_be_a_number():
     for bad in (None, float("nan"), "1"):
         with pytest.raises(TermConfigError, match=f"reward term 'a': weight must be a finite number, got {bad!r}"):
             RewardManager({"a": RewardTermCfg(read("a"), weight=bad)}, fake_env(a=torch.ones(N)))
+    import numpy as np  # a number of numpy's is a number
+
+    rm = RewardManager({"a": RewardTermCfg(read("a"), weight=np.float32(2.0))}, fake_env(a=torch.ones(N)))
+    torch.testing.assert_close(rm.compute(DT), torch.full((N,), 2.0 * DT))
 
 
 def per_joint(env):

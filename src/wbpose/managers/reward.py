@@ -12,6 +12,7 @@ figure is the iteration's peak where the two are equal (24 and 24 by default).
 from __future__ import annotations
 
 import math
+import numbers
 
 import torch
 
@@ -29,7 +30,7 @@ class RewardManager(Manager):
         n, dev = env.num_envs, env.device
         for name, t in self.terms.items():  # a config built in Python skips the commands' bounds check
             w = t.cfg.weight
-            if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w):
+            if isinstance(w, bool) or not isinstance(w, numbers.Real) or not math.isfinite(w):  # numpy's too
                 raise TermConfigError(f"reward term {name!r}: weight must be a finite number, got {w!r}")
         self.weights = {name: float(t.cfg.weight) for name, t in self.terms.items()}
         self.dt_scaled = {name: bool(t.cfg.scale_by_dt) for name, t in self.terms.items()}
