@@ -191,6 +191,9 @@ def test_a_bad_input_file_is_refused_before_the_env_is_built(files, command, mes
 
 
 JOINT_NAMES = [
+    (["train.py", "task=pose_tracking", "env.rewards.keypoint_tracking.params.command=ee_pos"],
+     "env.rewards.keypoint_tracking.params.command: no command term 'ee_pos'; did you mean 'ee_pose'? "
+     "(env.commands: ee_pose)"),
     (["train.py", "task=pose_tracking", "env.actions.joint_pos.joint_names=[.*_HAA,.*_HEF]"],
      "env.actions.joint_pos.joint_names: unknown joint '.*_HEF'"),
     (["train.py", "task=pose_tracking", "env.actions.joint_pos.joint_names=[LF_HAA,LF_HEF]"],
@@ -222,7 +225,7 @@ def test_a_ground_the_task_lacks_is_refused_before_its_reset_states_settle(work,
     refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)
 
 
-@pytest.mark.parametrize("command, message", JOINT_NAMES, ids=["pattern", "action", "train reward", "play reward"])
+@pytest.mark.parametrize("command, message", JOINT_NAMES, ids=["command", "pattern", "action", "train reward", "play reward"])
 def test_a_joint_name_the_robot_lacks_is_refused_before_the_env_is_built(work, command, message):
     """Before the reset states settle on every cell of the rough grid (minutes on a CPU)."""
     refused(command[0], *command[1:], "device=cpu", cwd=work, message=message)

@@ -170,9 +170,24 @@ class RobotJoints:
 JOINTS = RobotJoints()
 
 
+@dataclasses.dataclass(frozen=True)
+class CommandName:
+    """Marks a term keyword that names one of the env's command terms,
+    ``command: Annotated[str, COMMAND] = "ee_pose"``: the commands check the name against the
+    config's commands before anything is built (``wbpose.apps.common.check_command_names``)."""
+
+
+COMMAND = CommandName()
+
+
 def joint_name_params(func: Any) -> list[str]:
     """The keywords of a term function (or class) marked with ``JOINTS``."""
     return [name for name, marks in _param_marks(func).items() if JOINTS in marks]
+
+
+def command_name_params(func: Any) -> list[str]:
+    """The keywords of a term function (or class) marked with ``COMMAND``."""
+    return [name for name, marks in _param_marks(func).items() if COMMAND in marks]
 
 
 def terms_of(cfg: Any, prefix: str = "") -> list[tuple[str, Any]]:

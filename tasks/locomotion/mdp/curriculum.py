@@ -6,7 +6,7 @@ from typing import Annotated
 
 import torch
 
-from wbpose.config import NON_NEGATIVE, POSITIVE
+from wbpose.config import COMMAND, NON_NEGATIVE, POSITIVE
 from wbpose.envs.mdp.curriculum import TerrainLevelsBase
 
 
@@ -16,7 +16,7 @@ class TerrainLevelsVel(TerrainLevelsBase):
     whole episode (|v*_xy| x episode length) -> one level down; past the top level -> a random
     level (legged_gym: half the cell side up, half the commanded distance down)."""
 
-    def __init__(self, env, command: str = "base_velocity", up_share: Annotated[float, POSITIVE] = 0.5,
+    def __init__(self, env, command: Annotated[str, COMMAND] = "base_velocity", up_share: Annotated[float, POSITIVE] = 0.5,
                  down_share: Annotated[float, POSITIVE] = 0.5, max_init_level: Annotated[int, NON_NEGATIVE] = 5):
         if env.terrain is None:
             raise ValueError("TerrainLevelsVel needs a terrain (env.scene.terrain)")

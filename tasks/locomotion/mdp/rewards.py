@@ -12,18 +12,18 @@ from typing import Annotated
 
 import torch
 
-from wbpose.config import FINITE, POSITIVE
+from wbpose.config import COMMAND, FINITE, POSITIVE
 from wbpose.managers.base import masked_assign
 
 
-def track_lin_vel_xy_exp(env, command: str = "base_velocity", std: Annotated[float, POSITIVE] = 0.5) -> torch.Tensor:
+def track_lin_vel_xy_exp(env, command: Annotated[str, COMMAND] = "base_velocity", std: Annotated[float, POSITIVE] = 0.5) -> torch.Tensor:
     """exp(-|v*_xy - v_xy|^2 / std^2), base frame: 1 at zero error."""
     cmd = env.command(command).command
     err = (cmd[:, :2] - env.state.base_lin_vel_b[:, :2]).square().sum(-1)
     return torch.exp(-err / std**2)
 
 
-def track_ang_vel_z_exp(env, command: str = "base_velocity", std: Annotated[float, POSITIVE] = 0.5) -> torch.Tensor:
+def track_ang_vel_z_exp(env, command: Annotated[str, COMMAND] = "base_velocity", std: Annotated[float, POSITIVE] = 0.5) -> torch.Tensor:
     """exp(-(w*_z - w_z)^2 / std^2), base frame: 1 at zero error."""
     cmd = env.command(command).command
     return torch.exp(-(cmd[:, 2] - env.state.base_ang_vel_b[:, 2]).square() / std**2)
@@ -64,7 +64,7 @@ class FeetAirTime:
     is above ``min_command`` m/s (standing still earns nothing for stepping). A foot is in contact
     while its ground force exceeds ``contact_force`` N; the air time counts policy steps."""
 
-    def __init__(self, env, command: str = "base_velocity", threshold: Annotated[float, POSITIVE] = 0.5,
+    def __init__(self, env, command: Annotated[str, COMMAND] = "base_velocity", threshold: Annotated[float, POSITIVE] = 0.5,
                  contact_force: Annotated[float, FINITE] = 1.0, min_command: Annotated[float, FINITE] = 0.1):
         self.command, self.threshold = command, threshold
         self.contact_force, self.min_command = contact_force, min_command

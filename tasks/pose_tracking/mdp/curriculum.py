@@ -7,7 +7,7 @@ from typing import Annotated
 
 import torch
 
-from wbpose.config import NON_NEGATIVE, POSITIVE, UNIT
+from wbpose.config import COMMAND, NON_NEGATIVE, POSITIVE, UNIT
 from wbpose.envs.mdp.curriculum import TerrainLevelsBase
 
 
@@ -17,7 +17,7 @@ class TerrainLevels(TerrainLevelsBase):
     top level -> a random level. Episodes that completed no command keep their level. The
     levels' bookkeeping (start levels, the move, checkpoints) is ``wbpose.envs.mdp.TerrainLevelsBase``."""
 
-    def __init__(self, env, command: str = "ee_pose", up_position_m: Annotated[float, POSITIVE] = 0.20,
+    def __init__(self, env, command: Annotated[str, COMMAND] = "ee_pose", up_position_m: Annotated[float, POSITIVE] = 0.20,
                  up_orientation_deg: Annotated[float, POSITIVE] = 20.0,
                  down_position_m: Annotated[float, POSITIVE] = 0.80,
                  down_orientation_deg: Annotated[float, POSITIVE] = 120.0,
@@ -47,7 +47,7 @@ class TrackingStd:
     paper's fixed kernel.
     """
 
-    def __init__(self, env, reward: str = "keypoint_tracking", command: str = "ee_pose", start: float = 0.25,
+    def __init__(self, env, reward: str = "keypoint_tracking", command: Annotated[str, COMMAND] = "ee_pose", start: float = 0.25,
                  final: float = 0.05, ratio: Annotated[float, POSITIVE] = 0.5, rate: Annotated[float, UNIT] = 0.05):
         if not 0.0 < final <= start:
             raise ValueError(f"need 0 < final <= start, got final={final}, start={start}")

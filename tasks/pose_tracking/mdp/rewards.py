@@ -12,7 +12,7 @@ from typing import Annotated
 
 import torch
 
-from wbpose.config import POSITIVE
+from wbpose.config import COMMAND, POSITIVE
 from wbpose.envs.mdp.rewards import (  # noqa: F401
     JointAccStepL2,
     action_rate_l2,
@@ -25,19 +25,19 @@ from wbpose.envs.mdp.rewards import (  # noqa: F401
 )
 
 
-def keypoint_tracking(env, command: str = "ee_pose", std: Annotated[float, POSITIVE] = 0.05) -> torch.Tensor:
+def keypoint_tracking(env, command: Annotated[str, COMMAND] = "ee_pose", std: Annotated[float, POSITIVE] = 0.05) -> torch.Tensor:
     """(1/T_r) sum_k exp(-|p_k - p*_k| / std), only in the last T_r seconds of a command."""
     cmd = env.command(command)
     value = torch.exp(-cmd.keypoint_dist / std).sum(-1) / cmd.reward_window_s
     return value * cmd.in_window.float()
 
 
-def keypoint_progress(env, command: str = "ee_pose") -> torch.Tensor:
+def keypoint_progress(env, command: Annotated[str, COMMAND] = "ee_pose") -> torch.Tensor:
     """(1/3) sum over keypoints of how much closer than ever before in this command."""
     return env.command(command).progress
 
 
-def pose_tracking(env, command: str = "ee_pose", std: Annotated[float, POSITIVE] = 0.15) -> torch.Tensor:
+def pose_tracking(env, command: Annotated[str, COMMAND] = "ee_pose", std: Annotated[float, POSITIVE] = 0.15) -> torch.Tensor:
     """(1/T_r) exp(-(|p - p*| + angle(q q*^-1)) / std), only in the last T_r seconds of a command:
     the paper's tracking term for the separate-error representations (metres plus radians)."""
     cmd = env.command(command)
@@ -45,7 +45,7 @@ def pose_tracking(env, command: str = "ee_pose", std: Annotated[float, POSITIVE]
     return value * cmd.in_window.float()
 
 
-def pose_progress(env, command: str = "ee_pose") -> torch.Tensor:
+def pose_progress(env, command: Annotated[str, COMMAND] = "ee_pose") -> torch.Tensor:
     """The gain in position (m) plus orientation (rad) error, in a step where both fall below
     their best of the command (else 0)."""
     return env.command(command).pose_progress
