@@ -497,8 +497,7 @@ def _term_class(hint: Any) -> type | None:
     """The term config class of a ``dict[str, <term config class>]`` annotation, else None."""
     args = typing.get_args(hint) if typing.get_origin(hint) is dict else ()
     kind = args[1] if len(args) == 2 else None
-    return kind if isinstance(kind, type) and dataclasses.is_dataclass(kind) and \
-        any(f.name == "func" for f in dataclasses.fields(kind)) else None
+    return kind if isinstance(kind, type) and _is_term_class(kind) else None
 
 
 def _term_dict_type(parent: Any, field: str) -> type | None:
@@ -525,6 +524,7 @@ def _term_dict_type(parent: Any, field: str) -> type | None:
 
 
 def _is_term_class(kind: type) -> bool:
+    """A term config class: a dataclass with ``func`` and ``params`` (``TermCfg`` and its kinds)."""
     return dataclasses.is_dataclass(kind) and {"func", "params"} <= {f.name for f in dataclasses.fields(kind)}
 
 
