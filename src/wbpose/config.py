@@ -185,6 +185,15 @@ def joint_name_params(func: Any) -> list[str]:
     return [name for name, marks in _param_marks(func).items() if JOINTS in marks]
 
 
+def param_default(func: Any, key: str) -> Any:
+    """The default of keyword ``key`` of a term function or class (None where it has none)."""
+    try:
+        default = inspect.signature(func).parameters[key].default
+    except (KeyError, TypeError, ValueError):
+        return None
+    return None if default is inspect.Parameter.empty else default
+
+
 def command_name_params(func: Any) -> list[str]:
     """The keywords of a term function (or class) marked with ``COMMAND``."""
     return [name for name, marks in _param_marks(func).items() if COMMAND in marks]

@@ -526,16 +526,12 @@ def _resolve(path: str):
 
 def _param(term: dict[str, Any], key: str) -> Any:
     """A term's parameter: the config's value, else the default of the term's own signature."""
-    import inspect
+    from wbpose.config import param_default
 
     if key in term["params"]:
         return term["params"][key]
     func = term.get("callable")
-    try:
-        default = inspect.signature(func).parameters[key].default if func is not None else None
-    except (KeyError, TypeError, ValueError):
-        return None
-    return None if default is inspect.Parameter.empty else default
+    return None if func is None else param_default(func, key)
 
 
 def _describe_reset(term: dict[str, Any], env) -> str:

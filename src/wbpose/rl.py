@@ -470,9 +470,8 @@ def init_actor_from_policy(runner: Runner, env, path: Path, take_std: bool = Tru
     before the env was built. Returns where the std came from."""
     jit, meta = read_init_policy(path, take_std) if loaded is None else loaded
     meta_file = path.with_suffix(".json")
-    joints, ours = meta.get("joint_names"), list(env.action_manager.joint_names)
-    if joints is not None and list(joints) != ours:
-        raise ConfigError(f"init_policy={path}: its joints {joints} (from {meta_file.name}) are not this task's {ours}")
+    check_init_policy_config(path, meta, env.cfg)  # joints and term names; then the terms' sizes
+    ours = list(env.action_manager.joint_names)
     layout = (meta.get("observation") or {}).get("layout")
     if layout is not None:  # the same size is not the same observation
         theirs_obs = [(row.get("name"), list(row.get("slice", []))) for row in layout if isinstance(row, dict)]

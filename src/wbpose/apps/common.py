@@ -63,28 +63,17 @@ def check_joint_names(env_cfg: Any, prefix: str) -> None:
 def check_command_names(env_cfg: Any, prefix: str) -> None:
     """ConfigError for a term keyword marked ``COMMAND`` (``wbpose.config``) that names a command
     term the config lacks, by its key, before the simulation is built."""
-    from wbpose.config import command_name_params, terms_of
+    from wbpose.config import command_name_params, param_default, terms_of
 
     commands = [name for name, term in env_cfg.commands.items() if term is not None]
     for key, term in terms_of(env_cfg, prefix):
         if not callable(term.func):
             continue
         for p in command_name_params(term.func):
-            name = term.params.get(p, _default_of(term.func, p))
+            name = term.params.get(p, param_default(term.func, p))
             if name is not None and name not in commands:
                 raise ConfigError(f"{key}.params.{p}: no command term {name!r}{closest(str(name), commands)} "
                                   f"(env.commands: {', '.join(commands) or 'none'})")
-
-
-def _default_of(func: Any, param: str) -> Any:
-    """The default of keyword ``param`` of a term function or class (None where it has none)."""
-    import inspect
-
-    try:
-        default = inspect.signature(func).parameters[param].default
-    except (KeyError, TypeError, ValueError):
-        return None
-    return None if default is inspect.Parameter.empty else default
 
 
 def config_file_overrides(path: str) -> dict[str, Any]:
