@@ -56,7 +56,6 @@ class EpisodeEvaluation:
         self.returns = torch.zeros(env.num_envs, device=env.device)
         self.steps = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
         self.episodes: dict[str, list] = {"world": [], "return": [], "length_s": [], "end": []}
-        self.failure_terms = [n for n, t in env.termination_manager.terms.items() if not t.cfg.time_out]
 
     def step(self, extras: dict, active) -> None:
         self.returns += extras["rewards"] * active
@@ -64,14 +63,12 @@ class EpisodeEvaluation:
         ended = (extras["terminated"] | extras["time_outs"]) & active
         worlds = ended.nonzero().flatten()
         if len(worlds):
-            causes = self.env.termination_manager.last_cause
-            for w, ret, n, failed in zip(worlds.tolist(), self.returns[worlds].tolist(), self.steps[worlds].tolist(),
-                                         extras["terminated"][worlds].tolist()):
-                hit = [name for name in self.failure_terms if bool(causes[name][w])]
-                self.episodes["world"].append(w)
-                self.episodes["return"].append(ret)
-                self.episodes["length_s"].append(n * self.env.step_dt)
-                self.episodes["end"].append(("+".join(hit) or "unstable") if failed else "time_out")
+            causes = self.env.termination_manager.failure_causes(worlds)
+            self.episodes["world"] += worlds.tolist()
+            self.episodes["return"] += self.returns[worlds].tolist()
+            self.episodes["length_s"] += [n * self.env.step_dt for n in self.steps[worlds].tolist()]
+            self.episodes["end"] += [c if failed else "time_out"
+                                     for c, failed in zip(causes, extras["terminated"][worlds].tolist())]
         self.returns.masked_fill_(ended, 0.0)
         self.steps.masked_fill_(ended, 0)
 

@@ -144,8 +144,6 @@ class PoseEvaluation:
         self.falls: dict[str, list] = {"world": [], "command": [], "place": [], "time_in_command_s": [],
                                        "cause": [], "terrain": [], "target_heading_m": [],
                                        "target_heading_quat": [], "arm_body_contact_share": []}
-        terms = env.termination_manager
-        self.failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
         # control steps of each world's current command, and those of them with an arm link on the body
         self.command_steps = torch.zeros(env.num_envs, device=env.device)
         self.touching_steps = torch.zeros(env.num_envs, device=env.device)
@@ -187,11 +185,8 @@ class PoseEvaluation:
             falls["command"] += (cmd.command_index[fell] - 1).tolist()  # the reset drew the next one
             falls["place"] += place[fell].tolist()
             falls["time_in_command_s"] += (self.time_in_command[fell] + env.step_dt).tolist()
-            # the terms that ended each episode (the manager's last_cause, set by the step's reset);
-            # none: the world diverged (SimCfg.max_speed, max_base_speed)
-            ended_by = torch.stack([terms.last_cause[n][fell] for n in self.failure_terms], dim=-1).tolist()
-            falls["cause"] += ["+".join(n for n, hit in zip(self.failure_terms, row) if hit) or "unstable"
-                               for row in ended_by]
+            # the terms that ended each episode (the manager's last_cause, set by the step's reset)
+            falls["cause"] += terms.failure_causes(fell)
             falls["terrain"] += [self.terrain_of_world[i] for i in fell.tolist()]
             falls["target_heading_m"] += self.target_h[fell].tolist()
             falls["target_heading_quat"] += self.target_quat_h[fell].tolist()

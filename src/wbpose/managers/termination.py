@@ -41,6 +41,15 @@ class TerminationManager(Manager):
                            lambda v: isinstance(v, torch.Tensor) and v.dtype == torch.bool and tuple(v.shape) == (n,),
                            f"a bool tensor of shape ({n},): one flag per world")
 
+    def failure_causes(self, worlds: torch.Tensor) -> list[str]:
+        """For each of ``worlds`` (indices), the failure terms that ended its last episode, joined
+        by "+" ("unstable" for none: the world diverged, ``SimCfg.max_speed``); reads the device."""
+        names = [name for name, term in self.terms.items() if not term.cfg.time_out]
+        if not names or len(worlds) == 0:
+            return ["unstable"] * len(worlds)
+        hits = torch.stack([self.last_cause[n][worlds] for n in names], dim=-1).tolist()
+        return ["+".join(n for n, hit in zip(names, row) if hit) or "unstable" for row in hits]
+
     @property
     def dones(self) -> torch.Tensor:
         return self.terminated | self.time_outs

@@ -192,8 +192,6 @@ class VelocityEvaluation:
         self.errors: list[list[float]] = []
         self.terrain: list[int] = []
         self.falls: dict[str, list] = {"world": [], "terrain": [], "cause": [], "level": []}
-        terms = env.termination_manager
-        self.failure_terms = [name for name, term in terms.terms.items() if not term.cfg.time_out]
 
     def step(self, extras: dict, active: torch.Tensor) -> None:
         env, cmd = self.env, self.cmd
@@ -204,10 +202,8 @@ class VelocityEvaluation:
         worlds = fell.nonzero().flatten()
         if len(worlds):
             terms = env.termination_manager
-            hits = torch.stack([terms.last_cause[n][worlds] for n in self.failure_terms], dim=-1).tolist()
             self.falls["world"] += worlds.tolist()
-            self.falls["cause"] += ["+".join(n for n, hit in zip(self.failure_terms, row) if hit) or "unstable"
-                                    for row in hits]
+            self.falls["cause"] += terms.failure_causes(worlds)
             self.falls["terrain"] += [env.terrain_col_types[int(t)] for t in env.terrain_types[worlds].tolist()]
             self.falls["level"] += env.terrain_levels[worlds].tolist()
 
